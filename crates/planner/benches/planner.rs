@@ -1,0 +1,147 @@
+//! Planner hot paths: one ground-truth sample, collision checks, RRT* iterations, nearest queries.
+//!
+//! `cargo bench -p lodestar-planner` prints each figure (time per item and items per second).
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use kiddo::{KdTree, SquaredEuclidean};
+use lodestar_planner::*;
+use lodestar_world::rng::stream;
+use lodestar_world::{MapFamily, Point, TaskOptions, sample_tasks};
+use rand::Rng;
+use std::hint::black_box;
+
+/// A fixed seeded set: 4 maps per family, 5 tasks each (start/goal ≥ 50 cells apart).
+fn fixed_tasks() -> Vec<(CollisionChecker, Point, Point)> {
+    let mut out = Vec::new();
+    for family in MapFamily::ALL {
+        for m in 0..4u64 {
+            let g = family.generate(201, 201, &mut stream(2024, &[m, family as u64]));
+            let opts = TaskOptions { min_tasks: 5, max_tasks: 5, ..TaskOptions::default() };
+            let c = CollisionChecker::new(&g);
+            for t in sample_tasks(&g, &opts, &mut stream(2024, &[m, family as u64, 1])).unwrap() {
+                out.push((c.clone(), t.start, t.goal));
+            }
+        }
+    }
+    out
+}
+
+fn ground_truth_sample(c: &mut Criterion) {
+    let tasks = fixed_tasks();
+    let opts = GroundTruthOptions::default(); // 50 runs, step 5, goal bias 5%, goal radius 5
+    // The figure is the median per sample: time each of the fixed samples (3 passes).
+    let mut per_sample = Vec::new();
+    for pass in 0..3u64 {
+        for (i, (checker, s, g)) in tasks.iter().enumerate() {
+            let t = std::time::Instant::now();
+            black_box(ground_truth(checker, *s, *g, &opts, 7 + pass, &[i as u64]));
+            per_sample.push(t.elapsed().as_secs_f64());
+        }
+    }
+    per_sample.sort_by(f64::total_cmp);
+    let median = per_sample[per_sample.len() / 2];
+    println!(
+        "ground_truth: median {:.3} ms per 50-run sample over {} samples of 5 families ({:.0} samples/s/core); p90 {:.3} ms",
+        median * 1e3,
+        per_sample.len(),
+        1.0 / median,
+        per_sample[per_sample.len() * 9 / 10] * 1e3
+    );
+    let mut group = c.benchmark_group("ground_truth");
+    group.throughput(Throughput::Elements(tasks.len() as u64));
+    group.sample_size(10);
+    group.bench_function("all_fixed_samples_mean", |b| {
+        b.iter(|| {
+            for (i, (checker, s, g)) in tasks.iter().enumerate() {
+                black_box(ground_truth(checker, *s, *g, &opts, 7, &[i as u64]));
+            }
+        })
+    });
+    group.finish();
+}
+
+fn collision_checks(c: &mut Criterion) {
+    let g = MapFamily::Clutter.generate(201, 201, &mut stream(1, &[]));
+    let checker = CollisionChecker::new(&g);
+    let mut rng = stream(2, &[]);
+    // RRT-like segments: step 5 from a random point.
+    let segs: Vec<(Point, Point)> = (0..4096)
+        .map(|_| {
+            let a = Point::new(rng.random_range(5.0..196.0), rng.random_range(5.0..196.0));
+            let t: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            (a, Point::new(a.x + 5.0 * t.cos(), a.y + 5.0 * t.sin()))
+        })
+        .collect();
+    let mut group = c.benchmark_group("collision");
+    group.throughput(Throughput::Elements(segs.len() as u64));
+    group.bench_function("segment_step5_clutter", |b| {
+        b.iter(|| segs.iter().filter(|(a, b)| checker.segment_free(*a, *b)).count())
+    });
+    group.finish();
+}
+
+fn rrt_star_iterations(c: &mut Criterion) {
+    let g = MapFamily::Rectangles.generate(201, 201, &mut stream(3, &[]));
+    let checker = CollisionChecker::new(&g);
+    let task = sample_tasks(&g, &TaskOptions::default(), &mut stream(3, &[1])).unwrap()[0];
+    // Measure how many iterations grow the tree to 5,000 nodes, then time that many.
+    let probe = rrt_star(
+        &checker,
+        task.start,
+        task.goal,
+        &RrtOptions { max_iterations: 20_000, ..Default::default() },
+        &RrtStarOptions::default(),
+        &Sampler::Uniform,
+        false,
+        &mut stream(4, &[]),
+    );
+    let per_node = probe.iterations as f64 / probe.nodes as f64;
+    let iters = (5000.0 * per_node) as u32;
+    let opts = RrtOptions { max_iterations: iters, ..Default::default() };
+    let mut group = c.benchmark_group("rrt_star");
+    group.throughput(Throughput::Elements(iters as u64));
+    group.sample_size(20);
+    group.bench_function("iterations_to_5000_nodes", |b| {
+        b.iter(|| {
+            rrt_star(
+                &checker,
+                task.start,
+                task.goal,
+                &opts,
+                &RrtStarOptions::default(),
+                &Sampler::Uniform,
+                false,
+                &mut stream(4, &[]),
+            )
+        })
+    });
+    group.finish();
+}
+
+fn nearest(c: &mut Criterion) {
+    let mut rng = stream(5, &[]);
+    let mut group = c.benchmark_group("nearest");
+    for n in [200usize, 1000, 5000] {
+        let pts: Vec<Point> =
+            (0..n).map(|_| Point::new(rng.random_range(0.0..201.0), rng.random_range(0.0..201.0))).collect();
+        let queries: Vec<Point> =
+            (0..1024).map(|_| Point::new(rng.random_range(0.0..201.0), rng.random_range(0.0..201.0))).collect();
+        let mut buckets = BucketIndex::new(201.0, 201.0, 8.0);
+        let mut kd: KdTree<f64, 2> = KdTree::new();
+        for (i, p) in pts.iter().enumerate() {
+            buckets.insert(*p);
+            kd.add(&[p.x, p.y], i as u64);
+        }
+        group.throughput(Throughput::Elements(queries.len() as u64));
+        group.bench_with_input(BenchmarkId::new("lodestar_index", n), &n, |b, _| {
+            b.iter(|| queries.iter().map(|q| buckets.nearest(*q).unwrap() as u64).sum::<u64>())
+        });
+        group.bench_with_input(BenchmarkId::new("kiddo_only", n), &n, |b, _| {
+            b.iter(|| queries.iter().map(|q| kd.nearest_one::<SquaredEuclidean>(&[q.x, q.y]).item).sum::<u64>())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, ground_truth_sample, collision_checks, rrt_star_iterations, nearest);
+criterion_main!(benches);

@@ -1,0 +1,20 @@
+//! Planning on occupancy grids: exact segment collision checking, a nearest-neighbour index,
+//! RRT, RRT* and heuristic RRT* (sampling a region with probability 1 − μ), per-run statistics,
+//! the exact optimal cost of a task (visibility graph), and the ground truth of a task (the union
+//! of many RRT paths).
+//!
+//! This crate owns planning. It must not know about GANs, models or shard files.
+
+pub mod collision;
+pub mod ground_truth;
+pub mod nn;
+pub mod optimal;
+pub mod rrt;
+
+pub use collision::CollisionChecker;
+pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks};
+pub use nn::BucketIndex;
+pub use optimal::{Optimum, optimal_path};
+pub use rrt::{
+    Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, Sampler, kf_gamma, rrt, rrt_in, rrt_star,
+};

@@ -1,0 +1,157 @@
+//! The exact shortest path of a task: a visibility graph over obstacle corners, searched by A*.
+
+use crate::collision::CollisionChecker;
+use lodestar_world::Point;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// The shortest collision-free path and its length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Optimum {
+    pub cost: f64,
+    pub path: Vec<Point>,
+}
+
+/// A convex obstacle corner: a lattice vertex with exactly one obstacle cell around it.
+#[derive(Debug, Clone, Copy)]
+struct Corner {
+    p: Point,
+    /// Direction of the obstacle cell from the vertex, each ±1.
+    sx: f64,
+    sy: f64,
+}
+
+impl Corner {
+    /// Whether the line through the corner with direction `d` stays out of the obstacle locally:
+    /// a shortest path only ever bends around a corner along such a tangent.
+    fn tangent(&self, d: Point) -> bool {
+        (d.x * self.sx) * (d.y * self.sy) <= 0.0
+    }
+}
+
+fn corners(checker: &CollisionChecker) -> Vec<Corner> {
+    let (w, h) = (checker.width() as i64, checker.height() as i64);
+    let mut out = Vec::new();
+    for y in 0..=h {
+        for x in 0..=w {
+            let around = [
+                (checker.is_obstacle(x - 1, y - 1), -1.0, -1.0),
+                (checker.is_obstacle(x, y - 1), 1.0, -1.0),
+                (checker.is_obstacle(x - 1, y), -1.0, 1.0),
+                (checker.is_obstacle(x, y), 1.0, 1.0),
+            ];
+            let mut it = around.iter().filter(|a| a.0);
+            if let (Some(&(_, sx, sy)), None) = (it.next(), it.next()) {
+                out.push(Corner { p: Point::new(x as f64, y as f64), sx, sy });
+            }
+        }
+    }
+    out
+}
+
+#[derive(PartialEq)]
+struct Open {
+    f: f64,
+    node: u32,
+}
+impl Eq for Open {}
+impl PartialOrd for Open {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Open {
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.f.total_cmp(&self.f).then_with(|| o.node.cmp(&self.node))
+    }
+}
+
+/// The exact optimum from `start` to `goal`, or `None` when no path exists.
+///
+/// Shortest paths among polygonal obstacles bend only at convex corners, so the visibility graph
+/// over the start, the goal and the convex corners holds an optimal path. Edges are tested lazily
+/// (only when they would improve a node) and only between mutual tangents, which keeps the
+/// search fast on cluttered maps.
+pub fn optimal_path(checker: &CollisionChecker, start: Point, goal: Point) -> Option<Optimum> {
+    if !checker.point_free(start) || !checker.point_free(goal) {
+        return None;
+    }
+    let mut nodes: Vec<(Point, Option<Corner>)> = vec![(start, None), (goal, None)];
+    nodes.extend(corners(checker).into_iter().map(|c| (c.p, Some(c))));
+    let n = nodes.len();
+    let mut g = vec![f64::INFINITY; n];
+    let mut parent = vec![u32::MAX; n];
+    let mut closed = vec![false; n];
+    let mut open = BinaryHeap::new();
+    g[0] = 0.0;
+    open.push(Open { f: start.distance(goal), node: 0 });
+    while let Some(Open { node: u, .. }) = open.pop() {
+        let u = u as usize;
+        if closed[u] {
+            continue;
+        }
+        closed[u] = true;
+        if u == 1 {
+            let mut path = vec![goal];
+            let mut at = 1usize;
+            while parent[at] != u32::MAX {
+                at = parent[at] as usize;
+                path.push(nodes[at].0);
+            }
+            path.reverse();
+            return Some(Optimum { cost: g[1], path });
+        }
+        let (pu, cu) = nodes[u];
+        for v in 1..n {
+            if closed[v] {
+                continue;
+            }
+            let (pv, cv) = nodes[v];
+            let d = Point::new(pv.x - pu.x, pv.y - pu.y);
+            if cu.is_some_and(|c| !c.tangent(d)) || cv.is_some_and(|c| !c.tangent(d)) {
+                continue;
+            }
+            let tentative = g[u] + pu.distance(pv);
+            if tentative < g[v] && checker.segment_free(pu, pv) {
+                g[v] = tentative;
+                parent[v] = u as u32;
+                open.push(Open { f: tentative + pv.distance(goal), node: v as u32 });
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use lodestar_world::Grid;
+
+    #[test]
+    fn open_map_is_straight_line() {
+        let c = CollisionChecker::new(&Grid::new(50, 50));
+        let o = optimal_path(&c, Point::new(1.5, 1.5), Point::new(40.5, 30.5)).unwrap();
+        assert!((o.cost - Point::new(1.5, 1.5).distance(Point::new(40.5, 30.5))).abs() < 1e-9);
+        assert_eq!(o.path.len(), 2);
+    }
+
+    #[test]
+    fn wall_forces_bend_at_its_corner() {
+        // A wall x in [10, 12), y in [0, 40) on a 50×50 map; the path bends at (12, 40) or (10, 40).
+        let mut g = Grid::new(50, 50);
+        g.fill_rect(10, 0, 12, 40, true);
+        let c = CollisionChecker::new(&g);
+        let (s, t) = (Point::new(5.0, 5.0), Point::new(20.0, 5.0));
+        let o = optimal_path(&c, s, t).unwrap();
+        let want = s.distance(Point::new(10.0, 40.0)) + 2.0 + Point::new(12.0, 40.0).distance(t);
+        assert!((o.cost - want).abs() < 1e-9, "{} vs {want}", o.cost);
+    }
+
+    #[test]
+    fn unreachable_is_none() {
+        let mut g = Grid::new(20, 20);
+        g.fill_rect(10, 0, 11, 20, true);
+        let c = CollisionChecker::new(&g);
+        assert!(optimal_path(&c, Point::new(2.5, 2.5), Point::new(15.5, 2.5)).is_none());
+    }
+}

@@ -1,0 +1,378 @@
+//! RRT, RRT* and heuristic RRT* on a grid.
+
+use crate::collision::CollisionChecker;
+use crate::nn::BucketIndex;
+use lodestar_world::Point;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Settings shared by every planner.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RrtOptions {
+    /// Longest edge the tree grows by, in cells.
+    pub step: f64,
+    /// Probability of sampling the goal itself.
+    pub goal_bias: f64,
+    /// A node this close to the goal (with a free segment to it) connects to it.
+    pub goal_radius: f64,
+    /// Iterations (samples drawn) before giving up.
+    pub max_iterations: u32,
+}
+
+impl Default for RrtOptions {
+    fn default() -> Self {
+        Self { step: 5.0, goal_bias: 0.05, goal_radius: 5.0, max_iterations: 20_000 }
+    }
+}
+
+/// RRT*'s extra settings.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RrtStarOptions {
+    /// Scale of the Karaman–Frazzoli rewiring radius `γ·sqrt(ln n / n)`; `None` takes the
+    /// smallest γ with the asymptotic-optimality guarantee for the map's free area.
+    pub gamma: Option<f64>,
+    /// Upper bound of the rewiring radius; `None` caps it at the step (the usual choice).
+    pub radius_cap: Option<f64>,
+    /// Stop as soon as the best cost is at or below this (e.g. 1.01 × the exact optimum).
+    pub stop_at_cost: Option<f64>,
+}
+
+/// Where samples come from.
+#[derive(Debug, Clone, Copy)]
+pub enum Sampler<'a> {
+    /// Uniform over the map.
+    Uniform,
+    /// With probability `mu` uniform, otherwise a uniform point inside a random cell of
+    /// `cells` (indices `y * width + x` of free region cells at map resolution).
+    Region { cells: &'a [u32], mu: f64 },
+}
+
+/// The best cost improved at this point of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Improvement {
+    pub iteration: u32,
+    pub nodes: u32,
+    pub seconds: f64,
+    pub cost: f64,
+}
+
+/// What one planner run did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanResult {
+    /// Start to goal, or `None` if the cap was hit first.
+    pub path: Option<Vec<Point>>,
+    pub cost: Option<f64>,
+    pub iterations: u32,
+    pub nodes: u32,
+    pub seconds: f64,
+    /// First solution and every improvement after it.
+    pub history: Vec<Improvement>,
+    /// Tree edges (parent, child), kept only when asked for (for pictures).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tree: Option<Vec<(Point, Point)>>,
+}
+
+impl PlanResult {
+    pub fn solved(&self) -> bool {
+        self.path.is_some()
+    }
+
+    /// The first improvement reaching `cost` or below.
+    pub fn first_at_or_below(&self, cost: f64) -> Option<&Improvement> {
+        self.history.iter().find(|i| i.cost <= cost)
+    }
+}
+
+/// The search tree: nodes, parents, costs and children (for rewiring).
+struct Tree {
+    index: BucketIndex,
+    parent: Vec<u32>,
+    cost: Vec<f64>,
+    children: Vec<Vec<u32>>,
+    rewirable: bool,
+}
+
+const NO_PARENT: u32 = u32::MAX;
+
+impl Tree {
+    /// A tree rooted at `root`; `rewirable` keeps child lists (RRT* needs them, RRT does not).
+    fn new(checker: &CollisionChecker, root: Point, rewirable: bool) -> Self {
+        let index = BucketIndex::new(checker.width() as f64, checker.height() as f64, 8.0);
+        let mut tree = Self { index, parent: Vec::new(), cost: Vec::new(), children: Vec::new(), rewirable };
+        tree.reset(root);
+        tree
+    }
+
+    /// Back to a lone root, keeping memory for the next run.
+    fn reset(&mut self, root: Point) {
+        self.index.clear();
+        self.parent.clear();
+        self.cost.clear();
+        self.children.clear();
+        self.index.insert(root);
+        self.parent.push(NO_PARENT);
+        self.cost.push(0.0);
+        if self.rewirable {
+            self.children.push(Vec::new());
+        }
+    }
+
+    fn add(&mut self, p: Point, parent: u32, cost: f64) -> u32 {
+        let id = self.index.insert(p);
+        self.parent.push(parent);
+        self.cost.push(cost);
+        if self.rewirable {
+            self.children.push(Vec::new());
+            self.children[parent as usize].push(id);
+        }
+        id
+    }
+
+    fn path_to(&self, mut id: u32, goal: Point) -> Vec<Point> {
+        let mut path = vec![goal];
+        while id != NO_PARENT {
+            path.push(self.index.point(id));
+            id = self.parent[id as usize];
+        }
+        path.reverse();
+        path
+    }
+
+    fn reparent(&mut self, id: u32, new_parent: u32, new_cost: f64) {
+        let old = self.parent[id as usize];
+        let kids = &mut self.children[old as usize];
+        if let Some(pos) = kids.iter().position(|&k| k == id) {
+            kids.swap_remove(pos);
+        }
+        self.parent[id as usize] = new_parent;
+        self.children[new_parent as usize].push(id);
+        let delta = new_cost - self.cost[id as usize];
+        let mut stack = vec![id];
+        while let Some(n) = stack.pop() {
+            self.cost[n as usize] += delta;
+            stack.extend_from_slice(&self.children[n as usize]);
+        }
+    }
+
+    fn edges(&self) -> Vec<(Point, Point)> {
+        (1..self.parent.len()).map(|i| (self.index.point(self.parent[i]), self.index.point(i as u32))).collect()
+    }
+}
+
+fn steer(from: Point, to: Point, step: f64) -> Point {
+    let d = from.distance(to);
+    if d <= step {
+        return to;
+    }
+    let t = step / d;
+    Point::new(from.x + (to.x - from.x) * t, from.y + (to.y - from.y) * t)
+}
+
+fn draw(checker: &CollisionChecker, sampler: &Sampler<'_>, goal: Point, goal_bias: f64, rng: &mut impl Rng) -> Point {
+    if rng.random::<f64>() < goal_bias {
+        return goal;
+    }
+    let (w, h) = (checker.width(), checker.height());
+    match *sampler {
+        Sampler::Region { cells, mu } if !cells.is_empty() && rng.random::<f64>() >= mu => {
+            let c = cells[rng.random_range(0..cells.len())];
+            Point::new((c % w) as f64 + rng.random::<f64>(), (c / w) as f64 + rng.random::<f64>())
+        }
+        _ => Point::new(rng.random::<f64>() * w as f64, rng.random::<f64>() * h as f64),
+    }
+}
+
+/// Memory reused across planner runs on one map (the ground truth runs RRT 50 times per task).
+pub struct RrtWorkspace {
+    tree: Tree,
+}
+
+impl std::fmt::Debug for RrtWorkspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RrtWorkspace").field("nodes", &self.tree.parent.len()).finish()
+    }
+}
+
+impl RrtWorkspace {
+    pub fn new(checker: &CollisionChecker) -> Self {
+        Self { tree: Tree::new(checker, Point::default(), false) }
+    }
+}
+
+/// Plain RRT: returns at the first path found.
+pub fn rrt(
+    checker: &CollisionChecker,
+    start: Point,
+    goal: Point,
+    opts: &RrtOptions,
+    keep_tree: bool,
+    rng: &mut impl Rng,
+) -> PlanResult {
+    rrt_in(&mut RrtWorkspace::new(checker), checker, start, goal, opts, keep_tree, rng)
+}
+
+/// [`rrt`] in a reused workspace (which must come from a map of the same size).
+#[allow(clippy::too_many_arguments)]
+pub fn rrt_in(
+    workspace: &mut RrtWorkspace,
+    checker: &CollisionChecker,
+    start: Point,
+    goal: Point,
+    opts: &RrtOptions,
+    keep_tree: bool,
+    rng: &mut impl Rng,
+) -> PlanResult {
+    let clock = Instant::now();
+    let tree = &mut workspace.tree;
+    tree.reset(start);
+    let result = |tree: &Tree, path: Option<Vec<Point>>, iterations: u32, clock: Instant| {
+        let cost = path.as_ref().map(|p| lodestar_world::geometry::polyline_length(p));
+        let seconds = clock.elapsed().as_secs_f64();
+        let nodes = tree.parent.len() as u32;
+        PlanResult {
+            history: cost
+                .map(|cost| vec![Improvement { iteration: iterations, nodes, seconds, cost }])
+                .unwrap_or_default(),
+            path,
+            cost,
+            iterations,
+            nodes,
+            seconds,
+            tree: keep_tree.then(|| tree.edges()),
+        }
+    };
+    if start.distance(goal) <= opts.goal_radius && checker.segment_free(start, goal) {
+        return result(tree, Some(vec![start, goal]), 0, clock);
+    }
+    for it in 1..=opts.max_iterations {
+        let sample = draw(checker, &Sampler::Uniform, goal, opts.goal_bias, rng);
+        let near = tree.index.nearest(sample).expect("tree has its root");
+        let from = tree.index.point(near);
+        let new = steer(from, sample, opts.step);
+        if new == from || !checker.segment_free(from, new) {
+            continue;
+        }
+        let cost = tree.cost[near as usize] + from.distance(new);
+        let id = tree.add(new, near, cost);
+        if new.distance(goal) <= opts.goal_radius && checker.segment_free(new, goal) {
+            return result(tree, Some(tree.path_to(id, goal)), it, clock);
+        }
+    }
+    result(tree, None, opts.max_iterations, clock)
+}
+
+/// The smallest Karaman–Frazzoli γ for asymptotic optimality in 2-D: `2·sqrt(1.5·A/π)`.
+pub fn kf_gamma(free_area: f64) -> f64 {
+    2.0 * (1.5 * free_area / std::f64::consts::PI).sqrt()
+}
+
+/// RRT* (and, with a [`Sampler::Region`], heuristic RRT*): runs to the iteration cap or until
+/// `stop_at_cost` is reached, recording every improvement of the best path.
+#[allow(clippy::too_many_arguments)]
+pub fn rrt_star(
+    checker: &CollisionChecker,
+    start: Point,
+    goal: Point,
+    opts: &RrtOptions,
+    star: &RrtStarOptions,
+    sampler: &Sampler<'_>,
+    keep_tree: bool,
+    rng: &mut impl Rng,
+) -> PlanResult {
+    let clock = Instant::now();
+    let mut tree = Tree::new(checker, start, true);
+    let gamma = star.gamma.unwrap_or_else(|| kf_gamma(checker.free_cells() as f64));
+    let cap = star.radius_cap.unwrap_or(opts.step);
+    let mut goal_links: Vec<u32> = Vec::new();
+    let mut best: Option<(f64, u32)> = None;
+    let mut history = Vec::new();
+    let mut near = Vec::new();
+    if start.distance(goal) <= opts.goal_radius && checker.segment_free(start, goal) {
+        goal_links.push(0);
+        best = Some((start.distance(goal), 0));
+        history.push(Improvement { iteration: 0, nodes: 1, seconds: 0.0, cost: start.distance(goal) });
+    }
+    let mut iterations = 0;
+    for it in 1..=opts.max_iterations {
+        iterations = it;
+        if let (Some((c, _)), Some(stop)) = (best, star.stop_at_cost)
+            && c <= stop
+        {
+            iterations = it - 1;
+            break;
+        }
+        let sample = draw(checker, sampler, goal, opts.goal_bias, rng);
+        let nearest = tree.index.nearest(sample).expect("tree has its root");
+        let from = tree.index.point(nearest);
+        let new = steer(from, sample, opts.step);
+        if new == from || !checker.segment_free(from, new) {
+            continue;
+        }
+        let n = tree.parent.len() as f64;
+        let radius = (gamma * ((n + 1.0).ln() / (n + 1.0)).sqrt()).min(cap);
+        tree.index.within(new, radius, &mut near);
+        // Choose the parent: cheapest collision-free neighbour (the nearest is always valid).
+        let mut parent = nearest;
+        let mut parent_cost = tree.cost[nearest as usize] + from.distance(new);
+        for &nb in &near {
+            if nb == nearest {
+                continue;
+            }
+            let p = tree.index.point(nb);
+            let c = tree.cost[nb as usize] + p.distance(new);
+            if c < parent_cost && checker.segment_free(p, new) {
+                parent = nb;
+                parent_cost = c;
+            }
+        }
+        let id = tree.add(new, parent, parent_cost);
+        // Rewire neighbours through the new node where that is cheaper.
+        let mut rewired = false;
+        for &nb in &near {
+            if nb == parent {
+                continue;
+            }
+            let p = tree.index.point(nb);
+            let c = parent_cost + new.distance(p);
+            if c < tree.cost[nb as usize] && checker.segment_free(new, p) {
+                tree.reparent(nb, id, c);
+                rewired = true;
+            }
+        }
+        let mut linked = false;
+        if new.distance(goal) <= opts.goal_radius && checker.segment_free(new, goal) {
+            goal_links.push(id);
+            linked = true;
+        }
+        if linked || (rewired && !goal_links.is_empty()) {
+            let cand = goal_links
+                .iter()
+                .map(|&g| (tree.cost[g as usize] + tree.index.point(g).distance(goal), g))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .expect("non-empty");
+            // Costs only fall (rewiring lowers them, links add candidates), so `cand` is the best.
+            if best.is_none_or(|(c, _)| cand.0 < c - 1e-12) {
+                history.push(Improvement {
+                    iteration: it,
+                    nodes: tree.parent.len() as u32,
+                    seconds: clock.elapsed().as_secs_f64(),
+                    cost: cand.0,
+                });
+            }
+            best = Some(cand);
+        }
+    }
+    let path = best.map(|(_, g)| tree.path_to(g, goal));
+    PlanResult {
+        cost: best.map(|(c, _)| c),
+        path,
+        iterations,
+        nodes: tree.parent.len() as u32,
+        seconds: clock.elapsed().as_secs_f64(),
+        history,
+        tree: keep_tree.then(|| tree.edges()),
+    }
+}

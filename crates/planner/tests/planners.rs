@@ -1,0 +1,215 @@
+//! Behaviour of the collision checker, the planners and the ground truth on real generated maps.
+
+use lodestar_planner::*;
+use lodestar_world::rng::stream;
+use lodestar_world::{Grid, MapFamily, Point, TaskOptions, sample_tasks};
+use proptest::prelude::*;
+
+/// Independent oracle: does the segment meet the open interior of cell (cx, cy)? (Liang–Barsky.)
+fn meets_open_cell(a: Point, b: Point, cx: i64, cy: i64) -> bool {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in
+        [(-dx, a.x - cx as f64), (dx, (cx + 1) as f64 - a.x), (-dy, a.y - cy as f64), (dy, (cy + 1) as f64 - a.y)]
+    {
+        if p == 0.0 {
+            if q <= 0.0 {
+                return false;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    t0 < t1
+}
+
+fn random_grid(seed: u64, density: f64) -> Grid {
+    use rand::Rng;
+    let mut rng = stream(seed, &[99]);
+    let cells = (0..40 * 40).map(|_| rng.random_bool(density)).collect();
+    Grid::from_cells(40, 40, cells).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    /// In general position the exact checker equals the per-cell clipping oracle, and every hit
+    /// of a fine sampler is a hit of the checker.
+    #[test]
+    fn collision_matches_oracle_and_sampler(
+        seed in 0u64..50, density in 0.0f64..0.4,
+        ax in 0.01f64..39.99, ay in 0.01f64..39.99, bx in 0.01f64..39.99, by in 0.01f64..39.99,
+    ) {
+        let g = random_grid(seed, density);
+        let c = CollisionChecker::new(&g);
+        let (a, b) = (Point::new(ax, ay), Point::new(bx, by));
+        let oracle = (0..40).any(|y| (0..40).any(|x| g.is_obstacle(x, y) && meets_open_cell(a, b, x, y)));
+        prop_assert_eq!(c.segment_free(a, b), !oracle);
+        let samples = 4000;
+        let sampled_hit = (0..=samples).any(|i| {
+            let t = i as f64 / samples as f64;
+            let p = Point::new(a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t);
+            g.is_obstacle(p.x.floor() as i64, p.y.floor() as i64)
+        });
+        if sampled_hit { prop_assert!(!c.segment_free(a, b)); }
+    }
+
+    /// Lattice-aligned segments (the visibility graph's) agree with the oracle plus the corner
+    /// and seam rules, checked by brute force at every vertex and unit edge.
+    #[test]
+    fn lattice_segments_follow_corner_rules(
+        seed in 0u64..50, density in 0.0f64..0.3,
+        ax in 1i64..39, ay in 1i64..39, bx in 1i64..39, by in 1i64..39,
+    ) {
+        let g = random_grid(seed, density);
+        let c = CollisionChecker::new(&g);
+        let (a, b) = (Point::new(ax as f64, ay as f64), Point::new(bx as f64, by as f64));
+        let interior = (0..40).any(|y| (0..40).any(|x| g.is_obstacle(x, y) && meets_open_cell(a, b, x, y)));
+        // Brute force over lattice points on the segment (exact integer test).
+        let (dx, dy) = (bx - ax, by - ay);
+        let mut corner = false;
+        for x in 0..=40i64 { for y in 0..=40i64 {
+            let on = (x - ax) * dy - (y - ay) * dx == 0
+                && (x - ax) * (x - bx) <= 0 && (y - ay) * (y - by) <= 0;
+            if !on { continue; }
+            let o = |i: i64, j: i64| g.is_obstacle(i, j);
+            let (bl, br, tl, tr) = (o(x - 1, y - 1), o(x, y - 1), o(x - 1, y), o(x, y));
+            let n = bl as u8 + br as u8 + tl as u8 + tr as u8;
+            if n >= 3 || (n == 2 && ((bl && tr) || (br && tl))) { corner = true; }
+        }}
+        let mut seam = false;
+        if dx == 0 { for y in ay.min(by)..ay.max(by) { if g.is_obstacle(ax - 1, y) && g.is_obstacle(ax, y) { seam = true; } } }
+        if dy == 0 { for x in ax.min(bx)..ax.max(bx) { if g.is_obstacle(x, ay - 1) && g.is_obstacle(x, ay) { seam = true; } } }
+        prop_assert_eq!(c.segment_free(a, b), !(interior || corner || seam));
+    }
+}
+
+fn tasks_of(family: MapFamily, seed: u64) -> (Grid, Vec<(Point, Point)>) {
+    let g = family.generate(201, 201, &mut stream(seed, &[0]));
+    let opts = TaskOptions { min_tasks: 3, max_tasks: 3, ..TaskOptions::default() };
+    let t = sample_tasks(&g, &opts, &mut stream(seed, &[1])).unwrap();
+    (g, t.into_iter().map(|t| (t.start, t.goal)).collect())
+}
+
+fn assert_valid_path(c: &CollisionChecker, path: &[Point], s: Point, g: Point) {
+    assert_eq!(path.first(), Some(&s));
+    assert_eq!(path.last(), Some(&g));
+    for w in path.windows(2) {
+        assert!(c.segment_free(w[0], w[1]), "segment {:?} collides", w);
+    }
+}
+
+#[test]
+fn every_planner_path_is_valid_and_never_beats_the_optimum() {
+    for family in MapFamily::ALL {
+        let (grid, tasks) = tasks_of(family, 3);
+        let c = CollisionChecker::new(&grid);
+        for (i, &(s, g)) in tasks.iter().enumerate() {
+            let opt = optimal_path(&c, s, g).expect("tasks are connected");
+            assert_valid_path(&c, &opt.path, s, g);
+            let rrt_opts = RrtOptions { max_iterations: 50_000, ..RrtOptions::default() };
+            let r = rrt(&c, s, g, &rrt_opts, false, &mut stream(1, &[i as u64]));
+            let path = r.path.as_ref().expect("RRT solves a connected task at 50k iterations");
+            assert_valid_path(&c, path, s, g);
+            assert!(r.cost.unwrap() >= opt.cost - 1e-9);
+            let star = RrtStarOptions::default();
+            let rs = rrt_star(
+                &c,
+                s,
+                g,
+                &RrtOptions { max_iterations: 3000, ..rrt_opts },
+                &star,
+                &Sampler::Uniform,
+                false,
+                &mut stream(2, &[i as u64]),
+            );
+            if let Some(p) = &rs.path {
+                assert_valid_path(&c, p, s, g);
+                assert!(
+                    rs.cost.unwrap() >= opt.cost - 1e-9,
+                    "{family}: RRT* {} below optimum {}",
+                    rs.cost.unwrap(),
+                    opt.cost
+                );
+                // History is strictly improving and ends at the result.
+                assert!(rs.history.windows(2).all(|w| w[1].cost < w[0].cost));
+                assert_eq!(rs.history.last().map(|h| h.cost), rs.cost);
+            }
+            let region: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
+            let h = rrt_star(
+                &c,
+                s,
+                g,
+                &RrtOptions { max_iterations: 3000, ..rrt_opts },
+                &star,
+                &Sampler::Region { cells: &region, mu: 0.1 },
+                false,
+                &mut stream(3, &[i as u64]),
+            );
+            if let Some(p) = &h.path {
+                assert_valid_path(&c, p, s, g);
+                assert!(h.cost.unwrap() >= opt.cost - 1e-9);
+            }
+        }
+    }
+}
+
+#[test]
+fn rrt_star_approaches_the_optimum_on_open_maps() {
+    let grid = Grid::new(201, 201);
+    let c = CollisionChecker::new(&grid);
+    let (s, g) = (Point::new(10.5, 20.5), Point::new(180.5, 170.5));
+    let opt = optimal_path(&c, s, g).unwrap().cost;
+    let opts = RrtOptions { max_iterations: 60_000, ..RrtOptions::default() };
+    let star = RrtStarOptions { radius_cap: Some(20.0), ..RrtStarOptions::default() };
+    let r = rrt_star(&c, s, g, &opts, &star, &Sampler::Uniform, false, &mut stream(5, &[]));
+    let cost = r.cost.unwrap();
+    assert!(cost >= opt - 1e-9 && cost <= 1.05 * opt, "cost {cost} vs optimum {opt}");
+}
+
+#[test]
+fn stop_at_cost_stops_early() {
+    let c = CollisionChecker::new(&Grid::new(201, 201));
+    let (s, g) = (Point::new(10.5, 20.5), Point::new(180.5, 170.5));
+    let opt = s.distance(g);
+    let star = RrtStarOptions { stop_at_cost: Some(1.2 * opt), ..RrtStarOptions::default() };
+    let r = rrt_star(
+        &c,
+        s,
+        g,
+        &RrtOptions { max_iterations: 100_000, ..RrtOptions::default() },
+        &star,
+        &Sampler::Uniform,
+        false,
+        &mut stream(6, &[]),
+    );
+    assert!(r.cost.unwrap() <= 1.2 * opt);
+    assert!(r.iterations < 100_000);
+}
+
+#[test]
+fn ground_truth_is_identical_across_thread_counts() {
+    let (grid, tasks) = tasks_of(MapFamily::Rooms, 11);
+    let c = CollisionChecker::new(&grid);
+    let opts = GroundTruthOptions::default();
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| ground_truth_tasks(&c, &tasks, &opts, 42, &[0, 0]))
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(3));
+    for gt in &one {
+        assert_eq!(gt.runs, 50);
+        assert!(gt.polylines.len() as u32 + gt.failures == 50);
+        assert!(gt.region(201, 201, 64, 1).count() > 0);
+    }
+}

@@ -1,0 +1,239 @@
+//! Map import (PNG, MovingAI `.map`, ROS map_server PGM+YAML), export (PNG) and resizing.
+
+use crate::grid::Grid;
+use image::{GrayImage, Luma};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// Why a map could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a readable image: {source}")]
+    Image { path: PathBuf, source: image::ImageError },
+    #[error("{path}:{line}: {message}")]
+    MovingAi { path: PathBuf, line: usize, message: String },
+    #[error("{path}: field `{field}`: {message}")]
+    RosYaml { path: PathBuf, field: String, message: String },
+    #[error("{path}: unknown map format (expected .png, .map (MovingAI) or .yaml (ROS map_server))")]
+    UnknownFormat { path: PathBuf },
+    #[error("{path}: map has zero width or height")]
+    Empty { path: PathBuf },
+}
+
+/// How to turn a grayscale PNG into obstacles.
+#[derive(Debug, Clone, Copy)]
+pub struct PngImport {
+    /// Pixels with luma strictly below this are obstacles (0–255).
+    pub threshold: u8,
+}
+
+impl Default for PngImport {
+    fn default() -> Self {
+        Self { threshold: 128 }
+    }
+}
+
+/// Reads a map by its extension: `.png`, `.map` (MovingAI) or `.yaml`/`.yml` (ROS map_server).
+pub fn load_map(path: &Path, png: PngImport) -> Result<Grid, MapError> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("png") => load_png(path, png),
+        Some("map") => load_movingai(path),
+        Some("yaml" | "yml") => load_ros(path),
+        _ => Err(MapError::UnknownFormat { path: path.to_owned() }),
+    }
+}
+
+fn read_to_string(path: &Path) -> Result<String, MapError> {
+    std::fs::read_to_string(path).map_err(|source| MapError::Io { path: path.to_owned(), source })
+}
+
+/// A black/white (or grayscale) PNG: dark pixels are obstacles.
+pub fn load_png(path: &Path, opts: PngImport) -> Result<Grid, MapError> {
+    let img = image::open(path).map_err(|source| MapError::Image { path: path.to_owned(), source })?;
+    let gray = img.to_luma8();
+    grid_from_gray(&gray, |v| v < opts.threshold).ok_or_else(|| MapError::Empty { path: path.to_owned() })
+}
+
+fn grid_from_gray(gray: &GrayImage, obstacle: impl Fn(u8) -> bool) -> Option<Grid> {
+    let cells = gray.pixels().map(|p| obstacle(p.0[0])).collect();
+    Grid::from_cells(gray.width(), gray.height(), cells)
+}
+
+/// A MovingAI benchmark map (octile format). `.`, `G`, `S` are free; `@`, `O`, `T`, `W` are not.
+pub fn load_movingai(path: &Path) -> Result<Grid, MapError> {
+    parse_movingai(&read_to_string(path)?, path)
+}
+
+/// Parses MovingAI text; `path` is only used in errors.
+pub fn parse_movingai(text: &str, path: &Path) -> Result<Grid, MapError> {
+    let err = |line: usize, message: String| MapError::MovingAi { path: path.to_owned(), line, message };
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+    let mut header = |key: &str| -> Result<String, MapError> {
+        let (n, line) = lines.next().ok_or_else(|| err(0, format!("file ends before the `{key}` line")))?;
+        let mut parts = line.split_whitespace();
+        match parts.next() {
+            Some(k) if k == key => Ok(parts.collect::<Vec<_>>().join(" ")),
+            _ => Err(err(n, format!("expected `{key} …`, found {line:?}"))),
+        }
+    };
+    let kind = header("type")?;
+    if kind != "octile" {
+        return Err(err(1, format!("expected `type octile`, found type {kind:?}")));
+    }
+    let dim = |v: String, key: &str, line: usize| -> Result<u32, MapError> {
+        v.parse::<u32>()
+            .ok()
+            .filter(|&d| (1..=16_384).contains(&d))
+            .ok_or_else(|| err(line, format!("`{key}` must be an integer in 1..=16384, found {v:?}")))
+    };
+    let height = dim(header("height")?, "height", 2)?;
+    let width = dim(header("width")?, "width", 3)?;
+    header("map")?;
+    let mut cells = Vec::with_capacity(width as usize * height as usize);
+    for row in 0..height as usize {
+        let (n, line) = lines.next().ok_or_else(|| err(5 + row, format!("expected {height} map rows, found {row}")))?;
+        if line.chars().count() != width as usize {
+            return Err(err(n, format!("row has {} characters, expected width {width}", line.chars().count())));
+        }
+        for (col, c) in line.chars().enumerate() {
+            cells.push(match c {
+                '.' | 'G' | 'S' => false,
+                '@' | 'O' | 'T' | 'W' => true,
+                other => {
+                    return Err(err(
+                        n,
+                        format!("column {}: unknown terrain {other:?} (expected one of . G S @ O T W)", col + 1),
+                    ));
+                }
+            });
+        }
+    }
+    Grid::from_cells(width, height, cells).ok_or_else(|| MapError::Empty { path: path.to_owned() })
+}
+
+#[derive(Debug, Deserialize)]
+struct RosMapYaml {
+    image: Option<String>,
+    negate: Option<serde_yaml_ng::Value>,
+    occupied_thresh: Option<f64>,
+    free_thresh: Option<f64>,
+    mode: Option<String>,
+}
+
+/// A ROS map_server map: the YAML names the PGM/PNG image and the thresholds.
+///
+/// Occupancy is `p = (255 − v)/255` (or `v/255` with `negate: 1`); `p > occupied_thresh` is an
+/// obstacle, `p < free_thresh` is free, and cells in between (unknown) count as obstacles, so a
+/// plan never crosses unexplored space.
+pub fn load_ros(path: &Path) -> Result<Grid, MapError> {
+    let text = read_to_string(path)?;
+    let field_err =
+        |field: &str, message: String| MapError::RosYaml { path: path.to_owned(), field: field.to_owned(), message };
+    let y: RosMapYaml = serde_yaml_ng::from_str(&text).map_err(|e| field_err("(document)", e.to_string()))?;
+    let image = y.image.ok_or_else(|| field_err("image", "missing; expected the image file name".into()))?;
+    let occupied =
+        y.occupied_thresh.ok_or_else(|| field_err("occupied_thresh", "missing; expected a number in [0, 1]".into()))?;
+    let free = y.free_thresh.ok_or_else(|| field_err("free_thresh", "missing; expected a number in [0, 1]".into()))?;
+    if !(0.0..=1.0).contains(&occupied) {
+        return Err(field_err("occupied_thresh", format!("{occupied} is outside [0, 1]")));
+    }
+    if !(0.0..=1.0).contains(&free) || free > occupied {
+        return Err(field_err("free_thresh", format!("{free} must be in [0, occupied_thresh]")));
+    }
+    let negate = match y.negate {
+        None => false,
+        Some(serde_yaml_ng::Value::Number(n)) if n.as_i64() == Some(0) => false,
+        Some(serde_yaml_ng::Value::Number(n)) if n.as_i64() == Some(1) => true,
+        Some(serde_yaml_ng::Value::Bool(b)) => b,
+        Some(other) => return Err(field_err("negate", format!("expected 0 or 1, found {other:?}"))),
+    };
+    if let Some(mode) = y.mode.as_deref()
+        && !matches!(mode, "trinary" | "scale" | "raw")
+    {
+        return Err(field_err("mode", format!("expected trinary, scale or raw, found {mode:?}")));
+    }
+    let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
+    let img = image::open(&image_path).map_err(|source| MapError::Image { path: image_path.clone(), source })?;
+    let gray = img.to_luma8();
+    grid_from_gray(&gray, |v| {
+        let p = if negate { v as f64 / 255.0 } else { (255 - v) as f64 / 255.0 };
+        p >= free // occupied (p > occupied_thresh) and unknown are both obstacles
+    })
+    .ok_or(MapError::Empty { path: image_path })
+}
+
+/// Writes the map as a PNG: obstacles black, free white.
+pub fn save_png(grid: &Grid, path: &Path) -> Result<(), MapError> {
+    to_gray_image(grid).save(path).map_err(|source| MapError::Image { path: path.to_owned(), source })
+}
+
+pub fn to_gray_image(grid: &Grid) -> GrayImage {
+    GrayImage::from_fn(grid.width(), grid.height(), |x, y| {
+        Luma([if grid.is_obstacle(x as i64, y as i64) { 0 } else { 255 }])
+    })
+}
+
+/// How resizing decides a target cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ResizeRule {
+    /// An obstacle if any source cell it overlaps is one: a path planned on the result is valid
+    /// on the original. The default.
+    #[default]
+    AnyObstacle,
+    /// The source cell under the target cell's centre (what PathGAN used).
+    Nearest,
+}
+
+/// Resizes a grid to `width × height`.
+pub fn resize(grid: &Grid, width: u32, height: u32, rule: ResizeRule) -> Grid {
+    let (sw, sh) = (grid.width() as u64, grid.height() as u64);
+    let mut out = Grid::new(width, height);
+    for y in 0..height as u64 {
+        for x in 0..width as u64 {
+            let obstacle = match rule {
+                ResizeRule::Nearest => {
+                    let sx = ((2 * x + 1) * sw / (2 * width as u64)) as i64;
+                    let sy = ((2 * y + 1) * sh / (2 * height as u64)) as i64;
+                    grid.is_obstacle(sx, sy)
+                }
+                ResizeRule::AnyObstacle => {
+                    let (x0, x1) = (x * sw / width as u64, ((x + 1) * sw).div_ceil(width as u64));
+                    let (y0, y1) = (y * sh / height as u64, ((y + 1) * sh).div_ceil(height as u64));
+                    (y0..y1).any(|sy| (x0..x1).any(|sx| grid.is_obstacle(sx as i64, sy as i64)))
+                }
+            };
+            out.set(x as u32, y as u32, obstacle);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn movingai_parses_and_reports_bad_line() {
+        let ok = "type octile\nheight 2\nwidth 3\nmap\n.@T\nGSW\n";
+        let g = parse_movingai(ok, Path::new("x.map")).unwrap();
+        assert_eq!((g.width(), g.height()), (3, 2));
+        assert!(!g.is_obstacle(0, 0) && g.is_obstacle(1, 0) && g.is_obstacle(2, 0));
+        assert!(!g.is_obstacle(0, 1) && !g.is_obstacle(1, 1) && g.is_obstacle(2, 1));
+        let bad = "type octile\nheight 2\nwidth 3\nmap\n.@T\nG?W\n";
+        let e = parse_movingai(bad, Path::new("x.map")).unwrap_err().to_string();
+        assert!(e.contains("x.map:6") && e.contains("column 2"), "{e}");
+        let short = "type octile\nheight 3\nwidth 3\nmap\n...\n";
+        let e = parse_movingai(short, Path::new("x.map")).unwrap_err().to_string();
+        assert!(e.contains("expected 3 map rows"), "{e}");
+    }
+
+    #[test]
+    fn any_obstacle_resize_keeps_thin_walls() {
+        let mut g = Grid::new(10, 10);
+        g.fill_rect(5, 0, 6, 10, true);
+        let small = resize(&g, 3, 3, ResizeRule::AnyObstacle);
+        assert!((0..3).all(|y| small.is_obstacle(1, y)));
+    }
+}

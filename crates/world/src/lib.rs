@@ -1,0 +1,21 @@
+//! The world lodestar plans in: occupancy grids, the seeded map families, map import and export
+//! (PNG, MovingAI `.map`, ROS map_server PGM+YAML), start/goal task sampling, and rasterising
+//! maps, points and regions into the model's 64×64 images.
+//!
+//! This crate owns geometry and pictures of the world. It must not plan paths and must not know
+//! about shard files or models.
+
+pub mod families;
+pub mod geometry;
+pub mod grid;
+pub mod io;
+pub mod raster;
+pub mod rng;
+pub mod tasks;
+
+pub use families::{FamilyMix, MapFamily};
+pub use geometry::Point;
+pub use grid::{Components, DEFAULT_SIZE, Grid};
+pub use io::{MapError, PngImport, ResizeRule, load_map, resize, save_png};
+pub use raster::{MODEL_SIZE, ModelImage, RegionMask};
+pub use tasks::{Task, TaskError, TaskOptions, sample_tasks};

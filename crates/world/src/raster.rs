@@ -1,0 +1,219 @@
+//! Rasterising maps, points and regions to the model's images (DESIGN: Model images).
+
+use crate::geometry::{Point, for_each_crossed_cell};
+use crate::grid::Grid;
+use crate::io::{ResizeRule, resize};
+
+/// Side of the model's square images.
+pub const MODEL_SIZE: u32 = 64;
+
+/// RGB colours of the point and region images (as in the paper).
+pub const START_RGB: [u8; 3] = [255, 0, 0];
+pub const GOAL_RGB: [u8; 3] = [0, 0, 255];
+pub const REGION_RGB: [u8; 3] = [0, 255, 0];
+
+/// A square boolean mask at some resolution: the promising region.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RegionMask {
+    size: u32,
+    bits: Vec<bool>,
+}
+
+impl RegionMask {
+    pub fn empty(size: u32) -> Self {
+        Self { size, bits: vec![false; size as usize * size as usize] }
+    }
+
+    /// From row-major bits; `None` if the length is not `size²`.
+    pub fn from_bits(size: u32, bits: Vec<bool>) -> Option<Self> {
+        (bits.len() == size as usize * size as usize).then_some(Self { size, bits })
+    }
+
+    pub fn size(&self) -> u32 {
+        self.size
+    }
+
+    pub fn bits(&self) -> &[bool] {
+        &self.bits
+    }
+
+    #[inline]
+    pub fn get(&self, x: u32, y: u32) -> bool {
+        self.bits[(y * self.size + x) as usize]
+    }
+
+    pub fn set(&mut self, x: i64, y: i64) {
+        if x >= 0 && y >= 0 && (x as u32) < self.size && (y as u32) < self.size {
+            self.bits[(y as u32 * self.size + x as u32) as usize] = true;
+        }
+    }
+
+    pub fn count(&self) -> usize {
+        self.bits.iter().filter(|&&b| b).count()
+    }
+
+    /// Draws polylines given in map cells (`map_w × map_h`) into a `size × size` mask:
+    /// every mask cell a segment crosses, widened to a square of side `line_width`.
+    pub fn from_polylines(polylines: &[Vec<Point>], map_w: u32, map_h: u32, size: u32, line_width: u32) -> Self {
+        let mut m = Self::empty(size);
+        let (sx, sy) = (size as f64 / map_w as f64, size as f64 / map_h as f64);
+        let lo = -((line_width.max(1) as i64 - 1) / 2);
+        let hi = lo + line_width.max(1) as i64 - 1;
+        let mark = |m: &mut Self, x: i64, y: i64| {
+            for dy in lo..=hi {
+                for dx in lo..=hi {
+                    m.set(x + dx, y + dy);
+                }
+            }
+        };
+        for line in polylines {
+            for p in line {
+                let (cx, cy) = p.scaled(sx, sy).cell();
+                mark(&mut m, cx, cy);
+            }
+            for w in line.windows(2) {
+                for_each_crossed_cell(w[0].scaled(sx, sy), w[1].scaled(sx, sy), |x, y| {
+                    mark(&mut m, x, y);
+                    true
+                });
+            }
+        }
+        m
+    }
+
+    /// The mask at map resolution, restricted to the map's free cells: what a heuristic planner
+    /// samples from. Map cell (x, y) is in the region if the mask cell over it is.
+    pub fn to_map_cells(&self, grid: &Grid) -> Vec<bool> {
+        let (w, h) = (grid.width(), grid.height());
+        let mut out = vec![false; w as usize * h as usize];
+        for y in 0..h {
+            let my = (y as u64 * self.size as u64 / h as u64) as u32;
+            for x in 0..w {
+                let mx = (x as u64 * self.size as u64 / w as u64) as u32;
+                out[(y * w + x) as usize] = self.get(mx, my) && !grid.is_obstacle(x as i64, y as i64);
+            }
+        }
+        out
+    }
+
+    /// Intersection over union with another mask of the same size (1.0 when both are empty).
+    pub fn iou(&self, other: &Self) -> f64 {
+        let (inter, union) = self.overlap(other);
+        if union == 0 { 1.0 } else { inter as f64 / union as f64 }
+    }
+
+    /// Dice coefficient with another mask of the same size (1.0 when both are empty).
+    pub fn dice(&self, other: &Self) -> f64 {
+        let (inter, _) = self.overlap(other);
+        let total = self.count() + other.count();
+        if total == 0 { 1.0 } else { 2.0 * inter as f64 / total as f64 }
+    }
+
+    fn overlap(&self, other: &Self) -> (usize, usize) {
+        assert_eq!(self.size, other.size, "masks of different sizes");
+        let inter = self.bits.iter().zip(&other.bits).filter(|(a, b)| **a && **b).count();
+        let union = self.bits.iter().zip(&other.bits).filter(|(a, b)| **a || **b).count();
+        (inter, union)
+    }
+
+    /// Reads a region from a 3×size×size model image in [-1, 1]: a pixel is in the region when
+    /// its red and blue are below `threshold` on average (green on white).
+    pub fn from_model_image(chw: &[f32], size: u32, threshold: f32) -> Self {
+        let n = (size * size) as usize;
+        let bits = (0..n).map(|i| (chw[i] + chw[2 * n + i]) * 0.5 < threshold).collect();
+        Self { size, bits }
+    }
+}
+
+/// A 3×size×size image, channel-major, values in [-1, 1].
+pub type ModelImage = Vec<f32>;
+
+fn to_unit(v: u8) -> f32 {
+    v as f32 / 127.5 - 1.0
+}
+
+fn white(size: u32) -> ModelImage {
+    vec![1.0; 3 * (size * size) as usize]
+}
+
+fn paint(img: &mut ModelImage, size: u32, x: u32, y: u32, rgb: [u8; 3]) {
+    let n = (size * size) as usize;
+    let i = (y * size + x) as usize;
+    for (c, &v) in rgb.iter().enumerate() {
+        img[c * n + i] = to_unit(v);
+    }
+}
+
+/// The map image: obstacles black, free white. A model pixel is an obstacle if any map cell it
+/// covers is (conservative, so thin walls survive the downscale).
+pub fn map_image(grid: &Grid, size: u32) -> ModelImage {
+    let small = resize(grid, size, size, ResizeRule::AnyObstacle);
+    let mut img = white(size);
+    for y in 0..size {
+        for x in 0..size {
+            if small.is_obstacle(x as i64, y as i64) {
+                paint(&mut img, size, x, y, [0, 0, 0]);
+            }
+        }
+    }
+    img
+}
+
+/// The point image: white, with a start disc in red and a goal disc in blue of `radius` pixels
+/// (pixels within that integer distance of the point's pixel).
+pub fn points_image(start: Point, goal: Point, map_w: u32, map_h: u32, size: u32, radius: u32) -> ModelImage {
+    let mut img = white(size);
+    let (sx, sy) = (size as f64 / map_w as f64, size as f64 / map_h as f64);
+    for (p, rgb) in [(start, START_RGB), (goal, GOAL_RGB)] {
+        let (cx, cy) = p.scaled(sx, sy).cell();
+        let r = radius as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (x, y) = (cx + dx, cy + dy);
+                if dx * dx + dy * dy <= r * r && x >= 0 && y >= 0 && x < size as i64 && y < size as i64 {
+                    paint(&mut img, size, x as u32, y as u32, rgb);
+                }
+            }
+        }
+    }
+    img
+}
+
+/// The region image: white, region green.
+pub fn region_image(region: &RegionMask) -> ModelImage {
+    let size = region.size();
+    let mut img = white(size);
+    for y in 0..size {
+        for x in 0..size {
+            if region.get(x, y) {
+                paint(&mut img, size, x, y, REGION_RGB);
+            }
+        }
+    }
+    img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn region_round_trips_through_model_image() {
+        let line = vec![vec![Point::new(10.0, 10.0), Point::new(190.0, 150.0)]];
+        let m = RegionMask::from_polylines(&line, 201, 201, 64, 1);
+        assert!(m.count() > 50);
+        let back = RegionMask::from_model_image(&region_image(&m), 64, 0.0);
+        assert_eq!(back, m);
+        assert_eq!(m.iou(&m), 1.0);
+        assert_eq!(m.dice(&RegionMask::empty(64)), 0.0);
+    }
+
+    #[test]
+    fn points_have_paper_colours() {
+        let img = points_image(Point::new(0.5, 0.5), Point::new(200.5, 200.5), 201, 201, 64, 1);
+        let n = 64 * 64;
+        assert_eq!([img[0], img[n], img[2 * n]], [1.0, -1.0, -1.0]); // red start at (0,0)
+        let g = 63 * 64 + 63;
+        assert_eq!([img[g], img[n + g], img[2 * n + g]], [-1.0, -1.0, 1.0]); // blue goal
+    }
+}
