@@ -164,15 +164,72 @@ pub fn load_ros(path: &Path) -> Result<Grid, MapError> {
     .ok_or(MapError::Empty { path: image_path })
 }
 
-/// Writes the map as a PNG: obstacles black, free white.
+/// Writes the map as a PNG (obstacles black, free white); the file appears complete or not at all.
 pub fn save_png(grid: &Grid, path: &Path) -> Result<(), MapError> {
-    to_gray_image(grid).save(path).map_err(|source| MapError::Image { path: path.to_owned(), source })
+    save_image_atomic(&image::DynamicImage::ImageLuma8(to_gray_image(grid)), path)
+}
+
+/// Writes an RGB picture as PNG, atomically.
+pub fn save_rgb_atomic(img: &image::RgbImage, path: &Path) -> Result<(), MapError> {
+    save_image_atomic(&image::DynamicImage::ImageRgb8(img.clone()), path)
+}
+
+fn save_image_atomic(img: &image::DynamicImage, path: &Path) -> Result<(), MapError> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|source| MapError::Image { path: path.to_owned(), source })?;
+    atomic_write(path, bytes.get_ref()).map_err(|source| MapError::Io { path: path.to_owned(), source })
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder, fsynced and renamed,
+/// so a reader never sees a partial file under the final name.
+pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new().prefix(".tmp-").tempfile_in(dir)?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
 }
 
 pub fn to_gray_image(grid: &Grid) -> GrayImage {
     GrayImage::from_fn(grid.width(), grid.height(), |x, y| {
         Luma([if grid.is_obstacle(x as i64, y as i64) { 0 } else { 255 }])
     })
+}
+
+/// Reads a region picture: green pixels (G ≥ 128, R and B < 128) are in the region, as in the
+/// region images lodestar writes. A non-square picture is resampled (nearest) to a square of its
+/// longer side.
+pub fn load_region_png(path: &Path) -> Result<crate::RegionMask, MapError> {
+    let img = image::open(path).map_err(|source| MapError::Image { path: path.to_owned(), source })?.to_rgb8();
+    let (w, h) = img.dimensions();
+    let side = w.max(h);
+    if side == 0 {
+        return Err(MapError::Empty { path: path.to_owned() });
+    }
+    let bits = (0..side * side)
+        .map(|i| {
+            let (x, y) = ((i % side) as u64 * w as u64 / side as u64, (i / side) as u64 * h as u64 / side as u64);
+            let p = img.get_pixel(x as u32, y as u32).0;
+            p[1] >= 128 && p[0] < 128 && p[2] < 128
+        })
+        .collect();
+    Ok(crate::RegionMask::from_bits(side, bits).expect("side² bits"))
+}
+
+/// Writes a region as a picture at its own resolution: green on white (readable by
+/// [`load_region_png`]).
+pub fn save_region_png(region: &crate::RegionMask, path: &Path) -> Result<(), MapError> {
+    let s = region.size();
+    let img = image::RgbImage::from_fn(s, s, |x, y| {
+        image::Rgb(if region.get(x, y) { crate::raster::REGION_RGB } else { [255, 255, 255] })
+    });
+    save_rgb_atomic(&img, path)
 }
 
 /// How resizing decides a target cell.

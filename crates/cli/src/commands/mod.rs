@@ -1,0 +1,49 @@
+//! Subcommands, one file each.
+
+mod maps;
+mod plan;
+
+use crate::logging::LogFormat;
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "lodestar", version, about = "Learned sampling heuristics for RRT* on 2-D grid maps")]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: Global,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Args)]
+pub struct Global {
+    /// Log format on stderr (filter with LODESTAR_LOG, e.g. LODESTAR_LOG=debug).
+    #[arg(long, global = true, value_enum, default_value_t)]
+    pub log_format: LogFormat,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan a path on a map from a start to a goal.
+    Plan(plan::PlanArgs),
+    /// Random maps: sample and draw them.
+    #[command(subcommand)]
+    Maps(maps::MapsCommand),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Plan(args) => plan::run(args),
+        Command::Maps(cmd) => maps::run(cmd),
+    }
+}
+
+/// Parses `X,Y` into a point.
+pub(crate) fn parse_point(s: &str) -> Result<lodestar_world::Point, String> {
+    let (x, y) = s.split_once(',').ok_or_else(|| format!("expected X,Y (e.g. 10.5,20.5), found {s:?}"))?;
+    let num = |v: &str| v.trim().parse::<f64>().ok().filter(|f| f.is_finite());
+    match (num(x), num(y)) {
+        (Some(x), Some(y)) => Ok(lodestar_world::Point::new(x, y)),
+        _ => Err(format!("expected two finite numbers X,Y, found {s:?}")),
+    }
+}

@@ -1,0 +1,130 @@
+//! End-to-end: the `lodestar` binary's planning and map commands, and their errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn lodestar(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lodestar")).args(args).env("LODESTAR_LOG", "warn").output().expect("runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn sample_map(dir: &Path) -> String {
+    let map = dir.join("map.png");
+    let o = lodestar(&[
+        "maps", "sample", "--family", "corridors", "--seed", "4",
+        "--png", dir.join("pic.png").to_str().unwrap(), "--map-out", map.to_str().unwrap(),
+        "--json", dir.join("tasks.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(image_ok(&dir.join("pic.png")));
+    map.to_str().unwrap().to_owned()
+}
+
+fn image_ok(p: &Path) -> bool {
+    std::fs::read(p).map(|b| b.starts_with(b"\x89PNG\r\n\x1a\n")).unwrap_or(false)
+}
+
+fn first_task(dir: &Path) -> (String, String) {
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("tasks.json")).unwrap()).unwrap();
+    let t = &doc["tasks"][0];
+    let p = |v: &serde_json::Value| format!("{},{}", v["x"].as_f64().unwrap(), v["y"].as_f64().unwrap());
+    (p(&t["start"]), p(&t["goal"]))
+}
+
+#[test]
+fn plan_on_a_sampled_map_with_every_planner() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    // A region picture: the whole map (green), for heuristic RRT*.
+    let region = dir.path().join("region.png");
+    let img = image::RgbImage::from_pixel(64, 64, image::Rgb([0, 255, 0]));
+    img.save(&region).unwrap();
+    for planner in ["rrt", "rrt-star", "heuristic-rrt-star"] {
+        let json = dir.path().join(format!("{planner}.json"));
+        let png = dir.path().join(format!("{planner}.png"));
+        let o = lodestar(&[
+            "plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", planner,
+            "--region", region.to_str().unwrap(), "--max-iterations", "20000", "--optimum",
+            "--json", json.to_str().unwrap(), "--png", png.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{planner}: {}", text(&o));
+        assert!(text(&o).contains("path found"), "{}", text(&o));
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let cost = doc["result"]["cost"].as_f64().unwrap();
+        let optimum = doc["optimum"].as_f64().unwrap();
+        assert!(cost >= optimum - 1e-9, "{planner}: cost {cost} below optimum {optimum}");
+        assert!(image_ok(&png));
+    }
+}
+
+#[test]
+fn bad_queries_fail_cleanly_with_code_3() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let cases: [(&[&str], &str); 5] = [
+        (&["--start", "-1,5", "--goal", "100.5,100.5"], "off the map"),
+        (&["--start", "5.5,5.5", "--goal", "500,5"], "off the map"),
+        (&["--start", "5.5,5.5", "--goal", "1e400,5"], "finite"),
+        (&["--start", "5.5,5.5", "--goal", "100.5,100.5", "--planner", "heuristic-rrt-star"], "needs --region"),
+        (&["--start", "abc", "--goal", "1,1"], "expected X,Y"),
+    ];
+    for (extra, want) in cases {
+        let mut args = vec!["plan", "--map", &map];
+        args.extend_from_slice(extra);
+        let o = lodestar(&args);
+        assert!(!o.status.success());
+        assert!(text(&o).contains(want), "{extra:?}: {}", text(&o));
+        assert!(!text(&o).contains("panicked"));
+    }
+    // An obstacle start, on a map we make: a wall splits it, so the goal is also unreachable.
+    let walled = dir.path().join("walled.png");
+    let mut img = image::GrayImage::from_pixel(50, 50, image::Luma([255]));
+    for y in 0..50 {
+        img.put_pixel(25, y, image::Luma([0]));
+    }
+    img.save(&walled).unwrap();
+    let w = walled.to_str().unwrap();
+    let o = lodestar(&["plan", "--map", w, "--start", "25.5,3.5", "--goal", "40.5,40.5"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("inside obstacle cell (25, 3)"), "{}", text(&o));
+    let o = lodestar(&["plan", "--map", w, "--start", "5.5,5.5", "--goal", "40.5,40.5"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("cannot be reached"), "{}", text(&o));
+    let o = lodestar(&["plan", "--map", dir.path().join("missing.map").to_str().unwrap(), "--start", "1,1", "--goal", "2,2"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("missing.map"), "{}", text(&o));
+}
+
+#[test]
+fn iteration_cap_is_reported_not_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let o = lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", "rrt", "--max-iterations", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("no path within the cap of 1 iterations"), "{}", text(&o));
+}
+
+#[test]
+fn plan_reads_movingai_maps() {
+    let map = concat!(env!("CARGO_MANIFEST_DIR"), "/../world/tests/fixtures/brc000d.map");
+    // Two free cells of brc000d found by inspection of the file.
+    let grid = lodestar_world::load_map(Path::new(map), Default::default()).unwrap();
+    let comps = grid.components();
+    let largest = (0..comps.sizes().len()).max_by_key(|&i| comps.sizes()[i]).unwrap() as u32;
+    let free: Vec<(u32, u32)> = (0..grid.height())
+        .flat_map(|y| (0..grid.width()).map(move |x| (x, y)))
+        .filter(|&(x, y)| comps.label_of(lodestar_world::Point::new(x as f64 + 0.5, y as f64 + 0.5)) == Some(largest))
+        .collect();
+    let (a, b) = (free[0], free[free.len() - 1]);
+    let o = lodestar(&[
+        "plan", "--map", map, "--start", &format!("{}.5,{}.5", a.0, a.1), "--goal", &format!("{}.5,{}.5", b.0, b.1),
+        "--planner", "rrt", "--max-iterations", "200000",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("path found"), "{}", text(&o));
+}
