@@ -14,9 +14,18 @@ fn text(o: &Output) -> String {
 fn sample_map(dir: &Path) -> String {
     let map = dir.join("map.png");
     let o = lodestar(&[
-        "maps", "sample", "--family", "corridors", "--seed", "4",
-        "--png", dir.join("pic.png").to_str().unwrap(), "--map-out", map.to_str().unwrap(),
-        "--json", dir.join("tasks.json").to_str().unwrap(),
+        "maps",
+        "sample",
+        "--family",
+        "corridors",
+        "--seed",
+        "4",
+        "--png",
+        dir.join("pic.png").to_str().unwrap(),
+        "--map-out",
+        map.to_str().unwrap(),
+        "--json",
+        dir.join("tasks.json").to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(image_ok(&dir.join("pic.png")));
@@ -47,9 +56,24 @@ fn plan_on_a_sampled_map_with_every_planner() {
         let json = dir.path().join(format!("{planner}.json"));
         let png = dir.path().join(format!("{planner}.png"));
         let o = lodestar(&[
-            "plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", planner,
-            "--region", region.to_str().unwrap(), "--max-iterations", "20000", "--optimum",
-            "--json", json.to_str().unwrap(), "--png", png.to_str().unwrap(),
+            "plan",
+            "--map",
+            &map,
+            "--start",
+            &s,
+            "--goal",
+            &g,
+            "--planner",
+            planner,
+            "--region",
+            region.to_str().unwrap(),
+            "--max-iterations",
+            "20000",
+            "--optimum",
+            "--json",
+            json.to_str().unwrap(),
+            "--png",
+            png.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{planner}: {}", text(&o));
         assert!(text(&o).contains("path found"), "{}", text(&o));
@@ -94,7 +118,15 @@ fn bad_queries_fail_cleanly_with_code_3() {
     let o = lodestar(&["plan", "--map", w, "--start", "5.5,5.5", "--goal", "40.5,40.5"]);
     assert_eq!(o.status.code(), Some(3));
     assert!(text(&o).contains("cannot be reached"), "{}", text(&o));
-    let o = lodestar(&["plan", "--map", dir.path().join("missing.map").to_str().unwrap(), "--start", "1,1", "--goal", "2,2"]);
+    let o = lodestar(&[
+        "plan",
+        "--map",
+        dir.path().join("missing.map").to_str().unwrap(),
+        "--start",
+        "1,1",
+        "--goal",
+        "2,2",
+    ]);
     assert_eq!(o.status.code(), Some(3));
     assert!(text(&o).contains("missing.map"), "{}", text(&o));
 }
@@ -104,7 +136,8 @@ fn iteration_cap_is_reported_not_an_error() {
     let dir = tempfile::tempdir().unwrap();
     let map = sample_map(dir.path());
     let (s, g) = first_task(dir.path());
-    let o = lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", "rrt", "--max-iterations", "1"]);
+    let o =
+        lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", "rrt", "--max-iterations", "1"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("no path within the cap of 1 iterations"), "{}", text(&o));
 }
@@ -122,8 +155,17 @@ fn plan_reads_movingai_maps() {
         .collect();
     let (a, b) = (free[0], free[free.len() - 1]);
     let o = lodestar(&[
-        "plan", "--map", map, "--start", &format!("{}.5,{}.5", a.0, a.1), "--goal", &format!("{}.5,{}.5", b.0, b.1),
-        "--planner", "rrt", "--max-iterations", "200000",
+        "plan",
+        "--map",
+        map,
+        "--start",
+        &format!("{}.5,{}.5", a.0, a.1),
+        "--goal",
+        &format!("{}.5,{}.5", b.0, b.1),
+        "--planner",
+        "rrt",
+        "--max-iterations",
+        "200000",
     ]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("path found"), "{}", text(&o));

@@ -17,7 +17,9 @@ pub mod tasks;
 pub use families::{FamilyMix, MapFamily};
 pub use geometry::Point;
 pub use grid::{Components, DEFAULT_SIZE, Grid};
-pub use io::{MapError, PngImport, ResizeRule, atomic_write, load_map, load_region_png, resize, save_png, save_region_png};
+pub use io::{
+    MapError, PngImport, ResizeRule, atomic_write, load_map, load_region_png, resize, save_png, save_region_png,
+};
 pub use picture::Canvas;
 pub use raster::{MODEL_SIZE, ModelImage, RegionMask};
 pub use tasks::{Task, TaskError, TaskOptions, sample_tasks};

@@ -40,7 +40,8 @@ pub fn run(cmd: MapsCommand) -> anyhow::Result<()> {
         return Err(crate::exit::bad_input(format!("--size {} is outside 16..=4096", a.size)));
     }
     let grid = a.family.generate(a.size, a.size, &mut stream(a.seed, &[0]));
-    let opts = TaskOptions { min_distance: TaskOptions::default().min_distance * a.size as f64 / 201.0, ..Default::default() };
+    let opts =
+        TaskOptions { min_distance: TaskOptions::default().min_distance * a.size as f64 / 201.0, ..Default::default() };
     let tasks = sample_tasks(&grid, &opts, &mut stream(a.seed, &[1]))
         .with_context(|| format!("sampling tasks on {} map seed {}", a.family, a.seed))?;
     let mut canvas = Canvas::of_map(&grid, 804);

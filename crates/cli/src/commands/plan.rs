@@ -3,10 +3,12 @@
 use crate::exit::bad_input;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use lodestar_planner::{CollisionChecker, PlanResult, RrtOptions, RrtStarOptions, Sampler, optimal_path, rrt, rrt_star};
+use lodestar_planner::{
+    CollisionChecker, PlanResult, RrtOptions, RrtStarOptions, Sampler, optimal_path, rrt, rrt_star,
+};
 use lodestar_world::picture::{Canvas, GREEN, GREY, ORANGE};
 use lodestar_world::rng::stream;
-use lodestar_world::{Grid, Point, PngImport, RegionMask, load_map, load_region_png};
+use lodestar_world::{Grid, PngImport, Point, RegionMask, load_map, load_region_png};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -74,7 +76,12 @@ fn check_point(grid: &Grid, checker: &CollisionChecker, p: Point, flag: &str, ma
     }
     if !checker.point_free(p) {
         let (cx, cy) = p.cell();
-        return Err(bad_input(format!("--{flag} {},{} is inside obstacle cell ({cx}, {cy}) of {}", p.x, p.y, map.display())));
+        return Err(bad_input(format!(
+            "--{flag} {},{} is inside obstacle cell ({cx}, {cy}) of {}",
+            p.x,
+            p.y,
+            map.display()
+        )));
     }
     Ok(())
 }
@@ -97,7 +104,12 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     if !(a.step > 0.0 && a.goal_radius > 0.0 && (0.0..=1.0).contains(&a.goal_bias) && (0.0..=1.0).contains(&a.mu)) {
         return Err(bad_input("--step and --goal-radius must be positive; --goal-bias and --mu in [0, 1]"));
     }
-    let opts = RrtOptions { step: a.step, goal_bias: a.goal_bias, goal_radius: a.goal_radius, max_iterations: a.max_iterations };
+    let opts = RrtOptions {
+        step: a.step,
+        goal_bias: a.goal_bias,
+        goal_radius: a.goal_radius,
+        max_iterations: a.max_iterations,
+    };
     let region = match (&a.region, a.planner) {
         (Some(path), _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
         (None, PlannerKind::HeuristicRrtStar) => {
@@ -108,16 +120,28 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let region_cells: Vec<u32> = region
         .as_ref()
         .map(|r| {
-            r.to_map_cells(&grid).iter().enumerate().filter(|(_, in_region)| **in_region).map(|(i, _)| i as u32).collect()
+            r.to_map_cells(&grid)
+                .iter()
+                .enumerate()
+                .filter(|(_, in_region)| **in_region)
+                .map(|(i, _)| i as u32)
+                .collect()
         })
         .unwrap_or_default();
     let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();
     let result = match a.planner {
         PlannerKind::Rrt => rrt(&checker, a.start, a.goal, &opts, keep_tree, &mut rng),
-        PlannerKind::RrtStar => {
-            rrt_star(&checker, a.start, a.goal, &opts, &RrtStarOptions::default(), &Sampler::Uniform, keep_tree, &mut rng)
-        }
+        PlannerKind::RrtStar => rrt_star(
+            &checker,
+            a.start,
+            a.goal,
+            &opts,
+            &RrtStarOptions::default(),
+            &Sampler::Uniform,
+            keep_tree,
+            &mut rng,
+        ),
         PlannerKind::HeuristicRrtStar => {
             if region_cells.is_empty() {
                 tracing::warn!("the region holds no free cell of the map; sampling uniformly");
@@ -162,12 +186,28 @@ fn report(a: &PlanArgs, r: &PlanResult, optimum: Option<f64>) {
                 );
             }
         }
-        None => println!("{planner}: no path within the cap of {} iterations (not an error; raise --max-iterations)", r.iterations),
+        None => println!(
+            "{planner}: no path within the cap of {} iterations (not an error; raise --max-iterations)",
+            r.iterations
+        ),
     }
-    println!("  {} iterations, {} nodes, {:.3} ms, {} improvements", r.iterations, r.nodes, r.seconds * 1e3, r.history.len());
+    println!(
+        "  {} iterations, {} nodes, {:.3} ms, {} improvements",
+        r.iterations,
+        r.nodes,
+        r.seconds * 1e3,
+        r.history.len()
+    );
 }
 
-fn draw(grid: &Grid, region: Option<&RegionMask>, r: &PlanResult, s: Point, g: Point, out: &Path) -> anyhow::Result<()> {
+fn draw(
+    grid: &Grid,
+    region: Option<&RegionMask>,
+    r: &PlanResult,
+    s: Point,
+    g: Point,
+    out: &Path,
+) -> anyhow::Result<()> {
     let mut canvas = Canvas::of_map(grid, 804);
     if let Some(region) = region {
         canvas.region(region, GREEN);
