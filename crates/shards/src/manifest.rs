@@ -1,0 +1,310 @@
+//! The dataset manifest (`manifest.json`) and whole-dataset verification.
+
+use crate::error::ShardError;
+use crate::reader::{ShardReader, ShardStats};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const MANIFEST_FILE: &str = "manifest.json";
+/// Bounds on untrusted manifests, checked before anything is allocated from them.
+pub const MAX_MANIFEST_BYTES: u64 = 64 * 1024 * 1024;
+pub const MAX_SHARDS: u32 = 1_000_000;
+
+/// One shard's entry.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ManifestShard {
+    pub file: String,
+    pub index: u32,
+    pub samples: u64,
+    pub bytes: u64,
+    pub sha256: String,
+}
+
+/// What a dataset holds: its config and every shard with its size and hash.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub format_version: u32,
+    pub dataset_id: String,
+    pub dataset_seed: u64,
+    pub num_shards: u32,
+    pub config_hash: String,
+    /// The generation config, as the shards recorded it.
+    pub config: serde_json::Value,
+    pub total_samples: u64,
+    pub shards: Vec<ManifestShard>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ManifestError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("{dir}: dataset incomplete: shards {missing:?} of {num_shards} are missing or not committed")]
+    Incomplete { dir: PathBuf, num_shards: u32, missing: Vec<u32> },
+    #[error("{dir}: no committed shard (shard-NNNNN.mcap) found")]
+    Empty { dir: PathBuf },
+    #[error("{shard}: `{field}` is {found}, but other shards of the dataset have {expected}")]
+    Inconsistent { shard: String, field: &'static str, found: String, expected: String },
+    #[error(transparent)]
+    Shard(#[from] ShardError),
+}
+
+/// `shard-NNNNN.mcap` for an index.
+pub fn shard_file_name(index: u32) -> String {
+    format!("shard-{index:05}.mcap")
+}
+
+/// The index of a plain shard file name, or `None` for anything else (separators, `..`, other
+/// names): manifest entries are untrusted.
+pub fn parse_shard_file_name(name: &str) -> Option<u32> {
+    let digits = name.strip_prefix("shard-")?.strip_suffix(".mcap")?;
+    (digits.len() >= 5 && digits.bytes().all(|b| b.is_ascii_digit())).then(|| digits.parse().ok()).flatten()
+}
+
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Committed shard files in a folder, by index (temporary files and other names are ignored).
+pub fn list_shards(dir: &Path) -> Result<BTreeMap<u32, PathBuf>, ManifestError> {
+    let io = |source| ManifestError::Io { path: dir.to_owned(), source };
+    let mut out = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        if let Some(index) = entry.file_name().to_str().and_then(parse_shard_file_name) {
+            out.insert(index, entry.path());
+        }
+    }
+    Ok(out)
+}
+
+impl Manifest {
+    /// Builds the manifest from the committed shards in `dir`: every shard of the dataset must
+    /// be there and agree on the dataset's identity and config. Building twice gives the same
+    /// manifest.
+    pub fn build(dir: &Path) -> Result<Self, ManifestError> {
+        let files = list_shards(dir)?;
+        let mut shards = Vec::with_capacity(files.len());
+        let mut first: Option<crate::reader::ShardMeta> = None;
+        for (&index, path) in &files {
+            let reader = ShardReader::open(path)?;
+            let meta = reader.meta().clone();
+            let name = path.display().to_string();
+            if meta.shard_index != index {
+                return Err(ManifestError::Inconsistent {
+                    shard: name,
+                    field: "shard_index",
+                    found: meta.shard_index.to_string(),
+                    expected: index.to_string(),
+                });
+            }
+            if let Some(f) = &first {
+                let check = |field: &'static str, found: String, expected: String| {
+                    if found == expected {
+                        Ok(())
+                    } else {
+                        Err(ManifestError::Inconsistent { shard: name.clone(), field, found, expected })
+                    }
+                };
+                check("dataset_id", meta.dataset_id.clone(), f.dataset_id.clone())?;
+                check("config_hash", meta.config_hash.clone(), f.config_hash.clone())?;
+                check("num_shards", meta.num_shards.to_string(), f.num_shards.to_string())?;
+                check("dataset_seed", meta.dataset_seed.to_string(), f.dataset_seed.to_string())?;
+            }
+            shards.push(ManifestShard {
+                file: shard_file_name(index),
+                index,
+                samples: meta.sample_count,
+                bytes: reader.bytes().len() as u64,
+                sha256: sha256_hex(reader.bytes()),
+            });
+            first.get_or_insert(meta);
+        }
+        let first = first.ok_or_else(|| ManifestError::Empty { dir: dir.to_owned() })?;
+        let missing: Vec<u32> = (0..first.num_shards).filter(|i| !files.contains_key(i)).collect();
+        let extra: Vec<u32> = files.keys().copied().filter(|&i| i >= first.num_shards).collect();
+        if let Some(&i) = extra.first() {
+            return Err(ManifestError::Inconsistent {
+                shard: files[&i].display().to_string(),
+                field: "shard_index",
+                found: i.to_string(),
+                expected: format!("below num_shards {}", first.num_shards),
+            });
+        }
+        if !missing.is_empty() {
+            return Err(ManifestError::Incomplete { dir: dir.to_owned(), num_shards: first.num_shards, missing });
+        }
+        let config = serde_json::from_str(&first.config_json).map_err(|e| ManifestError::Invalid {
+            path: files[&0].clone(),
+            message: format!("metadata `config` is not JSON: {e}"),
+        })?;
+        Ok(Self {
+            format_version: crate::FORMAT_VERSION,
+            dataset_id: first.dataset_id,
+            dataset_seed: first.dataset_seed,
+            num_shards: first.num_shards,
+            config_hash: first.config_hash,
+            config,
+            total_samples: shards.iter().map(|s| s.samples).sum(),
+            shards,
+        })
+    }
+
+    /// Writes `dir/manifest.json` atomically.
+    pub fn write(&self, dir: &Path) -> Result<PathBuf, ManifestError> {
+        let path = dir.join(MANIFEST_FILE);
+        let mut json = serde_json::to_string_pretty(self).expect("manifest serialises");
+        json.push('\n');
+        lodestar_world::atomic_write(&path, json.as_bytes())
+            .map_err(|source| ManifestError::Io { path: path.clone(), source })?;
+        Ok(path)
+    }
+
+    /// Reads and validates `dir/manifest.json` (untrusted: names, counts and sizes are checked).
+    pub fn load(dir: &Path) -> Result<Self, ManifestError> {
+        let path = dir.join(MANIFEST_FILE);
+        let io = |source| ManifestError::Io { path: path.clone(), source };
+        let len = std::fs::metadata(&path).map_err(io)?.len();
+        if len > MAX_MANIFEST_BYTES {
+            return Err(ManifestError::Invalid { path, message: format!("{len} bytes is over the limit") });
+        }
+        let bytes = std::fs::read(&path).map_err(io)?;
+        Self::from_json(&bytes, &path)
+    }
+
+    /// Parses and validates manifest JSON; `path` is used in errors.
+    pub fn from_json(bytes: &[u8], path: &Path) -> Result<Self, ManifestError> {
+        let invalid = |message: String| ManifestError::Invalid { path: path.to_owned(), message };
+        let m: Manifest = serde_json::from_slice(bytes).map_err(|e| invalid(e.to_string()))?;
+        if m.format_version != crate::FORMAT_VERSION {
+            return Err(invalid(format!(
+                "format_version {} (this reader knows {})",
+                m.format_version,
+                crate::FORMAT_VERSION
+            )));
+        }
+        if m.num_shards > MAX_SHARDS || m.shards.len() != m.num_shards as usize {
+            return Err(invalid(format!("num_shards {} but {} shard entries", m.num_shards, m.shards.len())));
+        }
+        for (i, s) in m.shards.iter().enumerate() {
+            if parse_shard_file_name(&s.file) != Some(s.index) || s.index != i as u32 {
+                return Err(invalid(format!("shards[{i}].file {:?}: expected shard-{i:05}.mcap", s.file)));
+            }
+            if s.sha256.len() != 64 || !s.sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+                return Err(invalid(format!("shards[{i}].sha256 is not a SHA-256 hex digest")));
+            }
+        }
+        if m.shards.iter().map(|s| s.samples).sum::<u64>() != m.total_samples {
+            return Err(invalid("total_samples is not the sum of the shards' samples".into()));
+        }
+        Ok(m)
+    }
+}
+
+/// One shard's verification.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShardReport {
+    pub file: String,
+    pub problems: Vec<String>,
+    pub stats: Option<ShardStats>,
+}
+
+/// A dataset's verification: every shard, and problems of the dataset as a whole.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct DatasetReport {
+    pub shards: Vec<ShardReport>,
+    pub problems: Vec<String>,
+}
+
+impl DatasetReport {
+    pub fn ok(&self) -> bool {
+        self.problems.is_empty() && self.shards.iter().all(|s| s.problems.is_empty())
+    }
+
+    pub fn bad_shards(&self) -> impl Iterator<Item = &ShardReport> {
+        self.shards.iter().filter(|s| !s.problems.is_empty())
+    }
+}
+
+/// Verifies a dataset folder against its manifest: each shard's footer, chunk CRCs, sample count,
+/// size, hash and config; shards listed but absent; shard files present but not listed. Every
+/// problem of every shard is reported, not just the first.
+pub fn verify_dataset(dir: &Path) -> DatasetReport {
+    let mut report = DatasetReport::default();
+    let manifest = match Manifest::load(dir) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            report.problems.push(e.to_string());
+            None
+        }
+    };
+    let files = match list_shards(dir) {
+        Ok(f) => f,
+        Err(e) => {
+            report.problems.push(e.to_string());
+            return report;
+        }
+    };
+    let listed: BTreeMap<u32, &ManifestShard> =
+        manifest.iter().flat_map(|m| m.shards.iter().map(|s| (s.index, s))).collect();
+    let indices: std::collections::BTreeSet<u32> = files.keys().chain(listed.keys()).copied().collect();
+    for index in indices {
+        let file = shard_file_name(index);
+        let mut problems = Vec::new();
+        let mut stats = None;
+        match (files.get(&index), listed.get(&index)) {
+            (None, Some(_)) => problems.push(format!("{file}: listed in the manifest but missing")),
+            (Some(path), entry) => {
+                if entry.is_none() && manifest.is_some() {
+                    problems.push(format!("{file}: present but not listed in the manifest"));
+                }
+                match ShardReader::open(path) {
+                    Err(e) => problems.push(e.to_string()),
+                    Ok(reader) => {
+                        if let Some(entry) = entry {
+                            let bytes = reader.bytes().len() as u64;
+                            if bytes != entry.bytes {
+                                problems.push(format!("{file}: {bytes} bytes, manifest says {}", entry.bytes));
+                            }
+                            let hash = sha256_hex(reader.bytes());
+                            if hash != entry.sha256 {
+                                problems.push(format!(
+                                    "{file}: SHA-256 {hash} does not match the manifest's {}",
+                                    entry.sha256
+                                ));
+                            }
+                            if reader.meta().sample_count != entry.samples {
+                                problems.push(format!(
+                                    "{file}: {} samples, manifest says {}",
+                                    reader.meta().sample_count,
+                                    entry.samples
+                                ));
+                            }
+                        }
+                        if let Some(m) = &manifest
+                            && reader.meta().config_hash != m.config_hash
+                        {
+                            problems.push(format!(
+                                "{file}: made by another config (hash {}, the dataset's is {})",
+                                reader.meta().config_hash,
+                                m.config_hash
+                            ));
+                        }
+                        match reader.verify() {
+                            Ok(s) => stats = Some(s),
+                            Err(e) => problems.push(e.to_string()),
+                        }
+                    }
+                }
+            }
+            (None, None) => unreachable!("index came from one of the two"),
+        }
+        report.shards.push(ShardReport { file, problems, stats });
+    }
+    report
+}

@@ -1,0 +1,206 @@
+//! The decoded sample and its protobuf form.
+
+use crate::error::SampleError;
+use crate::proto;
+use lodestar_world::{Grid, Point, RegionMask};
+use prost::Message;
+use serde::{Deserialize, Serialize};
+
+/// Fixed-point units per cell of stored paths (1/8 cell).
+pub const PATH_SCALE: u32 = 8;
+
+/// Largest map side a sample may declare; bounds allocation when decoding hostile input.
+pub const MAX_MAP_SIDE: u32 = 8192;
+/// Largest region side a sample may declare.
+pub const MAX_REGION_SIDE: u32 = 1024;
+
+/// The generation parameters that decide a sample's content.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GenerationParams {
+    pub step: f64,
+    pub goal_bias: f64,
+    pub goal_radius: f64,
+    pub runs: u32,
+    pub max_iterations: u32,
+    pub line_width: u32,
+}
+
+/// One ground-truth sample: a task on a map, its successful RRT paths and the region.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub dataset_id: String,
+    pub shard_index: u32,
+    pub map_index: u32,
+    pub task_index: u32,
+    /// Position in the shard; also the MCAP `log_time`.
+    pub ordinal: u64,
+    pub map_family: String,
+    pub grid: Grid,
+    pub start: Point,
+    pub goal: Point,
+    /// Successful paths, in cells (stored to 1/[`PATH_SCALE`] of a cell).
+    pub paths: Vec<Vec<Point>>,
+    pub runs_attempted: u32,
+    pub runs_failed: u32,
+    pub region: RegionMask,
+    pub params: GenerationParams,
+}
+
+fn pack_bits(bits: impl ExactSizeIterator<Item = bool>) -> Vec<u8> {
+    let mut out = vec![0u8; bits.len().div_ceil(8)];
+    for (i, b) in bits.enumerate() {
+        if b {
+            out[i / 8] |= 1 << (i % 8);
+        }
+    }
+    out
+}
+
+/// The eight bits of every byte value, least significant first.
+const BYTE_BITS: [[bool; 8]; 256] = {
+    let mut t = [[false; 8]; 256];
+    let mut v = 0;
+    while v < 256 {
+        let mut k = 0;
+        while k < 8 {
+            t[v][k] = v & (1 << k) != 0;
+            k += 1;
+        }
+        v += 1;
+    }
+    t
+};
+
+fn unpack_bits(bytes: &[u8], n: usize) -> Vec<bool> {
+    let mut out = Vec::with_capacity(bytes.len() * 8);
+    for &b in bytes {
+        out.extend_from_slice(&BYTE_BITS[b as usize]);
+    }
+    out.truncate(n);
+    out
+}
+
+fn quantize(v: f64) -> i32 {
+    (v * PATH_SCALE as f64).round() as i32
+}
+
+fn encode_polyline(points: &[Point]) -> proto::Polyline {
+    let q: Vec<(i32, i32)> = points.iter().map(|p| (quantize(p.x), quantize(p.y))).collect();
+    let (x0, y0) = q.first().copied().unwrap_or((0, 0));
+    let deltas = q.windows(2).flat_map(|w| [w[1].0 - w[0].0, w[1].1 - w[0].1]).collect();
+    proto::Polyline { x0, y0, deltas }
+}
+
+fn decode_polyline(p: &proto::Polyline) -> Result<Vec<Point>, SampleError> {
+    if p.deltas.len() % 2 != 0 {
+        return Err(SampleError::Field { field: "paths.deltas", message: "odd number of coordinates".into() });
+    }
+    let s = PATH_SCALE as f64;
+    let (mut x, mut y) = (p.x0 as i64, p.y0 as i64);
+    let mut out = Vec::with_capacity(1 + p.deltas.len() / 2);
+    out.push(Point::new(x as f64 / s, y as f64 / s));
+    for d in p.deltas.chunks_exact(2) {
+        x += d[0] as i64;
+        y += d[1] as i64;
+        out.push(Point::new(x as f64 / s, y as f64 / s));
+    }
+    Ok(out)
+}
+
+impl Sample {
+    /// The sample as it reads back: paths rounded to the stored fixed point.
+    pub fn quantized(mut self) -> Self {
+        let s = PATH_SCALE as f64;
+        for path in &mut self.paths {
+            for p in path.iter_mut() {
+                *p = Point::new(quantize(p.x) as f64 / s, quantize(p.y) as f64 / s);
+            }
+        }
+        self
+    }
+
+    /// Protobuf bytes (the `/lodestar/sample` message).
+    pub fn encode(&self) -> Vec<u8> {
+        let to_point = |p: Point| proto::Point2 { x: p.x, y: p.y };
+        proto::Sample {
+            dataset_id: self.dataset_id.clone(),
+            shard_index: self.shard_index,
+            map_index: self.map_index,
+            task_index: self.task_index,
+            ordinal: self.ordinal,
+            map_family: self.map_family.clone(),
+            map_width: self.grid.width(),
+            map_height: self.grid.height(),
+            occupancy: pack_bits(self.grid.cells().iter().copied()),
+            start: Some(to_point(self.start)),
+            goal: Some(to_point(self.goal)),
+            path_scale: PATH_SCALE,
+            paths: self.paths.iter().map(|p| encode_polyline(p)).collect(),
+            runs_attempted: self.runs_attempted,
+            runs_failed: self.runs_failed,
+            region_size: self.region.size(),
+            region: pack_bits(self.region.bits().iter().copied()),
+            params: Some(proto::GenerationParams {
+                step: self.params.step,
+                goal_bias: self.params.goal_bias,
+                goal_radius: self.params.goal_radius,
+                runs: self.params.runs,
+                max_iterations: self.params.max_iterations,
+                line_width: self.params.line_width,
+            }),
+        }
+        .encode_to_vec()
+    }
+
+    /// Decodes and validates protobuf bytes; sizes are bounded before anything is allocated.
+    pub fn decode(bytes: &[u8]) -> Result<Self, SampleError> {
+        let m = proto::Sample::decode(bytes)?;
+        let field = |field: &'static str, message: String| SampleError::Field { field, message };
+        if m.map_width == 0 || m.map_height == 0 || m.map_width > MAX_MAP_SIDE || m.map_height > MAX_MAP_SIDE {
+            return Err(field("map_width", format!("{}×{} is outside 1..={MAX_MAP_SIDE}", m.map_width, m.map_height)));
+        }
+        let cells = m.map_width as usize * m.map_height as usize;
+        if m.occupancy.len() != cells.div_ceil(8) {
+            return Err(field("occupancy", format!("{} bytes, expected {}", m.occupancy.len(), cells.div_ceil(8))));
+        }
+        if m.region_size == 0 || m.region_size > MAX_REGION_SIDE {
+            return Err(field("region_size", format!("{} is outside 1..={MAX_REGION_SIDE}", m.region_size)));
+        }
+        let rcells = (m.region_size * m.region_size) as usize;
+        if m.region.len() != rcells.div_ceil(8) {
+            return Err(field("region", format!("{} bytes, expected {}", m.region.len(), rcells.div_ceil(8))));
+        }
+        if m.path_scale != PATH_SCALE {
+            return Err(field("path_scale", format!("{} (this reader knows {PATH_SCALE})", m.path_scale)));
+        }
+        let point = |p: Option<proto::Point2>, name: &'static str| {
+            p.map(|p| Point::new(p.x, p.y)).ok_or_else(|| field(name, "missing".into()))
+        };
+        let params = m.params.ok_or_else(|| field("params", "missing".into()))?;
+        let grid = Grid::from_cells(m.map_width, m.map_height, unpack_bits(&m.occupancy, cells)).expect("sized above");
+        let region = RegionMask::from_bits(m.region_size, unpack_bits(&m.region, rcells)).expect("sized above");
+        Ok(Self {
+            dataset_id: m.dataset_id,
+            shard_index: m.shard_index,
+            map_index: m.map_index,
+            task_index: m.task_index,
+            ordinal: m.ordinal,
+            map_family: m.map_family,
+            grid,
+            start: point(m.start, "start")?,
+            goal: point(m.goal, "goal")?,
+            paths: m.paths.iter().map(decode_polyline).collect::<Result<_, _>>()?,
+            runs_attempted: m.runs_attempted,
+            runs_failed: m.runs_failed,
+            region,
+            params: GenerationParams {
+                step: params.step,
+                goal_bias: params.goal_bias,
+                goal_radius: params.goal_radius,
+                runs: params.runs,
+                max_iterations: params.max_iterations,
+                line_width: params.line_width,
+            },
+        })
+    }
+}
