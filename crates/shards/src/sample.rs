@@ -92,7 +92,7 @@ fn encode_polyline(points: &[Point]) -> proto::Polyline {
 }
 
 fn decode_polyline(p: &proto::Polyline) -> Result<Vec<Point>, SampleError> {
-    if p.deltas.len() % 2 != 0 {
+    if !p.deltas.len().is_multiple_of(2) {
         return Err(SampleError::Field { field: "paths.deltas", message: "odd number of coordinates".into() });
     }
     let s = PATH_SCALE as f64;
