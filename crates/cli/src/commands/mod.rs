@@ -1,7 +1,9 @@
 //! Subcommands, one file each.
 
+mod generate;
 mod maps;
 mod plan;
+mod shards;
 
 use crate::logging::LogFormat;
 use clap::{Args, Parser, Subcommand};
@@ -24,17 +26,24 @@ pub struct Global {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Generate a dataset: one shard (a worker) or all of them with the local engine.
+    Generate(generate::GenerateArgs),
     /// Plan a path on a map from a start to a goal.
     Plan(plan::PlanArgs),
     /// Random maps: sample and draw them.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
+    /// Datasets: inspect, verify, export a sample, build the manifest.
+    #[command(subcommand)]
+    Shards(shards::ShardsCommand),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Generate(args) => generate::run(args),
         Command::Plan(args) => plan::run(args),
         Command::Maps(cmd) => maps::run(cmd),
+        Command::Shards(cmd) => shards::run(cmd),
     }
 }
 

@@ -1,0 +1,124 @@
+//! `lodestar generate`: one worker for one shard, or the local engine for the whole dataset.
+
+use crate::exit::bad_input;
+use clap::Args;
+use lodestar_pipeline::{Config, Outcome, PoolOptions, generate_shard, run_local};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Dataset folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Generate only this shard (a worker). `auto` reads SLURM_ARRAY_TASK_ID or
+    /// JOB_COMPLETION_INDEX, and is the default when either is set.
+    #[arg(long)]
+    shard_index: Option<String>,
+    /// Override the config's dataset.num_shards (every worker of a dataset must agree).
+    #[arg(long)]
+    num_shards: Option<u32>,
+    /// Override the config's dataset.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Local engine: worker processes at a time (default: the number of cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Local engine: attempts after the first for a failing shard.
+    #[arg(long, default_value_t = 2)]
+    retries: u32,
+    /// Worker: report progress as `progress N` lines on stdout (the local engine reads them).
+    #[arg(long, hide = true)]
+    worker_progress: bool,
+}
+
+fn engine_index() -> Option<(String, &'static str)> {
+    ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"]
+        .into_iter()
+        .find_map(|var| std::env::var(var).ok().map(|v| (v, var)))
+}
+
+fn shard_index(arg: Option<&str>, jobs: Option<usize>) -> anyhow::Result<Option<u32>> {
+    let raw = match arg {
+        Some("auto") => match engine_index() {
+            Some((v, var)) => Some((v, var)),
+            None => {
+                return Err(bad_input(
+                    "--shard-index auto: neither SLURM_ARRAY_TASK_ID nor JOB_COMPLETION_INDEX is set",
+                ));
+            }
+        },
+        Some(v) => Some((v.to_owned(), "--shard-index")),
+        None if jobs.is_none() => engine_index(),
+        None => None,
+    };
+    raw.map(|(v, from)| v.trim().parse::<u32>().map_err(|_| bad_input(format!("{from} = {v:?} is not a shard index"))))
+        .transpose()
+}
+
+pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
+    let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let mut worker_args = Vec::new();
+    if let Some(n) = a.num_shards {
+        config.dataset.num_shards = n;
+        worker_args.extend(["--num-shards".to_owned(), n.to_string()]);
+    }
+    if let Some(s) = a.seed {
+        config.dataset.seed = s;
+        worker_args.extend(["--seed".to_owned(), s.to_string()]);
+    }
+    let text = toml::to_string(&config)?;
+    config = Config::from_toml(&text, "the config with its overrides").map_err(|e| bad_input(e.to_string()))?;
+    match shard_index(a.shard_index.as_deref(), a.jobs)? {
+        Some(index) => {
+            let progress = a.worker_progress;
+            let outcome = generate_shard(&config, index, &a.out, |n| {
+                if progress {
+                    println!("progress {n}");
+                }
+            })
+            .map_err(|e| if e.is_permanent() { bad_input(e.to_string()) } else { e.into() })?;
+            match outcome {
+                Outcome::Written { path, samples, bytes } => {
+                    tracing::info!(shard = index, samples, bytes, path = %path.display(), "shard committed");
+                    if progress {
+                        println!("done {samples}");
+                    }
+                }
+                Outcome::AlreadyCommitted { path, samples } => {
+                    tracing::info!(shard = index, samples, path = %path.display(), "shard already committed; skipped");
+                    if progress {
+                        println!("done {samples}");
+                    }
+                }
+            }
+            Ok(())
+        }
+        None => {
+            let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            let opts = PoolOptions {
+                exe: std::env::current_exe()?,
+                config_path: a.config.clone(),
+                worker_args,
+                out: a.out.clone(),
+                jobs,
+                retries: a.retries,
+                progress_bar: std::io::stderr().is_terminal(),
+            };
+            let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+            let report = runtime.block_on(run_local(&config, opts))?;
+            println!(
+                "{} shards, {} samples in {:.1} s ({:.0} samples/s) with {jobs} workers → {}",
+                report.shards,
+                report.samples,
+                report.seconds,
+                report.samples as f64 / report.seconds,
+                report.manifest.display()
+            );
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,197 @@
+//! One worker, one shard: a pure function of (config, shard index) that commits atomically.
+
+use crate::config::Config;
+use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks};
+use lodestar_shards::{
+    GenerationParams, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter, shard_file_name,
+};
+use lodestar_world::rng::stream;
+use lodestar_world::{FamilyMix, Grid, MapFamily, Task, TaskOptions, sample_tasks};
+use std::path::{Path, PathBuf};
+
+/// Fresh maps drawn for one map slot before giving up: a map whose free space cannot hold its
+/// tasks is replaced, not retried forever.
+pub const MAP_ATTEMPTS: u64 = 16;
+
+// Stream path tags: one independent random stream per purpose.
+const FAMILY: u64 = 0;
+const MAP: u64 = 1;
+const TASKS: u64 = 2;
+const RUNS: u64 = 3;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    #[error("shard index {index} is outside 0..{num_shards}")]
+    BadIndex { index: u32, num_shards: u32 },
+    #[error("shard {index}, map {map}: no {family} map held its tasks in {MAP_ATTEMPTS} draws: {reason}")]
+    Tasks { index: u32, map: u32, family: MapFamily, reason: String },
+    #[error(
+        "{path} is already committed by another config (its hash {found}, this config's {expected}); \
+         remove it or write to another folder"
+    )]
+    OtherConfig { path: PathBuf, found: String, expected: String },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Shard(#[from] ShardError),
+}
+
+impl GenerateError {
+    /// Errors that no retry can fix (the engines are told not to retry them).
+    pub fn is_permanent(&self) -> bool {
+        matches!(self, Self::BadIndex { .. } | Self::Tasks { .. } | Self::OtherConfig { .. })
+    }
+}
+
+/// What the worker did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Outcome {
+    Written {
+        path: PathBuf,
+        samples: u64,
+        bytes: u64,
+    },
+    /// The shard was already committed by this config and verified; nothing was done.
+    AlreadyCommitted {
+        path: PathBuf,
+        samples: u64,
+    },
+}
+
+/// One map of a shard with its tasks.
+#[derive(Debug, Clone)]
+pub struct ShardMap {
+    pub family: MapFamily,
+    pub grid: Grid,
+    pub tasks: Vec<Task>,
+}
+
+/// Draws map `m` of shard `shard` and its tasks (deterministic in the config).
+pub fn shard_map(config: &Config, shard: u32, m: u32) -> Result<ShardMap, GenerateError> {
+    let (d, g) = (&config.dataset, &config.generation);
+    let mix = FamilyMix(d.families.clone());
+    let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
+    let topts = TaskOptions {
+        min_tasks: g.min_tasks,
+        max_tasks: g.max_tasks,
+        min_distance: g.min_distance,
+        max_attempts_per_task: g.max_attempts_per_task,
+    };
+    let mut reason = String::new();
+    for attempt in 0..MAP_ATTEMPTS {
+        let grid =
+            family.generate(d.map_size, d.map_size, &mut stream(d.seed, &[shard as u64, m as u64, MAP, attempt]));
+        match sample_tasks(&grid, &topts, &mut stream(d.seed, &[shard as u64, m as u64, TASKS, attempt])) {
+            Ok(tasks) => return Ok(ShardMap { family, grid, tasks }),
+            Err(e) => reason = e.to_string(),
+        }
+    }
+    Err(GenerateError::Tasks { index: shard, map: m, family, reason })
+}
+
+/// Whether `path` holds a committed shard of this config that verifies.
+fn committed(path: &Path, config_hash: &str) -> Result<Option<u64>, GenerateError> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let reader = match ShardReader::open(path) {
+        Ok(r) => r,
+        // A damaged file under the final name (a bad disk, a copy gone wrong) is rewritten.
+        Err(e) => {
+            tracing::warn!(shard = %path.display(), error = %e, "committed shard does not open; regenerating it");
+            return Ok(None);
+        }
+    };
+    if reader.meta().config_hash != config_hash {
+        return Err(GenerateError::OtherConfig {
+            path: path.to_owned(),
+            found: reader.meta().config_hash.clone(),
+            expected: config_hash.to_owned(),
+        });
+    }
+    match reader.verify() {
+        Ok(stats) => Ok(Some(stats.samples)),
+        Err(e) => {
+            tracing::warn!(shard = %path.display(), error = %e, "committed shard fails verification; regenerating it");
+            Ok(None)
+        }
+    }
+}
+
+/// Generates shard `index` into `out_dir`, calling `progress(samples_done)` as it goes. A shard
+/// already committed by the same config (and verifying) is skipped, so reruns are no-ops.
+pub fn generate_shard(
+    config: &Config,
+    index: u32,
+    out_dir: &Path,
+    mut progress: impl FnMut(u64),
+) -> Result<Outcome, GenerateError> {
+    let (d, g) = (&config.dataset, &config.generation);
+    if index >= d.num_shards {
+        return Err(GenerateError::BadIndex { index, num_shards: d.num_shards });
+    }
+    std::fs::create_dir_all(out_dir).map_err(|source| GenerateError::Io { path: out_dir.to_owned(), source })?;
+    let hash = config.generation_hash();
+    let final_path = out_dir.join(shard_file_name(index));
+    if let Some(samples) = committed(&final_path, &hash)? {
+        return Ok(Outcome::AlreadyCommitted { path: final_path, samples });
+    }
+    let info = ShardInfo {
+        dataset_id: d.name.clone(),
+        dataset_seed: d.seed,
+        shard_index: index,
+        num_shards: d.num_shards,
+        config_json: config.generation_json(),
+        config_hash: hash,
+        code_version: env!("CARGO_PKG_VERSION").to_owned(),
+    };
+    let opts = ShardOptions::default().chunk_size(g.chunk_size).preview(g.preview);
+    let mut writer = ShardWriter::create(out_dir, info, opts)?;
+    let gt = GroundTruthOptions {
+        runs: g.runs,
+        rrt: RrtOptions {
+            step: g.step,
+            goal_bias: g.goal_bias,
+            goal_radius: g.goal_radius,
+            max_iterations: g.max_iterations,
+        },
+    };
+    let params = GenerationParams {
+        step: g.step,
+        goal_bias: g.goal_bias,
+        goal_radius: g.goal_radius,
+        runs: g.runs,
+        max_iterations: g.max_iterations,
+        line_width: g.line_width,
+    };
+    let mut ordinal = 0u64;
+    for m in 0..d.maps_per_shard {
+        let map = shard_map(config, index, m)?;
+        let checker = CollisionChecker::new(&map.grid);
+        let pairs: Vec<_> = map.tasks.iter().map(|t| (t.start, t.goal)).collect();
+        let truths = ground_truth_tasks(&checker, &pairs, &gt, d.seed, &[index as u64, m as u64, RUNS]);
+        for (t, (task, truth)) in map.tasks.iter().zip(truths).enumerate() {
+            let sample = Sample {
+                dataset_id: d.name.clone(),
+                shard_index: index,
+                map_index: m,
+                task_index: t as u32,
+                ordinal,
+                map_family: map.family.name().to_owned(),
+                region: truth.region(d.map_size, d.map_size, g.region_size, g.line_width),
+                grid: map.grid.clone(),
+                start: task.start,
+                goal: task.goal,
+                runs_attempted: truth.runs,
+                runs_failed: truth.failures,
+                paths: truth.polylines,
+                params,
+            };
+            writer.write(&sample)?;
+            ordinal += 1;
+        }
+        progress(ordinal);
+    }
+    let done = writer.finish()?;
+    Ok(Outcome::Written { path: done.path, samples: done.samples, bytes: done.bytes })
+}

@@ -1,0 +1,209 @@
+//! The local engine: worker processes of the same binary, at most J at a time, with bounded
+//! retries, one progress bar for the dataset, and the manifest at the end.
+//!
+//! This is an engine for one machine only. Across machines lodestar runs on existing engines
+//! (Slurm job arrays, Kubernetes Indexed Jobs) that start the same worker command.
+
+use crate::config::Config;
+use indicatif::{ProgressBar, ProgressStyle};
+use lodestar_shards::{Manifest, ManifestError};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::Command;
+use tokio::sync::Semaphore;
+
+/// The exit code a worker uses for a bad config or another error no retry can fix.
+pub const PERMANENT_FAILURE_CODE: i32 = 3;
+
+/// How the local engine runs.
+#[derive(Debug, Clone)]
+pub struct PoolOptions {
+    /// The `lodestar` binary to run as workers.
+    pub exe: PathBuf,
+    /// The config file the workers read (`None`: the embedded default).
+    pub config_path: Option<PathBuf>,
+    /// Overrides passed on to every worker (e.g. `--num-shards`).
+    pub worker_args: Vec<String>,
+    pub out: PathBuf,
+    /// Worker processes at a time.
+    pub jobs: usize,
+    /// Attempts after the first for a shard that fails (not for permanent failures).
+    pub retries: u32,
+    /// Draw a progress bar (on a terminal) instead of logging progress.
+    pub progress_bar: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PoolError {
+    #[error("{} of {total} shards failed; the manifest was not written: {}", failed.len(), describe(failed))]
+    Failed { total: u32, failed: Vec<(u32, String)> },
+    #[error("starting worker {exe}: {source}")]
+    Spawn { exe: PathBuf, source: std::io::Error },
+    #[error("interrupted; the committed shards are complete, and running again finishes the dataset")]
+    Interrupted,
+    #[error(transparent)]
+    Manifest(#[from] ManifestError),
+}
+
+fn describe(failed: &[(u32, String)]) -> String {
+    failed.iter().map(|(i, why)| format!("shard {i}: {why}")).collect::<Vec<_>>().join("; ")
+}
+
+/// What a finished local run did.
+#[derive(Debug, Clone)]
+pub struct PoolReport {
+    pub shards: u32,
+    pub samples: u64,
+    pub seconds: f64,
+    pub manifest: PathBuf,
+}
+
+/// Deletes temporary files left by killed writers (they never carry a final shard name).
+pub fn remove_stale_temp_files(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        if name.starts_with(".shard-") && name.ends_with(".tmp") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+enum Attempt {
+    Ok(u64),
+    Permanent(String),
+    Failed(String),
+}
+
+async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &ProgressBar) -> Result<Attempt, PoolError> {
+    let mut cmd = Command::new(&opts.exe);
+    cmd.arg("generate")
+        .arg("--out")
+        .arg(&opts.out)
+        .arg("--shard-index")
+        .arg(index.to_string())
+        .arg("--worker-progress");
+    if let Some(c) = &opts.config_path {
+        cmd.arg("--config").arg(c);
+    }
+    cmd.args(&opts.worker_args);
+    cmd.env("RAYON_NUM_THREADS", threads.to_string())
+        .env_remove("SLURM_ARRAY_TASK_ID")
+        .env_remove("JOB_COMPLETION_INDEX")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true);
+    let mut child = cmd.spawn().map_err(|source| PoolError::Spawn { exe: opts.exe.clone(), source })?;
+    let stdout = child.stdout.take().expect("piped");
+    let stderr = child.stderr.take().expect("piped");
+    let err_task = tokio::spawn(async move {
+        let mut lines = BufReader::new(stderr).lines();
+        let mut last = String::new();
+        while let Ok(Some(line)) = lines.next_line().await {
+            last = line;
+        }
+        last
+    });
+    let mut lines = BufReader::new(stdout).lines();
+    let mut reported = 0u64;
+    let mut done = None;
+    while let Ok(Some(line)) = lines.next_line().await {
+        if let Some(n) = line.strip_prefix("progress ").and_then(|n| n.parse::<u64>().ok()) {
+            bar.inc(n.saturating_sub(reported));
+            reported = reported.max(n);
+        } else if let Some(n) = line.strip_prefix("done ").and_then(|n| n.parse::<u64>().ok()) {
+            bar.inc(n.saturating_sub(reported));
+            reported = reported.max(n);
+            done = Some(n);
+        }
+    }
+    let status = child.wait().await.map_err(|source| PoolError::Spawn { exe: opts.exe.clone(), source })?;
+    let last_err = err_task.await.unwrap_or_default();
+    Ok(match (status.code(), done) {
+        (Some(0), Some(n)) => Attempt::Ok(n),
+        (Some(PERMANENT_FAILURE_CODE), _) => Attempt::Permanent(last_err),
+        (code, _) => {
+            // Progress from a failed attempt is taken back; the retry reports it again.
+            bar.set_position(bar.position().saturating_sub(reported));
+            Attempt::Failed(format!("exit {code:?}: {last_err}"))
+        }
+    })
+}
+
+/// Runs the whole dataset on this machine and writes its manifest.
+pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport, PoolError> {
+    let clock = Instant::now();
+    std::fs::create_dir_all(&opts.out).map_err(|source| ManifestError::Io { path: opts.out.clone(), source })?;
+    remove_stale_temp_files(&opts.out);
+    let total = config.dataset.num_shards;
+    let jobs = opts.jobs.max(1);
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let threads = (cores / jobs).max(1);
+    let g = &config.generation;
+    let estimate = total as u64 * config.dataset.maps_per_shard as u64 * (g.min_tasks + g.max_tasks) as u64 / 2;
+    let bar = if opts.progress_bar { ProgressBar::new(estimate) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/~{len} samples {per_sec} ETA {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let opts = Arc::new(opts);
+    let permits = Arc::new(Semaphore::new(jobs));
+    let mut set = tokio::task::JoinSet::new();
+    for index in 0..total {
+        let (opts, permits, bar) = (opts.clone(), permits.clone(), bar.clone());
+        set.spawn(async move {
+            let _permit = permits.acquire_owned().await.expect("semaphore open");
+            let mut why = String::new();
+            for attempt in 0..=opts.retries {
+                if attempt > 0 {
+                    tracing::warn!(shard = index, attempt, reason = %why, "retrying shard");
+                    tokio::time::sleep(Duration::from_millis(200 * attempt as u64)).await;
+                }
+                match run_worker(&opts, index, threads, &bar).await? {
+                    Attempt::Ok(n) => return Ok::<_, PoolError>((index, Ok(n))),
+                    Attempt::Permanent(e) => return Ok((index, Err(format!("permanent failure: {e}")))),
+                    Attempt::Failed(e) => why = e,
+                }
+            }
+            Ok((index, Err(format!("failed {} times, last: {why}", opts.retries + 1))))
+        });
+    }
+    let mut failed = Vec::new();
+    let mut samples = 0;
+    let mut last_log = Instant::now();
+    loop {
+        tokio::select! {
+            joined = set.join_next() => {
+                let Some(joined) = joined else { break };
+                match joined.expect("worker task does not panic")? {
+                    (_, Ok(n)) => samples += n,
+                    (i, Err(e)) => failed.push((i, e)),
+                }
+                if !opts.progress_bar && last_log.elapsed() > Duration::from_secs(5) {
+                    tracing::info!(samples = bar.position(), "generating");
+                    last_log = Instant::now();
+                }
+            }
+            _ = tokio::signal::ctrl_c() => {
+                set.abort_all();
+                while set.join_next().await.is_some() {}
+                bar.abandon();
+                return Err(PoolError::Interrupted);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    if !failed.is_empty() {
+        failed.sort();
+        return Err(PoolError::Failed { total, failed });
+    }
+    let manifest = Manifest::build(&opts.out)?;
+    let path = manifest.write(&opts.out)?;
+    Ok(PoolReport { shards: total, samples, seconds: clock.elapsed().as_secs_f64(), manifest: path })
+}
