@@ -142,8 +142,14 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
     remove_stale_temp_files(&opts.out);
     let total = config.dataset.num_shards;
     let jobs = opts.jobs.max(1);
+    // Each worker gets its share of the cores (or what RAYON_NUM_THREADS says), so J workers
+    // never oversubscribe the machine.
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let threads = (cores / jobs).max(1);
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .filter(|&t| t > 0)
+        .unwrap_or((cores / jobs).max(1));
     let g = &config.generation;
     let estimate = total as u64 * config.dataset.maps_per_shard as u64 * (g.min_tasks + g.max_tasks) as u64 / 2;
     let bar = if opts.progress_bar { ProgressBar::new(estimate) } else { ProgressBar::hidden() };

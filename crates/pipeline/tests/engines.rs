@@ -1,0 +1,33 @@
+//! The engine recipes in pipeline/ agree with the worker's contract (a Kubernetes cluster is not
+//! available here; Slurm's recipe runs for real in tests/slurm/array_vs_local.sh).
+
+use lodestar_pipeline::PERMANENT_FAILURE_CODE;
+
+fn yaml(name: &str) -> serde_yaml_ng::Value {
+    let path = format!("{}/../../pipeline/k8s/{name}", env!("CARGO_MANIFEST_DIR"));
+    serde_yaml_ng::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+#[test]
+fn indexed_job_fails_an_index_on_the_permanent_exit_code() {
+    let job = yaml("generate-job.yaml");
+    let spec = &job["spec"];
+    assert_eq!(job["kind"], "Job");
+    assert_eq!(spec["completionMode"], "Indexed");
+    assert!(spec["backoffLimitPerIndex"].as_u64().is_some());
+    let rule = &spec["podFailurePolicy"]["rules"][0];
+    assert_eq!(rule["action"], "FailIndex");
+    assert_eq!(rule["onExitCodes"]["values"][0].as_i64(), Some(PERMANENT_FAILURE_CODE as i64));
+    let container = &spec["template"]["spec"]["containers"][0];
+    assert_eq!(rule["onExitCodes"]["containerName"], container["name"]);
+    let args: Vec<&str> = container["args"].as_sequence().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert_eq!(args[0], "generate");
+    assert!(args.windows(2).any(|w| w == ["--shard-index", "auto"]));
+    let shards: u64 = args.windows(2).find(|w| w[0] == "--num-shards").unwrap()[1].parse().unwrap();
+    assert_eq!(spec["completions"].as_u64(), Some(shards), "completions must equal --num-shards");
+    assert_eq!(spec["template"]["spec"]["restartPolicy"], "Never");
+    let manifest = yaml("manifest-job.yaml");
+    let margs = &manifest["spec"]["template"]["spec"]["containers"][0]["args"];
+    assert_eq!(margs[0], "shards");
+    assert_eq!(margs[1], "index");
+}

@@ -1,0 +1,180 @@
+//! End-to-end: dataset generation by workers and by the local engine, and its faults.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
+
+fn lodestar() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
+    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    lodestar().args(args).output().expect("runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .map(|e| (e.file_name().to_string_lossy().into_owned(), std::fs::read(e.path()).unwrap()))
+        .collect();
+    v.sort();
+    v
+}
+
+fn slower_config(dir: &Path) -> PathBuf {
+    // More maps and the paper's 50 runs: a shard takes long enough to be killed mid-write.
+    let text = std::fs::read_to_string(TINY)
+        .unwrap()
+        .replace("maps_per_shard = 2", "maps_per_shard = 12")
+        .replace("runs = 10", "runs = 50");
+    let p = dir.join("slow.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn engine_output_is_identical_for_any_worker_count_and_reruns_are_noops() {
+    let root = tempfile::tempdir().unwrap();
+    let (a, b, c) = (root.path().join("a"), root.path().join("b"), root.path().join("c"));
+    let o = run(&["generate", "--config", TINY, "--out", a.to_str().unwrap(), "--jobs", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(&["generate", "--config", TINY, "--out", b.to_str().unwrap(), "--jobs", "3"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(files(&a), files(&b));
+    // Workers one by one, as an engine would start them, then the manifest.
+    for i in 0..3 {
+        let o = lodestar()
+            .args(["generate", "--config", TINY, "--out", c.to_str().unwrap(), "--shard-index", "auto"])
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+    }
+    let o = run(&["shards", "index", c.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(files(&a), files(&c));
+    // A rerun finds everything committed and changes nothing.
+    let before = files(&a);
+    let o = run(&["generate", "--config", TINY, "--out", a.to_str().unwrap(), "--jobs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(before, files(&a));
+    let o = run(&["shards", "verify", a.to_str().unwrap()]);
+    assert!(o.status.success() && text(&o).contains("3 of 3 shards good"), "{}", text(&o));
+}
+
+#[test]
+fn killed_worker_leaves_no_partial_shard_and_rerun_gives_same_bytes() {
+    let root = tempfile::tempdir().unwrap();
+    let cfg = slower_config(root.path());
+    let cfg = cfg.to_str().unwrap();
+    let reference = root.path().join("ref");
+    let o = run(&["generate", "--config", cfg, "--out", reference.to_str().unwrap(), "--shard-index", "0"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = root.path().join("out");
+    let mut child = lodestar()
+        .args(["generate", "--config", cfg, "--out", out.to_str().unwrap(), "--shard-index", "0"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once its temporary file exists (it is writing), with SIGKILL: no cleanup runs.
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        let writing = std::fs::read_dir(&out)
+            .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().ends_with(".tmp")))
+            .unwrap_or(false);
+        if writing {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let names: Vec<String> =
+        std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert!(!names.iter().any(|n| n == "shard-00000.mcap"), "a partial shard is visible: {names:?}");
+    let o = run(&["generate", "--config", cfg, "--out", out.to_str().unwrap(), "--shard-index", "0"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(
+        std::fs::read(out.join("shard-00000.mcap")).unwrap(),
+        std::fs::read(reference.join("shard-00000.mcap")).unwrap()
+    );
+}
+
+#[test]
+fn killed_engine_resumes_to_the_same_bytes() {
+    let root = tempfile::tempdir().unwrap();
+    let cfg = slower_config(root.path());
+    let cfg = cfg.to_str().unwrap();
+    let reference = root.path().join("ref");
+    let o = run(&["generate", "--config", cfg, "--out", reference.to_str().unwrap(), "--jobs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = root.path().join("out");
+    let mut engine = lodestar()
+        .args(["generate", "--config", cfg, "--out", out.to_str().unwrap(), "--jobs", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(30) && !out.join("shard-00000.mcap").exists() {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    engine.kill().unwrap();
+    engine.wait().unwrap();
+    // Let an orphaned worker (if any) finish or die; every committed shard must verify.
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(!out.join("manifest.json").exists(), "manifest written for an unfinished dataset");
+    for e in std::fs::read_dir(&out).unwrap().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("shard-") {
+            lodestar_shards::ShardReader::open(&e.path()).unwrap().verify().unwrap();
+        }
+    }
+    let o = run(&["generate", "--config", cfg, "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(files(&reference), files(&out));
+}
+
+#[test]
+fn permanent_failures_are_reported_by_shard_and_block_the_manifest() {
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    // Shard 1 already committed by another config: that worker fails permanently (exit 3).
+    let other = root.path().join("other.toml");
+    std::fs::write(&other, std::fs::read_to_string(TINY).unwrap().replace("seed = 7", "seed = 8")).unwrap();
+    let o =
+        run(&["generate", "--config", other.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shard-index", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(&["generate", "--config", TINY, "--out", out.to_str().unwrap(), "--shard-index", "1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("another config"), "{}", text(&o));
+    let o = run(&["generate", "--config", TINY, "--out", out.to_str().unwrap(), "--jobs", "2"]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("1 of 3 shards failed") && text(&o).contains("shard 1: permanent failure"),
+        "{}",
+        text(&o)
+    );
+    assert!(!out.join("manifest.json").exists());
+    // Bad configs and indexes exit 3, naming the key.
+    let bad = root.path().join("bad.toml");
+    std::fs::write(&bad, std::fs::read_to_string(TINY).unwrap().replace("runs = 10", "runs = 0")).unwrap();
+    let o = run(&["generate", "--config", bad.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shard-index", "0"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("generation.runs"), "{}", text(&o));
+    let o = run(&["generate", "--config", TINY, "--out", out.to_str().unwrap(), "--shard-index", "9"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("outside 0..3"), "{}", text(&o));
+    let o = run(&["generate", "--config", TINY, "--out", out.to_str().unwrap(), "--shard-index", "auto"]);
+    assert_eq!(o.status.code(), Some(3));
+}

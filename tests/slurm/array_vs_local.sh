@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# A real single-node Slurm cluster runs the generation array script; its shards and manifest
+# must equal, byte for byte, those of the local engine for the same config.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+root=$(pwd)
+work=$(mktemp -d /tmp/lodestar-slurm.XXXXXX)
+trap 'bash tests/slurm/local-cluster.sh down >/dev/null 2>&1 || true' EXIT
+
+cargo build -q --release -p lodestar-cli
+export LODESTAR=$root/target/release/lodestar
+config=$root/pipeline/tiny.toml
+
+"$LODESTAR" generate --config "$config" --out "$work/local" --jobs 2 --num-shards 4
+
+bash tests/slurm/local-cluster.sh up
+eval "$(bash tests/slurm/local-cluster.sh env)"
+cd "$work"
+read -r _ array _ manifest < <(bash "$root/pipeline/slurm/submit.sh" "$config" "$work/slurm" 4 2)
+echo "submitted array $array, manifest job $manifest"
+for _ in $(seq 1 180); do
+    [ -z "$(squeue -h -j "$array,$manifest" 2>/dev/null)" ] && break
+    sleep 1
+done
+state=$(scontrol show job "$manifest" | sed -n 's/.*JobState=\([A-Z_]*\).*/\1/p' | head -n1)
+[ "$state" = "COMPLETED" ] || { echo "manifest job ended $state"; cat "$work"/lodestar-*.out || true; exit 1; }
+diff -r "$work/local" "$work/slurm"
+echo "slurm array output is byte-identical to the local engine's ($(ls "$work/slurm" | wc -l) files)"
