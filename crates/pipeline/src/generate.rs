@@ -1,13 +1,14 @@
 //! One worker, one shard: a pure function of (config, shard index) that commits atomically.
 
 use crate::config::Config;
+use crate::store::{Created, Dest};
 use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks};
 use lodestar_shards::{
     GenerationParams, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter, shard_file_name,
 };
 use lodestar_world::rng::stream;
 use lodestar_world::{FamilyMix, Grid, MapFamily, Task, TaskOptions, sample_tasks};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Fresh maps drawn for one map slot before giving up: a map whose free space cannot hold its
 /// tasks is replaced, not retried forever.
@@ -26,12 +27,14 @@ pub enum GenerateError {
     #[error("shard {index}, map {map}: no {family} map held its tasks in {MAP_ATTEMPTS} draws: {reason}")]
     Tasks { index: u32, map: u32, family: MapFamily, reason: String },
     #[error(
-        "{path} is already committed by another config (its hash {found}, this config's {expected}); \
+        "{location} is already committed by another config (its hash {found}, this config's {expected}); \
          remove it or write to another folder"
     )]
-    OtherConfig { path: PathBuf, found: String, expected: String },
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    OtherConfig { location: String, found: String, expected: String },
+    #[error("{location}: another attempt committed different bytes; the dataset is not deterministic")]
+    OtherBytes { location: String },
+    #[error("{location}: {source}")]
+    Io { location: String, source: std::io::Error },
     #[error(transparent)]
     Shard(#[from] ShardError),
 }
@@ -39,7 +42,7 @@ pub enum GenerateError {
 impl GenerateError {
     /// Errors that no retry can fix (the engines are told not to retry them).
     pub fn is_permanent(&self) -> bool {
-        matches!(self, Self::BadIndex { .. } | Self::Tasks { .. } | Self::OtherConfig { .. })
+        matches!(self, Self::BadIndex { .. } | Self::Tasks { .. } | Self::OtherConfig { .. } | Self::OtherBytes { .. })
     }
 }
 
@@ -47,13 +50,19 @@ impl GenerateError {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Outcome {
     Written {
-        path: PathBuf,
+        location: String,
         samples: u64,
         bytes: u64,
     },
     /// The shard was already committed by this config and verified; nothing was done.
     AlreadyCommitted {
-        path: PathBuf,
+        location: String,
+        samples: u64,
+    },
+    /// Another attempt at the same shard committed first (with the same bytes); this one
+    /// uploaded nothing.
+    LostRace {
+        location: String,
         samples: u64,
     },
 }
@@ -89,22 +98,25 @@ pub fn shard_map(config: &Config, shard: u32, m: u32) -> Result<ShardMap, Genera
     Err(GenerateError::Tasks { index: shard, map: m, family, reason })
 }
 
-/// Whether `path` holds a committed shard of this config that verifies.
-fn committed(path: &Path, config_hash: &str) -> Result<Option<u64>, GenerateError> {
-    if !path.exists() {
+/// Whether the store holds a committed shard of this config that verifies.
+fn committed(dest: &Dest, name: &str, config_hash: &str) -> Result<Option<u64>, GenerateError> {
+    let location = dest.store().locate(name);
+    let Some(bytes) =
+        dest.store().read(name).map_err(|source| GenerateError::Io { location: location.clone(), source })?
+    else {
         return Ok(None);
-    }
-    let reader = match ShardReader::open(path) {
+    };
+    let reader = match ShardReader::from_bytes(location.clone(), bytes) {
         Ok(r) => r,
         // A damaged file under the final name (a bad disk, a copy gone wrong) is rewritten.
         Err(e) => {
-            tracing::warn!(shard = %path.display(), error = %e, "committed shard does not open; regenerating it");
+            tracing::warn!(shard = %location, error = %e, "committed shard does not open; regenerating it");
             return Ok(None);
         }
     };
     if reader.meta().config_hash != config_hash {
         return Err(GenerateError::OtherConfig {
-            path: path.to_owned(),
+            location,
             found: reader.meta().config_hash.clone(),
             expected: config_hash.to_owned(),
         });
@@ -112,41 +124,81 @@ fn committed(path: &Path, config_hash: &str) -> Result<Option<u64>, GenerateErro
     match reader.verify() {
         Ok(stats) => Ok(Some(stats.samples)),
         Err(e) => {
-            tracing::warn!(shard = %path.display(), error = %e, "committed shard fails verification; regenerating it");
+            tracing::warn!(shard = %location, error = %e, "committed shard fails verification; regenerating it");
             Ok(None)
         }
     }
 }
 
-/// Generates shard `index` into `out_dir`, calling `progress(samples_done)` as it goes. A shard
-/// already committed by the same config (and verifying) is skipped, so reruns are no-ops.
+/// Generates shard `index` into `dest`, calling `progress(samples_done)` as it goes. A shard
+/// already committed by the same config (and verifying) is skipped, so reruns are no-ops. Into a
+/// local folder the shard is renamed into place; into an object store it is staged locally and
+/// uploaded create-only, so of two attempts exactly one commits and the other exits cleanly.
 pub fn generate_shard(
     config: &Config,
     index: u32,
-    out_dir: &Path,
-    mut progress: impl FnMut(u64),
+    dest: &Dest,
+    progress: impl FnMut(u64),
 ) -> Result<Outcome, GenerateError> {
-    let (d, g) = (&config.dataset, &config.generation);
+    let d = &config.dataset;
     if index >= d.num_shards {
         return Err(GenerateError::BadIndex { index, num_shards: d.num_shards });
     }
-    std::fs::create_dir_all(out_dir).map_err(|source| GenerateError::Io { path: out_dir.to_owned(), source })?;
+    let name = shard_file_name(index);
+    let location = dest.store().locate(&name);
     let hash = config.generation_hash();
-    let final_path = out_dir.join(shard_file_name(index));
-    if let Some(samples) = committed(&final_path, &hash)? {
-        return Ok(Outcome::AlreadyCommitted { path: final_path, samples });
+    if let Some(samples) = committed(dest, &name, &hash)? {
+        return Ok(Outcome::AlreadyCommitted { location, samples });
     }
+    let io = |location: &str| {
+        let location = location.to_owned();
+        move |source| GenerateError::Io { location, source }
+    };
+    match dest {
+        Dest::Local(dir) => {
+            std::fs::create_dir_all(&dir.0).map_err(io(&location))?;
+            let (samples, bytes) = write_shard(config, index, &dir.0, &hash, progress)?;
+            Ok(Outcome::Written { location, samples, bytes })
+        }
+        Dest::Object(store) => {
+            let staging = tempfile::tempdir().map_err(io(&location))?;
+            let (samples, bytes) = write_shard(config, index, staging.path(), &hash, progress)?;
+            let data = std::fs::read(staging.path().join(&name)).map_err(io(&location))?;
+            match store.put_create(&name, &data).map_err(io(&location))? {
+                Created::Created => Ok(Outcome::Written { location, samples, bytes }),
+                Created::AlreadyExists => {
+                    let theirs = dest.store().read(&name).map_err(io(&location))?;
+                    if theirs.as_deref() == Some(&data[..]) {
+                        Ok(Outcome::LostRace { location, samples })
+                    } else {
+                        Err(GenerateError::OtherBytes { location })
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Writes shard `index` into the local folder `dir`; returns (samples, bytes).
+fn write_shard(
+    config: &Config,
+    index: u32,
+    dir: &Path,
+    hash: &str,
+    mut progress: impl FnMut(u64),
+) -> Result<(u64, u64), GenerateError> {
+    let (d, g) = (&config.dataset, &config.generation);
     let info = ShardInfo {
         dataset_id: d.name.clone(),
         dataset_seed: d.seed,
         shard_index: index,
         num_shards: d.num_shards,
         config_json: config.generation_json(),
-        config_hash: hash,
+        config_hash: hash.to_owned(),
         code_version: env!("CARGO_PKG_VERSION").to_owned(),
     };
     let opts = ShardOptions::default().chunk_size(g.chunk_size).preview(g.preview);
-    let mut writer = ShardWriter::create(out_dir, info, opts)?;
+    let mut writer = ShardWriter::create(dir, info, opts)?;
     let gt = GroundTruthOptions {
         runs: g.runs,
         rrt: RrtOptions {
@@ -193,5 +245,5 @@ pub fn generate_shard(
         progress(ordinal);
     }
     let done = writer.finish()?;
-    Ok(Outcome::Written { path: done.path, samples: done.samples, bytes: done.bytes })
+    Ok((done.samples, done.bytes))
 }

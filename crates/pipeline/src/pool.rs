@@ -6,7 +6,6 @@
 
 use crate::config::Config;
 use indicatif::{ProgressBar, ProgressStyle};
-use lodestar_shards::{Manifest, ManifestError};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::Arc;
@@ -27,7 +26,8 @@ pub struct PoolOptions {
     pub config_path: Option<PathBuf>,
     /// Overrides passed on to every worker (e.g. `--num-shards`).
     pub worker_args: Vec<String>,
-    pub out: PathBuf,
+    /// Dataset folder or object-store URL.
+    pub out: String,
     /// Worker processes at a time.
     pub jobs: usize,
     /// Attempts after the first for a shard that fails (not for permanent failures).
@@ -44,21 +44,20 @@ pub enum PoolError {
     Spawn { exe: PathBuf, source: std::io::Error },
     #[error("interrupted; the committed shards are complete, and running again finishes the dataset")]
     Interrupted,
-    #[error(transparent)]
-    Manifest(#[from] ManifestError),
+    #[error("{location}: {source}")]
+    Io { location: String, source: std::io::Error },
 }
 
 fn describe(failed: &[(u32, String)]) -> String {
     failed.iter().map(|(i, why)| format!("shard {i}: {why}")).collect::<Vec<_>>().join("; ")
 }
 
-/// What a finished local run did.
+/// What a finished local run did (the caller then builds the manifest).
 #[derive(Debug, Clone)]
 pub struct PoolReport {
     pub shards: u32,
     pub samples: u64,
     pub seconds: f64,
-    pub manifest: PathBuf,
 }
 
 /// Deletes temporary files left by killed writers (they never carry a final shard name).
@@ -135,11 +134,15 @@ async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &Progre
     })
 }
 
-/// Runs the whole dataset on this machine and writes its manifest.
+/// Runs every shard of the dataset on this machine. On success the caller writes the manifest
+/// (outside any async runtime, since object stores block on their own).
 pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport, PoolError> {
     let clock = Instant::now();
-    std::fs::create_dir_all(&opts.out).map_err(|source| ManifestError::Io { path: opts.out.clone(), source })?;
-    remove_stale_temp_files(&opts.out);
+    if !opts.out.contains("://") {
+        let dir = Path::new(&opts.out);
+        std::fs::create_dir_all(dir).map_err(|source| PoolError::Io { location: opts.out.clone(), source })?;
+        remove_stale_temp_files(dir);
+    }
     let total = config.dataset.num_shards;
     let jobs = opts.jobs.max(1);
     // Each worker gets its share of the cores (or what RAYON_NUM_THREADS says), so J workers
@@ -209,7 +212,5 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
         failed.sort();
         return Err(PoolError::Failed { total, failed });
     }
-    let manifest = Manifest::build(&opts.out)?;
-    let path = manifest.write(&opts.out)?;
-    Ok(PoolReport { shards: total, samples, seconds: clock.elapsed().as_secs_f64(), manifest: path })
+    Ok(PoolReport { shards: total, samples, seconds: clock.elapsed().as_secs_f64() })
 }

@@ -9,6 +9,7 @@ pub mod manifest;
 pub mod preview;
 pub mod reader;
 pub mod sample;
+pub mod store;
 pub mod writer;
 
 /// Generated from `proto/lodestar/sample.proto`.
@@ -20,10 +21,11 @@ pub mod proto {
 pub use error::{SampleError, ShardError};
 pub use manifest::{
     DatasetReport, MANIFEST_FILE, Manifest, ManifestError, ManifestShard, ShardReport, list_shards,
-    parse_shard_file_name, sha256_hex, shard_file_name, verify_dataset,
+    parse_shard_file_name, sha256_hex, shard_file_name, shard_names, verify_dataset, verify_store,
 };
 pub use reader::{ShardMeta, ShardReader, ShardStats};
 pub use sample::{GenerationParams, PATH_SCALE, Sample};
+pub use store::{DatasetStore, LocalDir};
 pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter};
 
 /// Version of the shard and manifest format.

@@ -2,6 +2,7 @@
 
 use crate::error::ShardError;
 use crate::reader::{ShardReader, ShardStats};
+use crate::store::{DatasetStore, LocalDir};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -40,14 +41,14 @@ pub struct Manifest {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ManifestError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {message}")]
-    Invalid { path: PathBuf, message: String },
+    #[error("{location}: {source}")]
+    Io { location: String, source: std::io::Error },
+    #[error("{location}: {message}")]
+    Invalid { location: String, message: String },
     #[error("{dir}: dataset incomplete: shards {missing:?} of {num_shards} are missing or not committed")]
-    Incomplete { dir: PathBuf, num_shards: u32, missing: Vec<u32> },
+    Incomplete { dir: String, num_shards: u32, missing: Vec<u32> },
     #[error("{dir}: no committed shard (shard-NNNNN.mcap) found")]
-    Empty { dir: PathBuf },
+    Empty { dir: String },
     #[error("{shard}: `{field}` is {found}, but other shards of the dataset have {expected}")]
     Inconsistent { shard: String, field: &'static str, found: String, expected: String },
     #[error(transparent)]
@@ -72,15 +73,22 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 
 /// Committed shard files in a folder, by index (temporary files and other names are ignored).
 pub fn list_shards(dir: &Path) -> Result<BTreeMap<u32, PathBuf>, ManifestError> {
-    let io = |source| ManifestError::Io { path: dir.to_owned(), source };
-    let mut out = BTreeMap::new();
-    for entry in std::fs::read_dir(dir).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        if let Some(index) = entry.file_name().to_str().and_then(parse_shard_file_name) {
-            out.insert(index, entry.path());
-        }
+    Ok(shard_names(&LocalDir::new(dir))?.into_iter().map(|(i, n)| (i, dir.join(n))).collect())
+}
+
+/// Committed shard names in a store, by index.
+pub fn shard_names(store: &dyn DatasetStore) -> Result<BTreeMap<u32, String>, ManifestError> {
+    let names = store.names().map_err(|source| ManifestError::Io { location: store.locate(""), source })?;
+    Ok(names.into_iter().filter_map(|n| parse_shard_file_name(&n).map(|i| (i, n))).collect())
+}
+
+fn open_shard(store: &dyn DatasetStore, name: &str) -> Result<Option<ShardReader>, ManifestError> {
+    let location = store.locate(name);
+    match store.read(name) {
+        Ok(Some(bytes)) => Ok(Some(ShardReader::from_bytes(location, bytes)?)),
+        Ok(None) => Ok(None),
+        Err(source) => Err(ManifestError::Io { location, source }),
     }
-    Ok(out)
 }
 
 impl Manifest {
@@ -88,13 +96,18 @@ impl Manifest {
     /// be there and agree on the dataset's identity and config. Building twice gives the same
     /// manifest.
     pub fn build(dir: &Path) -> Result<Self, ManifestError> {
-        let files = list_shards(dir)?;
+        Self::build_in(&LocalDir::new(dir))
+    }
+
+    /// [`Manifest::build`] over any store.
+    pub fn build_in(store: &dyn DatasetStore) -> Result<Self, ManifestError> {
+        let files = shard_names(store)?;
         let mut shards = Vec::with_capacity(files.len());
         let mut first: Option<crate::reader::ShardMeta> = None;
-        for (&index, path) in &files {
-            let reader = ShardReader::open(path)?;
+        for (&index, file) in &files {
+            let name = store.locate(file);
+            let Some(reader) = open_shard(store, file)? else { continue };
             let meta = reader.meta().clone();
-            let name = path.display().to_string();
             if meta.shard_index != index {
                 return Err(ManifestError::Inconsistent {
                     shard: name,
@@ -125,22 +138,22 @@ impl Manifest {
             });
             first.get_or_insert(meta);
         }
-        let first = first.ok_or_else(|| ManifestError::Empty { dir: dir.to_owned() })?;
+        let first = first.ok_or_else(|| ManifestError::Empty { dir: store.locate("") })?;
         let missing: Vec<u32> = (0..first.num_shards).filter(|i| !files.contains_key(i)).collect();
         let extra: Vec<u32> = files.keys().copied().filter(|&i| i >= first.num_shards).collect();
         if let Some(&i) = extra.first() {
             return Err(ManifestError::Inconsistent {
-                shard: files[&i].display().to_string(),
+                shard: store.locate(&files[&i]),
                 field: "shard_index",
                 found: i.to_string(),
                 expected: format!("below num_shards {}", first.num_shards),
             });
         }
         if !missing.is_empty() {
-            return Err(ManifestError::Incomplete { dir: dir.to_owned(), num_shards: first.num_shards, missing });
+            return Err(ManifestError::Incomplete { dir: store.locate(""), num_shards: first.num_shards, missing });
         }
         let config = serde_json::from_str(&first.config_json).map_err(|e| ManifestError::Invalid {
-            path: files[&0].clone(),
+            location: store.locate(&files[&0]),
             message: format!("metadata `config` is not JSON: {e}"),
         })?;
         Ok(Self {
@@ -157,29 +170,52 @@ impl Manifest {
 
     /// Writes `dir/manifest.json` atomically.
     pub fn write(&self, dir: &Path) -> Result<PathBuf, ManifestError> {
-        let path = dir.join(MANIFEST_FILE);
+        self.write_to(&LocalDir::new(dir))?;
+        Ok(dir.join(MANIFEST_FILE))
+    }
+
+    /// Writes `manifest.json` into a store (whole or not at all).
+    pub fn write_to(&self, store: &dyn DatasetStore) -> Result<String, ManifestError> {
         let mut json = serde_json::to_string_pretty(self).expect("manifest serialises");
         json.push('\n');
-        lodestar_world::atomic_write(&path, json.as_bytes())
-            .map_err(|source| ManifestError::Io { path: path.clone(), source })?;
-        Ok(path)
+        let location = store.locate(MANIFEST_FILE);
+        store
+            .write(MANIFEST_FILE, json.as_bytes())
+            .map_err(|source| ManifestError::Io { location: location.clone(), source })?;
+        Ok(location)
     }
 
     /// Reads and validates `dir/manifest.json` (untrusted: names, counts and sizes are checked).
     pub fn load(dir: &Path) -> Result<Self, ManifestError> {
         let path = dir.join(MANIFEST_FILE);
-        let io = |source| ManifestError::Io { path: path.clone(), source };
-        let len = std::fs::metadata(&path).map_err(io)?.len();
+        let location = path.display().to_string();
+        let len =
+            std::fs::metadata(&path).map_err(|source| ManifestError::Io { location: location.clone(), source })?.len();
         if len > MAX_MANIFEST_BYTES {
-            return Err(ManifestError::Invalid { path, message: format!("{len} bytes is over the limit") });
+            return Err(ManifestError::Invalid { location, message: format!("{len} bytes is over the limit") });
         }
-        let bytes = std::fs::read(&path).map_err(io)?;
-        Self::from_json(&bytes, &path)
+        Self::load_from(&LocalDir::new(dir))
+    }
+
+    /// [`Manifest::load`] from any store.
+    pub fn load_from(store: &dyn DatasetStore) -> Result<Self, ManifestError> {
+        let location = store.locate(MANIFEST_FILE);
+        let bytes = store
+            .read(MANIFEST_FILE)
+            .map_err(|source| ManifestError::Io { location: location.clone(), source })?
+            .ok_or_else(|| ManifestError::Invalid { location: location.clone(), message: "no manifest.json".into() })?;
+        if bytes.len() as u64 > MAX_MANIFEST_BYTES {
+            return Err(ManifestError::Invalid {
+                location,
+                message: format!("{} bytes is over the limit", bytes.len()),
+            });
+        }
+        Self::from_json(&bytes, Path::new(&location))
     }
 
     /// Parses and validates manifest JSON; `path` is used in errors.
     pub fn from_json(bytes: &[u8], path: &Path) -> Result<Self, ManifestError> {
-        let invalid = |message: String| ManifestError::Invalid { path: path.to_owned(), message };
+        let invalid = |message: String| ManifestError::Invalid { location: path.display().to_string(), message };
         let m: Manifest = serde_json::from_slice(bytes).map_err(|e| invalid(e.to_string()))?;
         if m.format_version != crate::FORMAT_VERSION {
             return Err(invalid(format!(
@@ -235,15 +271,20 @@ impl DatasetReport {
 /// size, hash and config; shards listed but absent; shard files present but not listed. Every
 /// problem of every shard is reported, not just the first.
 pub fn verify_dataset(dir: &Path) -> DatasetReport {
+    verify_store(&LocalDir::new(dir))
+}
+
+/// [`verify_dataset`] over any store.
+pub fn verify_store(store: &dyn DatasetStore) -> DatasetReport {
     let mut report = DatasetReport::default();
-    let manifest = match Manifest::load(dir) {
+    let manifest = match Manifest::load_from(store) {
         Ok(m) => Some(m),
         Err(e) => {
             report.problems.push(e.to_string());
             None
         }
     };
-    let files = match list_shards(dir) {
+    let files = match shard_names(store) {
         Ok(f) => f,
         Err(e) => {
             report.problems.push(e.to_string());
@@ -259,13 +300,14 @@ pub fn verify_dataset(dir: &Path) -> DatasetReport {
         let mut stats = None;
         match (files.get(&index), listed.get(&index)) {
             (None, Some(_)) => problems.push(format!("{file}: listed in the manifest but missing")),
-            (Some(path), entry) => {
+            (Some(name), entry) => {
                 if entry.is_none() && manifest.is_some() {
                     problems.push(format!("{file}: present but not listed in the manifest"));
                 }
-                match ShardReader::open(path) {
+                match open_shard(store, name) {
                     Err(e) => problems.push(e.to_string()),
-                    Ok(reader) => {
+                    Ok(None) => problems.push(format!("{file}: listed by the store but not readable")),
+                    Ok(Some(reader)) => {
                         if let Some(entry) = entry {
                             let bytes = reader.bytes().len() as u64;
                             if bytes != entry.bytes {

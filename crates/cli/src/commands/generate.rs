@@ -2,7 +2,8 @@
 
 use crate::exit::bad_input;
 use clap::Args;
-use lodestar_pipeline::{Config, Outcome, PoolOptions, generate_shard, run_local};
+use lodestar_pipeline::{Config, Dest, Outcome, PoolOptions, generate_shard, run_local};
+use lodestar_shards::Manifest;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -11,9 +12,10 @@ pub struct GenerateArgs {
     /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Dataset folder.
+    /// Dataset folder or object-store URL (s3://bucket/prefix, gs://…, az://…); credentials
+    /// come from the environment.
     #[arg(long)]
-    out: PathBuf,
+    out: String,
     /// Generate only this shard (a worker). `auto` reads SLURM_ARRAY_TASK_ID or
     /// JOB_COMPLETION_INDEX, and is the default when either is set.
     #[arg(long)]
@@ -72,28 +74,32 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
     }
     let text = toml::to_string(&config)?;
     config = Config::from_toml(&text, "the config with its overrides").map_err(|e| bad_input(e.to_string()))?;
+    let dest = Dest::parse(&a.out).map_err(|e| bad_input(e.to_string()))?;
     match shard_index(a.shard_index.as_deref(), a.jobs)? {
         Some(index) => {
             let progress = a.worker_progress;
-            let outcome = generate_shard(&config, index, &a.out, |n| {
+            let outcome = generate_shard(&config, index, &dest, |n| {
                 if progress {
                     println!("progress {n}");
                 }
             })
             .map_err(|e| if e.is_permanent() { bad_input(e.to_string()) } else { e.into() })?;
-            match outcome {
-                Outcome::Written { path, samples, bytes } => {
-                    tracing::info!(shard = index, samples, bytes, path = %path.display(), "shard committed");
-                    if progress {
-                        println!("done {samples}");
-                    }
+            let samples = match outcome {
+                Outcome::Written { location, samples, bytes } => {
+                    tracing::info!(shard = index, samples, bytes, %location, "shard committed");
+                    samples
                 }
-                Outcome::AlreadyCommitted { path, samples } => {
-                    tracing::info!(shard = index, samples, path = %path.display(), "shard already committed; skipped");
-                    if progress {
-                        println!("done {samples}");
-                    }
+                Outcome::AlreadyCommitted { location, samples } => {
+                    tracing::info!(shard = index, samples, %location, "shard already committed; skipped");
+                    samples
                 }
+                Outcome::LostRace { location, samples } => {
+                    tracing::info!(shard = index, samples, %location, "another attempt committed this shard first; nothing uploaded");
+                    samples
+                }
+            };
+            if progress {
+                println!("done {samples}");
             }
             Ok(())
         }
@@ -110,13 +116,15 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
             };
             let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
             let report = runtime.block_on(run_local(&config, opts))?;
+            drop(runtime);
+            let manifest = Manifest::build_in(dest.store())?;
+            let location = manifest.write_to(dest.store())?;
             println!(
-                "{} shards, {} samples in {:.1} s ({:.0} samples/s) with {jobs} workers → {}",
+                "{} shards, {} samples in {:.1} s ({:.0} samples/s) with {jobs} workers → {location}",
                 report.shards,
                 report.samples,
                 report.seconds,
                 report.samples as f64 / report.seconds,
-                report.manifest.display()
             );
             Ok(())
         }

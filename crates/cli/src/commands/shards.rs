@@ -1,9 +1,10 @@
 //! `lodestar shards inspect|verify|export|index`: look into datasets and check them.
 
-use crate::exit::VerifyFailed;
+use crate::exit::{VerifyFailed, bad_input};
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use lodestar_shards::{Manifest, ShardReader, list_shards, verify_dataset};
+use lodestar_pipeline::{Dest, redact};
+use lodestar_shards::{Manifest, ShardReader, list_shards, verify_store};
 use lodestar_world::picture::{Canvas, GREEN, ORANGE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -13,12 +14,13 @@ pub enum ShardsCommand {
     /// Counts, families, sizes and config of a dataset folder or one shard.
     Inspect { path: PathBuf },
     /// Check every shard (footer, chunk CRCs, sample count, size, hash, config) against the
-    /// manifest; one line per bad shard, exit code 4 if any.
-    Verify { dir: PathBuf },
+    /// manifest; one line per bad shard, exit code 4 if any. DIR may be an object-store URL.
+    Verify { dir: String },
     /// Draw one sample: map, region, every path, start and goal.
     Export(ExportArgs),
-    /// Build or refresh manifest.json from the committed shards (e.g. after many machines wrote them).
-    Index { dir: PathBuf },
+    /// Build or refresh manifest.json from the committed shards (e.g. after many machines wrote
+    /// them). DIR may be an object-store URL.
+    Index { dir: String },
 }
 
 #[derive(Debug, Args)]
@@ -37,14 +39,12 @@ pub fn run(cmd: ShardsCommand) -> anyhow::Result<()> {
         ShardsCommand::Verify { dir } => verify(&dir),
         ShardsCommand::Export(a) => export(&a),
         ShardsCommand::Index { dir } => {
-            let manifest = Manifest::build(&dir)?;
-            let path = manifest.write(&dir)?;
+            let dest = Dest::parse(&dir).map_err(|e| bad_input(e.to_string()))?;
+            let manifest = Manifest::build_in(dest.store())?;
+            let path = manifest.write_to(dest.store())?;
             println!(
                 "{}: {} shards, {} samples, config {}",
-                path.display(),
-                manifest.num_shards,
-                manifest.total_samples,
-                &manifest.config_hash
+                path, manifest.num_shards, manifest.total_samples, &manifest.config_hash
             );
             Ok(())
         }
@@ -102,8 +102,9 @@ fn inspect(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn verify(dir: &Path) -> anyhow::Result<()> {
-    let report = verify_dataset(dir);
+fn verify(dir: &str) -> anyhow::Result<()> {
+    let dest = Dest::parse(dir).map_err(|e| bad_input(e.to_string()))?;
+    let report = verify_store(dest.store());
     for p in &report.problems {
         println!("dataset: {p}");
     }
@@ -117,7 +118,7 @@ fn verify(dir: &Path) -> anyhow::Result<()> {
         Ok(())
     } else {
         let bad = report.bad_shards().count();
-        Err(VerifyFailed(format!("{}: {bad} bad shards, {} dataset problems", dir.display(), report.problems.len()))
+        Err(VerifyFailed(format!("{}: {bad} bad shards, {} dataset problems", redact(dir), report.problems.len()))
             .into())
     }
 }

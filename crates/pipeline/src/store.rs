@@ -1,0 +1,164 @@
+//! Where datasets live: a local folder or an object store (`s3://`, `gs://`, `az://`, …) through
+//! the `object_store` crate. Credentials come from the environment (the stores' usual `AWS_*`,
+//! `GOOGLE_*`, `AZURE_*` variables) and never appear in locations, logs or errors.
+
+use lodestar_shards::{DatasetStore, LocalDir};
+use object_store::path::Path as ObjectPath;
+use object_store::{ObjectStore, ObjectStoreExt, PutMode, PutOptions, PutPayload};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{url}: {message}")]
+    Url { url: String, message: String },
+}
+
+/// A dataset destination or source.
+#[derive(Debug)]
+pub enum Dest {
+    Local(LocalDir),
+    Object(ObjectDir),
+}
+
+/// The result of a create-only upload.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Created {
+    Created,
+    /// Something already exists under the name; nothing was written.
+    AlreadyExists,
+}
+
+impl Dest {
+    /// A URL with a scheme (`s3://bucket/prefix`) is an object store, configured from the
+    /// environment; anything else a local path.
+    pub fn parse(location: &str) -> Result<Self, StoreError> {
+        let env = std::env::vars()
+            .filter(|(k, _)| ["AWS_", "GOOGLE_", "AZURE_", "OBJECT_STORE_"].iter().any(|p| k.starts_with(p)));
+        Self::parse_with(location, env)
+    }
+
+    /// [`Dest::parse`] with the store's options given (`aws_endpoint`, `aws_allow_http`, …).
+    pub fn parse_with(location: &str, options: impl IntoIterator<Item = (String, String)>) -> Result<Self, StoreError> {
+        if !location.contains("://") {
+            return Ok(Self::Local(LocalDir(PathBuf::from(location))));
+        }
+        let bad = |message: String| StoreError::Url { url: redact(location), message };
+        let url = url::Url::parse(location).map_err(|e| bad(e.to_string()))?;
+        if url.scheme() == "file" {
+            let path = url.to_file_path().map_err(|_| bad("not a local file path".into()))?;
+            return Ok(Self::Local(LocalDir(path)));
+        }
+        let (store, prefix) = object_store::parse_url_opts(&url, options).map_err(|e| bad(e.to_string()))?;
+        let runtime =
+            tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| bad(e.to_string()))?;
+        Ok(Self::Object(ObjectDir { store: Arc::from(store), prefix, url: redact(location), runtime }))
+    }
+
+    pub fn store(&self) -> &dyn DatasetStore {
+        match self {
+            Self::Local(d) => d,
+            Self::Object(o) => o,
+        }
+    }
+
+    /// The local folder, if this is one.
+    pub fn local(&self) -> Option<&std::path::Path> {
+        match self {
+            Self::Local(d) => Some(&d.0),
+            Self::Object(_) => None,
+        }
+    }
+}
+
+/// The location without credentials, query or fragment: safe to print.
+pub fn redact(location: &str) -> String {
+    match url::Url::parse(location) {
+        Ok(mut u) => {
+            let _ = u.set_username("");
+            let _ = u.set_password(None);
+            u.set_query(None);
+            u.set_fragment(None);
+            u.to_string().trim_end_matches('/').to_owned()
+        }
+        Err(_) => location.split('?').next().unwrap_or_default().to_owned(),
+    }
+}
+
+/// A dataset folder in an object store. Calls block on a private runtime, so they must not be
+/// made from inside another tokio runtime.
+pub struct ObjectDir {
+    store: Arc<dyn ObjectStore>,
+    prefix: ObjectPath,
+    url: String,
+    runtime: tokio::runtime::Runtime,
+}
+
+impl std::fmt::Debug for ObjectDir {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ObjectDir").field("url", &self.url).finish()
+    }
+}
+
+fn io(e: object_store::Error) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+impl ObjectDir {
+    fn path(&self, name: &str) -> ObjectPath {
+        self.prefix.clone().join(name)
+    }
+
+    /// Uploads `bytes` only if nothing exists under `name` (`PutMode::Create`): of two attempts
+    /// at the same shard, exactly one wins.
+    pub fn put_create(&self, name: &str, bytes: &[u8]) -> std::io::Result<Created> {
+        let opts = PutOptions { mode: PutMode::Create, ..Default::default() };
+        let payload = PutPayload::from(bytes.to_vec());
+        match self.runtime.block_on(self.store.put_opts(&self.path(name), payload, opts)) {
+            Ok(_) => Ok(Created::Created),
+            Err(object_store::Error::AlreadyExists { .. }) => Ok(Created::AlreadyExists),
+            Err(e) => Err(io(e)),
+        }
+    }
+}
+
+impl DatasetStore for ObjectDir {
+    fn locate(&self, name: &str) -> String {
+        if name.is_empty() { self.url.clone() } else { format!("{}/{name}", self.url) }
+    }
+
+    fn names(&self) -> std::io::Result<Vec<String>> {
+        let listing = self.runtime.block_on(self.store.list_with_delimiter(Some(&self.prefix))).map_err(io)?;
+        let mut names: Vec<String> =
+            listing.objects.into_iter().filter_map(|o| o.location.filename().map(str::to_owned)).collect();
+        names.sort();
+        Ok(names)
+    }
+
+    fn read(&self, name: &str) -> std::io::Result<Option<Vec<u8>>> {
+        let got = self.runtime.block_on(async {
+            match self.store.get(&self.path(name)).await {
+                Ok(r) => r.bytes().await.map(Some),
+                Err(object_store::Error::NotFound { .. }) => Ok(None),
+                Err(e) => Err(e),
+            }
+        });
+        got.map(|b| b.map(|b| b.to_vec())).map_err(io)
+    }
+
+    fn write(&self, name: &str, bytes: &[u8]) -> std::io::Result<()> {
+        let payload = PutPayload::from(bytes.to_vec());
+        self.runtime.block_on(self.store.put(&self.path(name), payload)).map(|_| ()).map_err(io)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn credentials_never_show() {
+        assert_eq!(redact("s3://KEY:SECRET@bucket/data?token=abc"), "s3://bucket/data");
+        assert!(matches!(Dest::parse("shards/x").unwrap(), Dest::Local(_)));
+    }
+}
