@@ -1,0 +1,32 @@
+//! The README cannot drift from the program: every config key is documented, and every
+//! subcommand it shows exists.
+
+const README: &str = include_str!("../README.md");
+const DEFAULT: &str = include_str!("../pipeline/default.toml");
+
+#[test]
+fn every_config_key_is_in_the_reference_table() {
+    let config: toml::Table = toml::from_str(DEFAULT).unwrap();
+    for (section, table) in &config {
+        for key in table.as_table().unwrap().keys() {
+            let row = format!("| `{section}.{key}` |");
+            assert!(README.contains(&row), "README's config reference lacks {section}.{key}");
+        }
+    }
+}
+
+#[test]
+fn every_cli_line_in_the_readme_parses() {
+    // Lines of the CLI block start with `lodestar SUBCOMMAND`; ask the binary for each one's help.
+    let mut seen = 0;
+    for line in README.lines().filter(|l| l.starts_with("lodestar ")) {
+        let words: Vec<&str> =
+            line.split_whitespace().skip(1).take_while(|w| !w.starts_with('-') && !w.starts_with('[')).collect();
+        let sub: Vec<&str> =
+            words.into_iter().take_while(|w| w.chars().all(|c| c.is_ascii_lowercase() || c == '-')).collect();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_lodestar")).args(&sub).arg("--help").output().unwrap();
+        assert!(out.status.success(), "README shows `lodestar {}` but it does not exist", sub.join(" "));
+        seen += 1;
+    }
+    assert!(seen >= 6);
+}
