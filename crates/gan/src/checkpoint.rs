@@ -1,0 +1,81 @@
+//! Network weights as safetensors files with `__metadata__` (preset, width, step, config hash),
+//! BatchNorm running statistics included, written atomically; loading checks every tensor.
+
+use crate::preset::Preset;
+use candle_core::{DType, Tensor};
+use candle_nn::VarMap;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a safetensors file: {message}")]
+    Format { path: PathBuf, message: String },
+    #[error("{path}: made for preset {found:?}, this model is {expected}")]
+    Preset { path: PathBuf, found: String, expected: Preset },
+    #[error("{path}: tensor `{name}` is missing")]
+    Missing { path: PathBuf, name: String },
+    #[error("{path}: tensor `{name}` has shape {found:?}, the model needs {expected:?}")]
+    Shape { path: PathBuf, name: String, found: Vec<usize>, expected: Vec<usize> },
+    #[error("{path}: tensor `{name}` is {found}, expected F32")]
+    Dtype { path: PathBuf, name: String, found: String },
+    #[error("{path}: {source}")]
+    Candle { path: PathBuf, source: candle_core::Error },
+}
+
+/// Writes every variable of `vars` (sorted by name) with `metadata` (which must include
+/// `preset`), through a temporary file and a rename.
+pub fn save(vars: &VarMap, path: &Path, metadata: &BTreeMap<String, String>) -> Result<(), CheckpointError> {
+    let data = vars.data().lock().expect("var map lock");
+    let mut named: Vec<(String, Tensor)> = data.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect();
+    drop(data);
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let info: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    let bytes = safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(info))
+        .map_err(|e| CheckpointError::Format { path: path.to_owned(), message: e.to_string() })?;
+    lodestar_world::atomic_write(path, &bytes).map_err(|source| CheckpointError::Io { path: path.to_owned(), source })
+}
+
+/// Loads `path` into `vars`: the file's preset must be `preset`, and every variable must be
+/// present with its shape. Returns the file's metadata.
+pub fn load(vars: &VarMap, path: &Path, preset: Preset) -> Result<BTreeMap<String, String>, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io { path: path.to_owned(), source })?;
+    let format = |message: String| CheckpointError::Format { path: path.to_owned(), message };
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| format(e.to_string()))?;
+    let metadata: BTreeMap<String, String> =
+        header.metadata().clone().map(|m| m.into_iter().collect()).unwrap_or_default();
+    let found = metadata.get("preset").cloned().unwrap_or_default();
+    if found != preset.name() {
+        return Err(CheckpointError::Preset { path: path.to_owned(), found, expected: preset });
+    }
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| format(e.to_string()))?;
+    let data = vars.data().lock().expect("var map lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let view =
+            st.tensor(name).map_err(|_| CheckpointError::Missing { path: path.to_owned(), name: name.clone() })?;
+        if view.shape() != var.dims() {
+            return Err(CheckpointError::Shape {
+                path: path.to_owned(),
+                name: name.clone(),
+                found: view.shape().to_vec(),
+                expected: var.dims().to_vec(),
+            });
+        }
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(CheckpointError::Dtype {
+                path: path.to_owned(),
+                name: name.clone(),
+                found: format!("{:?}", view.dtype()),
+            });
+        }
+        let t = Tensor::from_raw_buffer(view.data(), DType::F32, view.shape(), var.device())
+            .map_err(|source| CheckpointError::Candle { path: path.to_owned(), source })?;
+        var.set(&t).map_err(|source| CheckpointError::Candle { path: path.to_owned(), source })?;
+    }
+    Ok(metadata)
+}

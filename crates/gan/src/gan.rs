@@ -1,0 +1,78 @@
+//! The three networks together, each in its own variable map (its own checkpoint file and its
+//! own optimiser), so no step can touch another network's weights.
+
+use crate::init::SeededVarMap;
+use crate::model::{Discriminator, DiscriminatorKind, Generator};
+use crate::preset::Preset;
+use candle_core::{DType, Device, Result, Var};
+use candle_nn::{VarBuilder, VarMap};
+
+/// One network and its variables.
+#[derive(Clone)]
+pub struct Net<M> {
+    pub model: M,
+    pub vars: VarMap,
+}
+
+impl<M> std::fmt::Debug for Net<M> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Net").field("parameters", &parameter_count(&self.vars)).finish()
+    }
+}
+
+/// Variables an optimiser may update: everything but BatchNorm running statistics, which the
+/// forward pass updates itself.
+pub fn trainable(vars: &VarMap) -> Vec<Var> {
+    let data = vars.data().lock().expect("var map lock");
+    let mut named: Vec<(&String, &Var)> = data.iter().filter(|(n, _)| !is_running_stat(n)).collect();
+    named.sort_by(|a, b| a.0.cmp(b.0));
+    named.into_iter().map(|(_, v)| v.clone()).collect()
+}
+
+pub fn is_running_stat(name: &str) -> bool {
+    name.ends_with("running_mean") || name.ends_with("running_var")
+}
+
+/// Parameters (trainable elements) of a variable map.
+pub fn parameter_count(vars: &VarMap) -> usize {
+    trainable(vars).iter().map(|v| v.elem_count()).sum()
+}
+
+/// Generator, map discriminator and point discriminator.
+#[derive(Debug, Clone)]
+pub struct Gan {
+    pub preset: Preset,
+    pub generator: Net<Generator>,
+    pub d_map: Net<Discriminator>,
+    pub d_point: Net<Discriminator>,
+}
+
+impl Gan {
+    /// Freshly initialised networks; the same seed gives the same weights.
+    pub fn new(preset: Preset, seed: u64, device: &Device) -> Result<Self> {
+        let w = preset.width();
+        let build = |network: u64| {
+            let vars = VarMap::new();
+            let vb = VarBuilder::from_backend(
+                Box::new(SeededVarMap::new(vars.clone(), seed, network)),
+                DType::F32,
+                device.clone(),
+            );
+            (vars, vb)
+        };
+        let (gv, gvb) = build(0);
+        let (mv, mvb) = build(1);
+        let (pv, pvb) = build(2);
+        Ok(Self {
+            preset,
+            generator: Net { model: Generator::new(w, gvb)?, vars: gv },
+            d_map: Net { model: Discriminator::new(DiscriminatorKind::Map, w, mvb)?, vars: mv },
+            d_point: Net { model: Discriminator::new(DiscriminatorKind::Point, w, pvb)?, vars: pv },
+        })
+    }
+
+    /// Parameter counts (G, D_map, D_point).
+    pub fn parameter_counts(&self) -> (usize, usize, usize) {
+        (parameter_count(&self.generator.vars), parameter_count(&self.d_map.vars), parameter_count(&self.d_point.vars))
+    }
+}

@@ -1,0 +1,138 @@
+//! The generator and the two discriminators of PathGAN tag 2.0 (the paper's architecture), at a
+//! configurable width `h` (64 in the paper; every channel count scales by h/64).
+
+use crate::layers::{DownStage, SelfAttention, UpStage, bn, conv3, conv4s2};
+use candle_core::{Module, ModuleT, Result, Tensor};
+use candle_nn::{BatchNorm, Conv2d, VarBuilder};
+
+fn scaled(c: usize, width: usize) -> usize {
+    (c * width / 64).max(1)
+}
+
+/// G(map, point, noise) → region image, all 64×64 (3, 3, 1 channels in; 3 out, tanh).
+#[derive(Debug, Clone)]
+pub struct Generator {
+    map_in: Conv2d,
+    point_in: Conv2d,
+    noise_in: Conv2d,
+    down: [DownStage; 4],
+    up: [UpStage; 3],
+    up0_conv: Conv2d,
+    up0_bn: BatchNorm,
+    up0_res: DownStage,
+    out: Conv2d,
+}
+
+impl Generator {
+    pub fn new(width: usize, vb: VarBuilder) -> Result<Self> {
+        let s = |c| scaled(c, width);
+        let h = s(64);
+        Ok(Self {
+            map_in: conv3(3, s(16), vb.pp("map_in"))?,
+            point_in: conv3(3, s(16), vb.pp("point_in"))?,
+            noise_in: conv3(1, s(32), vb.pp("noise_in"))?,
+            down: [
+                DownStage::new(s(16) + s(16) + s(32), h, false, vb.pp("down0"))?,
+                DownStage::new(h, 2 * h, true, vb.pp("down1"))?,
+                DownStage::new(2 * h, 4 * h, true, vb.pp("down2"))?,
+                DownStage::new(4 * h, 8 * h, true, vb.pp("down3"))?,
+            ],
+            up: [
+                UpStage::new(8 * h, 4 * h, vb.pp("up3"))?,
+                UpStage::new(4 * h, 2 * h, vb.pp("up2"))?,
+                UpStage::new(2 * h, h, vb.pp("up1"))?,
+            ],
+            up0_conv: conv3(2 * h, h / 2, vb.pp("up0").pp("conv"))?,
+            up0_bn: bn(h / 2, vb.pp("up0").pp("bn"))?,
+            up0_res: DownStage::new(h / 2, h / 2, false, vb.pp("up0"))?,
+            out: candle_nn::conv2d(h / 2, 3, 1, Default::default(), vb.pp("out"))?,
+        })
+    }
+
+    pub fn forward_t(&self, map: &Tensor, point: &Tensor, noise: &Tensor, train: bool) -> Result<Tensor> {
+        let m = self.map_in.forward(map)?.relu()?;
+        let p = self.point_in.forward(point)?.relu()?;
+        let n = self.noise_in.forward(noise)?.relu()?;
+        let x = Tensor::cat(&[&m, &p, &n], 1)?;
+        let d0 = self.down[0].forward_t(&x, train)?;
+        let mut y = d0.clone();
+        for stage in &self.down[1..] {
+            y = stage.forward_t(&y, train)?;
+        }
+        for stage in &self.up {
+            y = stage.forward_t(&y, train)?;
+        }
+        // The one skip, at the last up stage: [up1 output, down0 output].
+        let y = Tensor::cat(&[&y, &d0], 1)?;
+        let y = self.up0_conv.forward(&y)?.apply_t(&self.up0_bn, train)?.relu()?;
+        let y = self.up0_res.forward_t(&y, train)?;
+        self.out.forward(&y)?.tanh()
+    }
+}
+
+/// Which conditioning image a discriminator looks at beside the region.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DiscriminatorKind {
+    /// D_map(map, region): branch widths 32 and 32.
+    Map,
+    /// D_point(point, region): branch widths 48 and 16.
+    Point,
+}
+
+/// D(condition, region) → one logit per sample. Self-attention after the first layer (on each
+/// input branch, 32×32) and after the third (8×8).
+#[derive(Debug, Clone)]
+pub struct Discriminator {
+    in_a: Conv2d,
+    in_a_bn: BatchNorm,
+    in_b: Conv2d,
+    attn_a: SelfAttention,
+    attn_b: SelfAttention,
+    down1: (Conv2d, BatchNorm),
+    down2: (Conv2d, BatchNorm),
+    attn3: SelfAttention,
+    down3: (Conv2d, BatchNorm),
+    out: Conv2d,
+}
+
+const SLOPE: f64 = 0.2;
+
+impl Discriminator {
+    pub fn new(kind: DiscriminatorKind, width: usize, vb: VarBuilder) -> Result<Self> {
+        let s = |c| scaled(c, width);
+        let (a, b) = match kind {
+            DiscriminatorKind::Map => (s(32), s(32)),
+            DiscriminatorKind::Point => (s(48), s(16)),
+        };
+        let h = s(64);
+        let stage = |c_in, c_out, name: &str| -> Result<(Conv2d, BatchNorm)> {
+            Ok((conv4s2(c_in, c_out, vb.pp(name).pp("conv"))?, bn(c_out, vb.pp(name).pp("bn"))?))
+        };
+        Ok(Self {
+            in_a: conv4s2(3, a, vb.pp("in_a").pp("conv"))?,
+            in_a_bn: bn(a, vb.pp("in_a").pp("bn"))?,
+            in_b: conv4s2(3, b, vb.pp("in_b").pp("conv"))?,
+            attn_a: SelfAttention::new(a, vb.pp("attn_a"))?,
+            attn_b: SelfAttention::new(b, vb.pp("attn_b"))?,
+            down1: stage(a + b, 2 * h, "down1")?,
+            down2: stage(2 * h, 4 * h, "down2")?,
+            attn3: SelfAttention::new(4 * h, vb.pp("attn3"))?,
+            down3: stage(4 * h, 8 * h, "down3")?,
+            out: candle_nn::conv2d(8 * h, 1, 4, Default::default(), vb.pp("out"))?,
+        })
+    }
+
+    /// Logits, shape (batch,).
+    pub fn forward_t(&self, condition: &Tensor, region: &Tensor, train: bool) -> Result<Tensor> {
+        let lrelu = |x: Tensor| candle_nn::ops::leaky_relu(&x, SLOPE);
+        let a = lrelu(self.in_a.forward(condition)?.apply_t(&self.in_a_bn, train)?)?;
+        let b = lrelu(self.in_b.forward(region)?)?;
+        let x = Tensor::cat(&[&self.attn_a.forward(&a)?, &self.attn_b.forward(&b)?], 1)?;
+        let x = lrelu(self.down1.0.forward(&x)?.apply_t(&self.down1.1, train)?)?;
+        let x = lrelu(self.down2.0.forward(&x)?.apply_t(&self.down2.1, train)?)?;
+        let x = self.attn3.forward(&x)?;
+        let x = lrelu(self.down3.0.forward(&x)?.apply_t(&self.down3.1, train)?)?;
+        let logits = self.out.forward(&x)?;
+        logits.flatten_all()
+    }
+}

@@ -1,0 +1,91 @@
+//! Inference: a trained generator turns (map, start, goal) into a region a planner samples from.
+
+use crate::checkpoint::{CheckpointError, load};
+use crate::gan::Gan;
+use crate::preset::Preset;
+use candle_core::{Device, Tensor};
+use lodestar_world::raster::{MODEL_SIZE, map_image, points_image};
+use lodestar_world::{Grid, Point, RegionMask};
+use rand::Rng;
+use std::path::Path;
+
+/// A predicted region: the 64×64 mask and the map-resolution free cells it covers.
+#[derive(Debug, Clone)]
+pub struct Region {
+    pub mask: RegionMask,
+    /// Indices `y * width + x` of free map cells in the region (what heuristic RRT* samples).
+    pub cells: Vec<u32>,
+}
+
+/// The seeded 1×64×64 noise image of a sample: U[0, 1), as the paper's implementation draws it.
+pub fn noise_image(seed: u64, path: &[u64]) -> Vec<f32> {
+    let mut rng = lodestar_world::rng::stream(seed, path);
+    (0..(MODEL_SIZE * MODEL_SIZE)).map(|_| rng.random::<f32>()).collect()
+}
+
+/// A generator loaded for inference.
+#[derive(Debug)]
+pub struct RegionPredictor {
+    gan: Gan,
+    device: Device,
+    /// Pixels with (R + B)/2 below this (in [-1, 1]) are in the region.
+    pub threshold: f32,
+    pub point_radius: u32,
+}
+
+impl RegionPredictor {
+    /// Loads `dir/generator.safetensors`; the preset comes from its metadata.
+    pub fn load(dir: &Path) -> Result<Self, CheckpointError> {
+        let path = dir.join("generator.safetensors");
+        let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| CheckpointError::Format { path: path.clone(), message: e.to_string() })?;
+        let name = header.metadata().as_ref().and_then(|m| m.get("preset").cloned()).unwrap_or_default();
+        let preset: Preset = name.parse().map_err(|message| CheckpointError::Format { path: path.clone(), message })?;
+        let device = Device::Cpu;
+        let gan =
+            Gan::new(preset, 0, &device).map_err(|source| CheckpointError::Candle { path: path.clone(), source })?;
+        load(&gan.generator.vars, &path, preset)?;
+        Ok(Self { gan, device, threshold: 0.0, point_radius: 1 })
+    }
+
+    /// From networks already in memory (e.g. during training).
+    pub fn from_gan(gan: Gan) -> Self {
+        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1 }
+    }
+
+    pub fn preset(&self) -> Preset {
+        self.gan.preset
+    }
+
+    /// Predicts one region per query, in one batch; query `i` draws its noise from `(seed, [i])`.
+    pub fn predict_batch(&self, queries: &[(&Grid, Point, Point)], seed: u64) -> candle_core::Result<Vec<Region>> {
+        let s = MODEL_SIZE as usize;
+        let n = queries.len();
+        let (mut maps, mut points, mut noise) = (Vec::new(), Vec::new(), Vec::new());
+        for (i, (grid, start, goal)) in queries.iter().enumerate() {
+            maps.extend(map_image(grid, MODEL_SIZE));
+            points.extend(points_image(*start, *goal, grid.width(), grid.height(), MODEL_SIZE, self.point_radius));
+            noise.extend(noise_image(seed, &[i as u64]));
+        }
+        let t = |v: Vec<f32>, c: usize| Tensor::from_vec(v, (n, c, s, s), &self.device);
+        let out = self.gan.generator.model.forward_t(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?, false)?;
+        let out = out.flatten_all()?.to_vec1::<f32>()?;
+        Ok(queries
+            .iter()
+            .enumerate()
+            .map(|(i, (grid, _, _))| {
+                let image = &out[i * 3 * s * s..(i + 1) * 3 * s * s];
+                let mask = RegionMask::from_model_image(image, MODEL_SIZE, self.threshold);
+                let cells =
+                    mask.to_map_cells(grid).iter().enumerate().filter(|(_, b)| **b).map(|(k, _)| k as u32).collect();
+                Region { mask, cells }
+            })
+            .collect())
+    }
+
+    /// One query.
+    pub fn predict(&self, grid: &Grid, start: Point, goal: Point, seed: u64) -> candle_core::Result<Region> {
+        Ok(self.predict_batch(&[(grid, start, goal)], seed)?.remove(0))
+    }
+}

@@ -1,0 +1,233 @@
+//! The model's contracts: sizes, shapes, attention, separate optimisation of the three networks
+//! (the PathGAN bug, caught), the loss formulas, seeding, and checkpoints.
+
+use candle_core::{DType, Device, Module, Tensor};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
+use lodestar_gan::*;
+use std::collections::BTreeMap;
+
+fn batch(n: usize, seed: u64) -> (Tensor, Tensor, Tensor, Tensor) {
+    let dev = Device::Cpu;
+    let mut rng = lodestar_world::rng::stream(seed, &[]);
+    let mut r = |c: usize| {
+        use rand::Rng;
+        let v: Vec<f32> = (0..n * c * 64 * 64).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        Tensor::from_vec(v, (n, c, 64, 64), &dev).unwrap()
+    };
+    (r(3), r(3), r(1), r(3))
+}
+
+#[test]
+fn parameter_counts_match_pathgan_2_0_and_its_narrow_widths() {
+    let paper = Gan::new(Preset::Paper, 0, &Device::Cpu).unwrap();
+    assert_eq!(paper.parameter_counts(), (21_231_827, 2_851_476, 2_852_148));
+    let small = Gan::new(Preset::Small, 0, &Device::Cpu).unwrap();
+    assert_eq!(small.parameter_counts(), (1_331_267, 180_936, 180_976));
+    let tiny = Gan::new(Preset::Tiny, 0, &Device::Cpu).unwrap();
+    let (g, m, p) = tiny.parameter_counts();
+    println!("tiny: G {g}, D_map {m}, D_point {p}");
+    assert!(g > 0 && m > 0 && p > 0 && g < 1_331_267);
+}
+
+#[test]
+fn output_shapes_for_tiny_and_small() {
+    for preset in [Preset::Tiny, Preset::Small] {
+        let gan = Gan::new(preset, 1, &Device::Cpu).unwrap();
+        let (map, point, noise, roi) = batch(2, 3);
+        let fake = gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
+        assert_eq!(fake.dims(), &[2, 3, 64, 64]);
+        let v = fake.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert!(v.iter().all(|x| (-1.0..=1.0).contains(x)), "tanh output");
+        assert_eq!(gan.d_map.model.forward_t(&map, &roi, true).unwrap().dims(), &[2]);
+        assert_eq!(gan.d_point.model.forward_t(&point, &roi, false).unwrap().dims(), &[2]);
+    }
+}
+
+#[test]
+fn self_attention_with_zero_gamma_is_the_identity() {
+    let vars = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);
+    let attn = lodestar_gan::layers::SelfAttention::new(16, vb).unwrap();
+    let x = Tensor::randn(0f32, 1.0, (2, 16, 8, 8), &Device::Cpu).unwrap();
+    let y = attn.forward(&x).unwrap();
+    let diff = (y - &x).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+    assert_eq!(diff, 0.0);
+    // With γ ≠ 0 it is not.
+    vars.data().lock().unwrap()["gamma"].set(&Tensor::new(&[0.5f32], &Device::Cpu).unwrap()).unwrap();
+    let y = attn.forward(&x).unwrap();
+    let diff = (y - &x).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap();
+    assert!(diff > 0.0);
+}
+
+fn snapshot(vars: &VarMap) -> BTreeMap<String, Vec<f32>> {
+    vars.data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(n, v)| (n.clone(), v.flatten_all().unwrap().to_vec1::<f32>().unwrap()))
+        .collect()
+}
+
+fn changed(before: &BTreeMap<String, Vec<f32>>, vars: &VarMap) -> Vec<String> {
+    let after = snapshot(vars);
+    before.iter().filter(|(n, v)| after[*n] != **v).map(|(n, _)| n.clone()).collect()
+}
+
+/// One Adam step of `vars` on `loss`; returns the trainable tensors whose gradient is non-zero
+/// (all of them but, at times, the attention keys: with a saturated softmax, or for the key's
+/// bias, which adds the same `qᵢ·b` to a whole softmax row, the gradient is exactly zero).
+fn step(vars: &VarMap, loss: &Tensor) -> Vec<String> {
+    let grads = loss.backward().unwrap();
+    let params = trainable(vars);
+    let data = vars.data().lock().unwrap();
+    let mut nonzero = Vec::new();
+    for (name, var) in data.iter().filter(|(n, _)| !is_running_stat(n)) {
+        let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{name} has no gradient"));
+        if g.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f32>().unwrap() > 0.0 {
+            nonzero.push(name.clone());
+        }
+    }
+    let total = data.len() - data.keys().filter(|n| is_running_stat(n)).count();
+    drop(data);
+    assert!(nonzero.len() * 10 >= total * 8, "only {} of {total} tensors got a gradient", nonzero.len());
+    let mut adam = candle_nn::AdamW::new(
+        params,
+        candle_nn::ParamsAdamW { lr: 1e-2, beta1: 0.5, beta2: 0.99, weight_decay: 0.0, eps: 1e-8 },
+    )
+    .unwrap();
+    adam.step(&grads).unwrap();
+    nonzero
+}
+
+#[test]
+fn each_optimiser_step_moves_exactly_its_own_network() {
+    let gan = Gan::new(Preset::Tiny, 2, &Device::Cpu).unwrap();
+    let (map, point, noise, roi) = batch(4, 5);
+    let nets = [&gan.generator.vars, &gan.d_map.vars, &gan.d_point.vars];
+    // Attention γ starts at 0, so no gradient reaches the query/key/value convolutions until it
+    // moves: start from γ = 0.1 so the step reaches them.
+    for vars in &nets[1..] {
+        for (name, v) in vars.data().lock().unwrap().iter() {
+            if name.ends_with("gamma") {
+                v.set(&Tensor::new(&[0.1f32], &Device::Cpu).unwrap()).unwrap();
+            }
+        }
+    }
+    let fake = gan.generator.model.forward_t(&map, &point, &noise, true).unwrap().detach();
+    let check = |which: usize, nonzero: Vec<String>, before: &[BTreeMap<String, Vec<f32>>]| {
+        let moved = changed(&before[which], nets[which]);
+        for n in &nonzero {
+            assert!(moved.contains(n), "network {which}: tensor {n} had a gradient but did not change");
+        }
+        for n in ["out.weight", "down2.conv.weight"] {
+            assert!(moved.contains(&n.to_owned()), "network {which}: {n} did not change");
+        }
+        for other in (0..3).filter(|&o| o != which) {
+            assert!(
+                changed(&before[other], nets[other]).is_empty(),
+                "a step of network {which} changed network {other}"
+            );
+        }
+    };
+    // D_map step.
+    let before: Vec<_> = nets.iter().map(|v| snapshot(v)).collect();
+    let loss = discriminator_loss(
+        &gan.d_map.model.forward_t(&map, &roi, true).unwrap(),
+        &gan.d_map.model.forward_t(&map, &fake, true).unwrap(),
+    )
+    .unwrap();
+    check(1, step(&gan.d_map.vars, &loss), &before);
+    // D_point step.
+    let before: Vec<_> = nets.iter().map(|v| snapshot(v)).collect();
+    let loss = discriminator_loss(
+        &gan.d_point.model.forward_t(&point, &roi, true).unwrap(),
+        &gan.d_point.model.forward_t(&point, &fake, true).unwrap(),
+    )
+    .unwrap();
+    check(2, step(&gan.d_point.vars, &loss), &before);
+    // G step: the discriminators run in eval mode so not even their running statistics move.
+    let before: Vec<_> = nets.iter().map(|v| snapshot(v)).collect();
+    let fake = gan.generator.model.forward_t(&map, &point, &noise, true).unwrap();
+    let gl = generator_loss(
+        &gan.d_map.model.forward_t(&map, &fake, false).unwrap(),
+        &gan.d_point.model.forward_t(&point, &fake, false).unwrap(),
+        dynamic_weights(0.7, 0.6, 3.0),
+        None,
+    )
+    .unwrap();
+    let nonzero = step(&gan.generator.vars, &gl.total);
+    let total = before[0].keys().filter(|n| !is_running_stat(n)).count();
+    assert_eq!(nonzero.len(), total, "every generator tensor gets a gradient");
+    check(0, nonzero, &before);
+}
+
+#[test]
+fn dynamic_weights_follow_the_formula() {
+    let (a1, a2) = dynamic_weights(0.5, 0.25, 3.0);
+    assert!((a1 + a2 - 1.0).abs() < 1e-12);
+    assert!((a1 - 1.5 / 1.75).abs() < 1e-12 && (a2 - 0.25 / 1.75).abs() < 1e-12);
+    let (a1, a2) = dynamic_weights(0.0, 0.0, 3.0);
+    assert!((a1 - 0.75).abs() < 1e-12 && (a2 - 0.25).abs() < 1e-12);
+}
+
+#[test]
+fn bce_is_stable_at_extreme_logits() {
+    let dev = Device::Cpu;
+    let x = Tensor::new(&[100f32, -100.0], &dev).unwrap();
+    let l1 = bce_with_logits(&x, 1.0).unwrap().to_scalar::<f32>().unwrap();
+    let l0 = bce_with_logits(&x, 0.0).unwrap().to_scalar::<f32>().unwrap();
+    // Mean of (0, 100) for both targets; finite, not inf/NaN.
+    assert!((l1 - 50.0).abs() < 1e-3 && (l0 - 50.0).abs() < 1e-3, "{l1} {l0}");
+    let z = bce_with_logits(&Tensor::new(&[0f32], &dev).unwrap(), 1.0).unwrap().to_scalar::<f32>().unwrap();
+    assert!((z - std::f32::consts::LN_2).abs() < 1e-6);
+}
+
+#[test]
+fn seeded_initialisation_is_reproducible() {
+    let a = Gan::new(Preset::Tiny, 42, &Device::Cpu).unwrap();
+    let b = Gan::new(Preset::Tiny, 42, &Device::Cpu).unwrap();
+    let c = Gan::new(Preset::Tiny, 43, &Device::Cpu).unwrap();
+    assert_eq!(snapshot(&a.generator.vars), snapshot(&b.generator.vars));
+    assert_eq!(snapshot(&a.d_point.vars), snapshot(&b.d_point.vars));
+    assert_ne!(snapshot(&a.generator.vars), snapshot(&c.generator.vars));
+}
+
+#[test]
+fn checkpoints_round_trip_and_reject_mismatches() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = Gan::new(Preset::Tiny, 1, &Device::Cpu).unwrap();
+    let meta = BTreeMap::from([("preset".to_owned(), "tiny".to_owned()), ("step".to_owned(), "7".to_owned())]);
+    let path = dir.path().join("generator.safetensors");
+    checkpoint::save(&a.generator.vars, &path, &meta).unwrap();
+    let b = Gan::new(Preset::Tiny, 2, &Device::Cpu).unwrap();
+    let got = checkpoint::load(&b.generator.vars, &path, Preset::Tiny).unwrap();
+    assert_eq!(got["step"], "7");
+    assert_eq!(snapshot(&a.generator.vars), snapshot(&b.generator.vars));
+    // Another preset.
+    let small = Gan::new(Preset::Small, 0, &Device::Cpu).unwrap();
+    let e = checkpoint::load(&small.generator.vars, &path, Preset::Small).unwrap_err().to_string();
+    assert!(e.contains("preset") && e.contains("generator.safetensors"), "{e}");
+    // A D_map file loaded as D_point: mis-shaped tensors are named.
+    let dpath = dir.path().join("d_map.safetensors");
+    checkpoint::save(&a.d_map.vars, &dpath, &meta).unwrap();
+    let e = checkpoint::load(&b.d_point.vars, &dpath, Preset::Tiny).unwrap_err().to_string();
+    assert!(e.contains("tensor `") && (e.contains("shape") || e.contains("missing")), "{e}");
+    // A file missing a tensor.
+    let partial = VarMap::new();
+    partial
+        .data()
+        .lock()
+        .unwrap()
+        .insert("out.weight".into(), a.generator.vars.data().lock().unwrap()["out.weight"].clone());
+    checkpoint::save(&partial, &path, &meta).unwrap();
+    let e = checkpoint::load(&b.generator.vars, &path, Preset::Tiny).unwrap_err().to_string();
+    assert!(e.contains("is missing"), "{e}");
+    // The predictor loads a generator file and predicts a region for a real map.
+    checkpoint::save(&a.generator.vars, &dir.path().join("generator.safetensors"), &meta).unwrap();
+    let p = RegionPredictor::load(dir.path()).unwrap();
+    let grid = lodestar_world::MapFamily::Disks.generate(201, 201, &mut lodestar_world::rng::stream(1, &[]));
+    let r =
+        p.predict(&grid, lodestar_world::Point::new(10.5, 10.5), lodestar_world::Point::new(180.5, 180.5), 0).unwrap();
+    assert_eq!(r.mask.size(), 64);
+    assert!(r.cells.iter().all(|&c| !grid.cells()[c as usize]));
+}
