@@ -1,0 +1,120 @@
+//! Inference and one full training step (2 discriminator steps + 1 generator step) at batch 16
+//! on CPU, per preset, with PyTorch's time for the same model and step measured in the same run
+//! (tests/python/gan_bench.py). `LODESTAR_BENCH_PRESETS=tiny,small,paper` picks presets (paper
+//! takes minutes in Candle); prints samples/s and the Candle/PyTorch ratio.
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use lodestar_gan::*;
+use std::time::Instant;
+
+const BATCH: usize = 16;
+
+fn inputs(dev: &Device) -> [Tensor; 4] {
+    let t = |c: usize| Tensor::rand(-1f32, 1.0, (BATCH, c, 64, 64), dev).unwrap();
+    [t(3), t(3), t(1), t(3)]
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
+    let dev = Device::Cpu;
+    let gan = Gan::new(preset, 0, &dev).unwrap();
+    let [map, point, noise, roi] = inputs(&dev);
+    let params = |lr| ParamsAdamW { lr, beta1: 0.5, beta2: 0.99, weight_decay: 0.0, eps: 1e-8 };
+    let mut opt_g = AdamW::new(trainable(&gan.generator.vars), params(1e-4)).unwrap();
+    let mut opt_m = AdamW::new(trainable(&gan.d_map.vars), params(1e-5)).unwrap();
+    let mut opt_p = AdamW::new(trainable(&gan.d_point.vars), params(1e-5)).unwrap();
+    let mut infer = Vec::new();
+    let mut step = Vec::new();
+    for _ in 0..reps {
+        let t = Instant::now();
+        gan.generator
+            .model
+            .forward_t(&map, &point, &noise, false)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        infer.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let (mut lm, mut lp) = (0.0, 0.0);
+        for _ in 0..2 {
+            let fake = gan.generator.model.forward_t(&map, &point, &noise, true).unwrap().detach();
+            let l = discriminator_loss(
+                &gan.d_map.model.forward_t(&map, &roi, true).unwrap(),
+                &gan.d_map.model.forward_t(&map, &fake, true).unwrap(),
+            )
+            .unwrap();
+            opt_m.backward_step(&l).unwrap();
+            lm = l.to_scalar::<f32>().unwrap() as f64;
+            let l = discriminator_loss(
+                &gan.d_point.model.forward_t(&point, &roi, true).unwrap(),
+                &gan.d_point.model.forward_t(&point, &fake, true).unwrap(),
+            )
+            .unwrap();
+            opt_p.backward_step(&l).unwrap();
+            lp = l.to_scalar::<f32>().unwrap() as f64;
+        }
+        let fake = gan.generator.model.forward_t(&map, &point, &noise, true).unwrap();
+        let gl = generator_loss(
+            &gan.d_map.model.forward_t(&map, &fake, true).unwrap(),
+            &gan.d_point.model.forward_t(&point, &fake, true).unwrap(),
+            dynamic_weights(lm, lp, 3.0),
+            None,
+        )
+        .unwrap();
+        opt_g.backward_step(&gl.total).unwrap();
+        step.push(t.elapsed().as_secs_f64());
+    }
+    (median(infer), median(step))
+}
+
+fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64)> {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/gan_bench.py");
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .arg(preset.width().to_string())
+        .arg(reps.to_string())
+        .output()
+        .ok()?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.starts_with("torch "))?;
+    let v: Vec<f64> = line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+    (v.len() == 2).then(|| (v[0], v[1]))
+}
+
+fn main() {
+    if std::env::args().any(|a| a == "--list") {
+        return;
+    }
+    let presets = std::env::var("LODESTAR_BENCH_PRESETS").unwrap_or_else(|_| "tiny,small".into());
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    println!("GAN on CPU, batch {BATCH}, {threads} threads; medians; step = 2 D steps + 1 G step");
+    println!("| preset | candle inference | torch inference | ratio | candle step | torch step | ratio |");
+    println!("|---|---|---|---|---|---|---|");
+    for name in presets.split(',') {
+        let preset: Preset = name.trim().parse().expect("preset");
+        let reps = if preset == Preset::Paper { 2 } else { 5 };
+        let (ci, cs) = candle_times(preset, reps);
+        let sps = |t: f64| format!("{:.2} s ({:.1}/s)", t, BATCH as f64 / t);
+        match torch_times(preset, reps) {
+            Some((ti, ts)) => println!(
+                "| {preset} | {} | {} | {:.2} | {} | {} | {:.2} |",
+                sps(ci),
+                sps(ti),
+                ci / ti,
+                sps(cs),
+                sps(ts),
+                cs / ts
+            ),
+            None => println!("| {preset} | {} | (torch unavailable) | | {} | | |", sps(ci), sps(cs)),
+        }
+    }
+}

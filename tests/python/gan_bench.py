@@ -1,0 +1,49 @@
+"""PyTorch timing of the same model and step as lodestar's GAN benchmark.
+Usage: gan_bench.py WIDTH REPS; prints `torch INFER_S STEP_S` (medians)."""
+
+import statistics
+import sys
+import time
+
+import torch
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from gan_reference import Discriminator, Generator, bce  # noqa: E402
+
+torch.set_num_threads(int(__import__("os").environ.get("TORCH_THREADS", "2")))
+
+
+def main(width, reps, batch=16):
+    g, dm, dp = Generator(width), Discriminator("map", width), Discriminator("point", width)
+    x = {k: torch.rand(batch, c, 64, 64) * 2 - 1 for k, c in [("map", 3), ("point", 3), ("noise", 1), ("roi", 3)]}
+    og = torch.optim.Adam(g.parameters(), 1e-4, betas=(0.5, 0.99))
+    om = torch.optim.Adam(dm.parameters(), 1e-5, betas=(0.5, 0.99))
+    op = torch.optim.Adam(dp.parameters(), 1e-5, betas=(0.5, 0.99))
+    infer, step = [], []
+    for _ in range(reps):
+        g.eval()
+        t = time.perf_counter()
+        with torch.no_grad():
+            g(x["map"], x["point"], x["noise"])
+        infer.append(time.perf_counter() - t)
+        g.train()
+        t = time.perf_counter()
+        for _ in range(2):
+            with torch.no_grad():
+                fake = g(x["map"], x["point"], x["noise"])
+            for d, opt, cond in ((dm, om, x["map"]), (dp, op, x["point"])):
+                opt.zero_grad()
+                loss = 0.5 * (bce(d(cond, x["roi"]), 1.0) + bce(d(cond, fake), 0.0))
+                loss.backward()
+                opt.step()
+        og.zero_grad()
+        fake = g(x["map"], x["point"], x["noise"])
+        loss = 0.75 * bce(dm(x["map"], fake), 1.0) + 0.25 * bce(dp(x["point"], fake), 1.0)
+        loss.backward()
+        og.step()
+        step.append(time.perf_counter() - t)
+    print(f"torch {statistics.median(infer)} {statistics.median(step)}")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), int(sys.argv[2]))
