@@ -71,6 +71,42 @@ impl Gan {
         })
     }
 
+    /// Writes `generator.safetensors`, `d_map.safetensors` and `d_point.safetensors` into `dir`,
+    /// each with `__metadata__` (preset, width, step, config hash), atomically.
+    pub fn save(
+        &self,
+        dir: &std::path::Path,
+        step: u64,
+        config_hash: &str,
+    ) -> std::result::Result<(), crate::CheckpointError> {
+        let meta = std::collections::BTreeMap::from([
+            ("preset".to_owned(), self.preset.name().to_owned()),
+            ("width".to_owned(), self.preset.width().to_string()),
+            ("step".to_owned(), step.to_string()),
+            ("config_hash".to_owned(), config_hash.to_owned()),
+        ]);
+        for (file, vars) in self.files() {
+            crate::checkpoint::save(vars, &dir.join(file), &meta)?;
+        }
+        Ok(())
+    }
+
+    /// Loads the three files of [`Gan::save`]; each must be of this preset and complete.
+    pub fn load(&self, dir: &std::path::Path) -> std::result::Result<(), crate::CheckpointError> {
+        for (file, vars) in self.files() {
+            crate::checkpoint::load(vars, &dir.join(file), self.preset)?;
+        }
+        Ok(())
+    }
+
+    fn files(&self) -> [(&'static str, &VarMap); 3] {
+        [
+            ("generator.safetensors", &self.generator.vars),
+            ("d_map.safetensors", &self.d_map.vars),
+            ("d_point.safetensors", &self.d_point.vars),
+        ]
+    }
+
     /// Parameter counts (G, D_map, D_point).
     pub fn parameter_counts(&self) -> (usize, usize, usize) {
         (parameter_count(&self.generator.vars), parameter_count(&self.d_map.vars), parameter_count(&self.d_point.vars))

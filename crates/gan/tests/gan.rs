@@ -231,3 +231,23 @@ fn checkpoints_round_trip_and_reject_mismatches() {
     assert_eq!(r.mask.size(), 64);
     assert!(r.cells.iter().all(|&c| !grid.cells()[c as usize]));
 }
+
+#[test]
+fn gan_save_and_load_all_three_networks_with_metadata() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = Gan::new(Preset::Tiny, 8, &Device::Cpu).unwrap();
+    a.save(dir.path(), 500, "abc123").unwrap();
+    let b = Gan::new(Preset::Tiny, 9, &Device::Cpu).unwrap();
+    b.load(dir.path()).unwrap();
+    assert_eq!(snapshot(&a.d_point.vars), snapshot(&b.d_point.vars));
+    let bytes = std::fs::read(dir.path().join("d_map.safetensors")).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = header.metadata().clone().unwrap();
+    assert_eq!((meta["preset"].as_str(), meta["width"].as_str(), meta["step"].as_str()), ("tiny", "8", "500"));
+    assert_eq!(meta["config_hash"], "abc123");
+    // BatchNorm running statistics are saved too (never trained, but needed in eval mode).
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    assert!(st.names().iter().any(|n| n.ends_with("running_var")));
+    let small = Gan::new(Preset::Small, 0, &Device::Cpu).unwrap();
+    assert!(small.load(dir.path()).unwrap_err().to_string().contains("preset"));
+}

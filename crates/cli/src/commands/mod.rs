@@ -2,6 +2,7 @@
 
 mod generate;
 mod maps;
+mod model;
 mod plan;
 mod shards;
 
@@ -33,6 +34,9 @@ enum Command {
     /// Random maps: sample and draw them.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
+    /// The GAN: presets and their sizes.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
     /// Datasets: inspect, verify, export a sample, build the manifest.
     #[command(subcommand)]
     Shards(shards::ShardsCommand),
@@ -43,6 +47,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate(args) => generate::run(args),
         Command::Plan(args) => plan::run(args),
         Command::Maps(cmd) => maps::run(cmd),
+        Command::Model(cmd) => model::run(cmd),
         Command::Shards(cmd) => shards::run(cmd),
     }
 }
