@@ -3,7 +3,11 @@ residuals), used to check lodestar's Candle model: it loads lodestar's safetenso
 (strictly: every tensor of the module tree, nothing else), runs the same inputs, and compares
 outputs (eval mode) and gradients (one loss, train mode) with what lodestar computed.
 
-Usage: gan_reference.py DIR WIDTH"""
+Usage: gan_reference.py DIR WIDTH f32|f64
+
+In f32 only the eval-mode outputs are compared (1e-4): float32 summation order differs between the
+two libraries and is amplified through train-mode BatchNorm backward at tiny widths. In f64 the
+outputs and every gradient must agree to 1e-7 relative, which no structural difference survives."""
 
 import sys
 
@@ -145,7 +149,8 @@ class Discriminator(nn.Module):
         return self.out(lr(self.down3(x))).flatten()
 
 
-def load(model, path):
+def load(model, path, dtype):
+    model = model.to(dtype)
     state = load_file(path)
     missing, unexpected = model.load_state_dict(state, strict=False)
     missing = [k for k in missing if not k.endswith("num_batches_tracked")]
@@ -165,39 +170,43 @@ def close(name, got, want, atol, rtol=0.0):
     return ok
 
 
-def main(d, width):
-    g = load(Generator(width), f"{d}/generator.safetensors")
-    dm = load(Discriminator("map", width), f"{d}/d_map.safetensors")
-    dp = load(Discriminator("point", width), f"{d}/d_point.safetensors")
+def main(d, width, precision):
+    dtype = torch.float64 if precision == "f64" else torch.float32
+    g = load(Generator(width), f"{d}/generator.safetensors", dtype)
+    dm = load(Discriminator("map", width), f"{d}/d_map.safetensors", dtype)
+    dp = load(Discriminator("point", width), f"{d}/d_point.safetensors", dtype)
     x = load_file(f"{d}/inputs.safetensors")
     want = load_file(f"{d}/outputs.safetensors")
+    out_tol = 1e-9 if precision == "f64" else 1e-4
     ok = True
     with torch.no_grad():
         for m in (g, dm, dp):
             m.eval()
-        ok &= close("generator (eval)", g(x["map"], x["point"], x["noise"]), want["fake"], 1e-4)
-        ok &= close("d_map (eval)", dm(x["map"], x["roi"]), want["d_map"], 1e-4)
-        ok &= close("d_point (eval)", dp(x["point"], x["roi"]), want["d_point"], 1e-4)
+        ok &= close("generator (eval)", g(x["map"], x["point"], x["noise"]), want["fake"], out_tol)
+        ok &= close("d_map (eval)", dm(x["map"], x["roi"]), want["d_map"], out_tol)
+        ok &= close("d_point (eval)", dp(x["point"], x["roi"]), want["d_point"], out_tol)
+    if precision == "f32":
+        if not ok:
+            sys.exit(1)
+        print("torch reference: all outputs and gradients match (f32: outputs)")
+        return
     # One loss in train mode: D_map's loss on real and generated regions; gradients of G and D_map.
     for m in (g, dm):
         m.train()
     fake = g(x["map"], x["point"], x["noise"])
     loss = 0.5 * (bce(dm(x["map"], x["roi"]), 1.0) + bce(dm(x["map"], fake), 0.0))
     loss.backward()
-    ok &= close("loss (train)", loss.detach(), want["loss"], 1e-5)
+    ok &= close("loss (train)", loss.detach(), want["loss"], 1e-12)
     grads = load_file(f"{d}/grads.safetensors")
     for prefix, model in (("generator", g), ("d_map", dm)):
         for name, p in model.named_parameters():
             key = f"{prefix}/{name}"
             assert key in grads, f"lodestar gave no gradient for {key}"
-            # A one-element parameter (PReLU slope, attention γ) sums its gradient over every
-            # activation with heavy cancellation, so float32 summation order shows more there.
-            rtol = 1e-2 if p.numel() == 1 else 1e-3
-            ok &= close(f"grad {key}", p.grad, grads[key], 1e-5, rtol)
+            ok &= close(f"grad {key}", p.grad, grads[key], 1e-12, 1e-7)
     if not ok:
         sys.exit(1)
     print("torch reference: all outputs and gradients match")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]))
+    main(sys.argv[1], int(sys.argv[2]), sys.argv[3])

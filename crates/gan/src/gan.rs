@@ -48,14 +48,19 @@ pub struct Gan {
 }
 
 impl Gan {
-    /// Freshly initialised networks; the same seed gives the same weights.
+    /// Freshly initialised networks in f32; the same seed gives the same weights.
     pub fn new(preset: Preset, seed: u64, device: &Device) -> Result<Self> {
+        Self::new_with_dtype(preset, seed, device, DType::F32)
+    }
+
+    /// [`Gan::new`] in another float type (f64 serves exact comparisons in tests).
+    pub fn new_with_dtype(preset: Preset, seed: u64, device: &Device, dtype: DType) -> Result<Self> {
         let w = preset.width();
         let build = |network: u64| {
             let vars = VarMap::new();
             let vb = VarBuilder::from_backend(
                 Box::new(SeededVarMap::new(vars.clone(), seed, network)),
-                DType::F32,
+                dtype,
                 device.clone(),
             );
             (vars, vb)

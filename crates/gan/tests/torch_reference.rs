@@ -1,8 +1,10 @@
 //! Lodestar's Candle GAN against an independent PyTorch implementation (tests/python/
-//! gan_reference.py) that loads lodestar's safetensors files by name: same outputs in eval mode
-//! (1e-4) and same gradients for one loss in train mode, on the tiny preset.
+//! gan_reference.py) that loads lodestar's safetensors files by name, on the tiny preset:
+//! - in f32, the same outputs in eval mode within 1e-4;
+//! - in f64 (where summation order no longer hides a structural difference), the same outputs
+//!   and the same gradients of one training loss, in train mode, within 1e-7 relative.
 
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
 use lodestar_gan::*;
 use rand::Rng;
 use std::collections::BTreeMap;
@@ -15,10 +17,16 @@ fn write(path: &Path, tensors: &[(String, Tensor)]) {
 }
 
 #[test]
-fn candle_model_matches_pytorch() {
+fn candle_model_matches_pytorch_in_f32_and_f64() {
+    for dtype in [DType::F32, DType::F64] {
+        compare(dtype);
+    }
+}
+
+fn compare(dtype: DType) {
     let dev = Device::Cpu;
     let dir = tempfile::tempdir().unwrap();
-    let gan = Gan::new(Preset::Tiny, 11, &dev).unwrap();
+    let gan = Gan::new_with_dtype(Preset::Tiny, 11, &dev, dtype).unwrap();
     // Make every part matter: attention switched on, BatchNorm statistics away from (0, 1).
     let mut rng = lodestar_world::rng::stream(5, &[]);
     for vars in [&gan.generator.vars, &gan.d_map.vars, &gan.d_point.vars] {
@@ -34,7 +42,7 @@ fn candle_model_matches_pytorch() {
                 None
             };
             if let Some(values) = values {
-                v.set(&Tensor::from_vec(values, v.shape(), &dev).unwrap()).unwrap();
+                v.set(&Tensor::from_vec(values, v.shape(), &dev).unwrap().to_dtype(dtype).unwrap()).unwrap();
             }
         }
     }
@@ -45,10 +53,11 @@ fn candle_model_matches_pytorch() {
 
     let mut image = |c: usize| {
         let v: Vec<f32> = (0..3 * c * 64 * 64).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-        Tensor::from_vec(v, (3, c, 64, 64), &dev).unwrap()
+        Tensor::from_vec(v, (3, c, 64, 64), &dev).unwrap().to_dtype(dtype).unwrap()
     };
     let (map, point, roi) = (image(3), image(3), image(3));
-    let noise = Tensor::from_vec(noise_image(1, &[0]).repeat(3), (3, 1, 64, 64), &dev).unwrap();
+    let noise =
+        Tensor::from_vec(noise_image(1, &[0]).repeat(3), (3, 1, 64, 64), &dev).unwrap().to_dtype(dtype).unwrap();
     write(
         &dir.path().join("inputs.safetensors"),
         &[
@@ -91,7 +100,9 @@ fn candle_model_matches_pytorch() {
     write(&dir.path().join("grads.safetensors"), &named_grads);
 
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/gan_reference.py");
-    let out = Command::new("python3").arg(script).arg(dir.path()).arg("8").output().expect("python3 runs");
+    let precision = if dtype == DType::F64 { "f64" } else { "f32" };
+    let out =
+        Command::new("python3").arg(script).arg(dir.path()).arg("8").arg(precision).output().expect("python3 runs");
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "PyTorch reference disagrees (CI installs torch and safetensors):\n{text}");
     assert!(text.contains("all outputs and gradients match"), "{text}");
