@@ -138,7 +138,7 @@ async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &Progre
 /// (outside any async runtime, since object stores block on their own).
 pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport, PoolError> {
     let clock = Instant::now();
-    if !opts.out.contains("://") {
+    if !crate::store::is_url(&opts.out) {
         let dir = Path::new(&opts.out);
         std::fs::create_dir_all(dir).map_err(|source| PoolError::Io { location: opts.out.clone(), source })?;
         remove_stale_temp_files(dir);

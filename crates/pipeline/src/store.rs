@@ -40,7 +40,7 @@ impl Dest {
 
     /// [`Dest::parse`] with the store's options given (`aws_endpoint`, `aws_allow_http`, …).
     pub fn parse_with(location: &str, options: impl IntoIterator<Item = (String, String)>) -> Result<Self, StoreError> {
-        if !location.contains("://") {
+        if !is_url(location) {
             return Ok(Self::Local(LocalDir(PathBuf::from(location))));
         }
         let bad = |message: String| StoreError::Url { url: redact(location), message };
@@ -69,6 +69,11 @@ impl Dest {
             Self::Object(_) => None,
         }
     }
+}
+
+/// Whether a location names an object store (has a scheme) rather than a local path.
+pub fn is_url(location: &str) -> bool {
+    location.contains("://")
 }
 
 /// The location without credentials, query or fragment: safe to print.

@@ -19,6 +19,13 @@ fn timestamp(ordinal: u64) -> Timestamp {
 pub fn raw_image_message(sample: &Sample) -> RawImage {
     let size = sample.region.size();
     let map = lodestar_world::resize(&sample.grid, size, size, lodestar_world::ResizeRule::AnyObstacle);
+    raw_image_with_map(sample, &map)
+}
+
+/// [`raw_image_message`] with the map already downsampled to the region's size (the samples of
+/// one map share it, so the writer downsamples once per map).
+pub fn raw_image_with_map(sample: &Sample, map: &lodestar_world::Grid) -> RawImage {
+    let size = sample.region.size();
     let mut data = Vec::with_capacity((size * size) as usize);
     for y in 0..size {
         for x in 0..size {

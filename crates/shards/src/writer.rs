@@ -77,6 +77,8 @@ pub struct ShardWriter {
     info: ShardInfo,
     sample_channel: u16,
     preview_channels: Option<(u16, u16)>,
+    /// The last map seen and its preview-sized copy: consecutive samples share their map.
+    preview_map: Option<(lodestar_world::Grid, lodestar_world::Grid)>,
     count: u64,
     buf: Vec<u8>,
 }
@@ -128,7 +130,17 @@ impl ShardWriter {
         } else {
             None
         };
-        Ok(Self { writer, temp, final_path, info, sample_channel, preview_channels, count: 0, buf: Vec::new() })
+        Ok(Self {
+            writer,
+            temp,
+            final_path,
+            info,
+            sample_channel,
+            preview_channels,
+            preview_map: None,
+            count: 0,
+            buf: Vec::new(),
+        })
     }
 
     fn name(&self) -> String {
@@ -152,7 +164,15 @@ impl ShardWriter {
             .map_err(|e| ShardError::mcap(&name, e))?;
         if let Some((image, notes)) = self.preview_channels {
             self.buf.clear();
-            preview::raw_image_message(sample).encode(&mut self.buf).expect("Vec grows");
+            let size = sample.region.size();
+            let stale =
+                !matches!(&self.preview_map, Some((full, small)) if *full == sample.grid && small.width() == size);
+            if stale {
+                let small = lodestar_world::resize(&sample.grid, size, size, lodestar_world::ResizeRule::AnyObstacle);
+                self.preview_map = Some((sample.grid.clone(), small));
+            }
+            let (_, small) = self.preview_map.as_ref().expect("set above");
+            preview::raw_image_with_map(sample, small).encode(&mut self.buf).expect("Vec grows");
             self.writer.write_to_known_channel(&header(image), &self.buf).map_err(|e| ShardError::mcap(&name, e))?;
             self.buf.clear();
             preview::annotations_message(sample).encode(&mut self.buf).expect("Vec grows");
