@@ -35,7 +35,31 @@ pub fn save(vars: &VarMap, path: &Path, metadata: &BTreeMap<String, String>) -> 
     let info: HashMap<String, String> = metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let bytes = safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(info))
         .map_err(|e| CheckpointError::Format { path: path.to_owned(), message: e.to_string() })?;
+    let bytes = canonical_header(bytes);
     lodestar_world::atomic_write(path, &bytes).map_err(|source| CheckpointError::Io { path: path.to_owned(), source })
+}
+
+/// Rewrites a safetensors file's JSON header with its keys sorted. `safetensors` serialises
+/// the metadata from a `HashMap`, so the same checkpoint could come out in different bytes;
+/// sorted, equal checkpoints are equal files. Offsets are relative to the data, so only the
+/// header changes (padded with spaces to 8 bytes, as the format asks).
+pub fn canonical_header(bytes: Vec<u8>) -> Vec<u8> {
+    let Some(len) = bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize) else {
+        return bytes;
+    };
+    let Some(Ok(header)) = bytes.get(8..8 + len).map(serde_json::from_slice::<serde_json::Value>) else {
+        return bytes;
+    };
+    // serde_json's map is a BTreeMap (no `preserve_order`): keys come out sorted.
+    let mut json = serde_json::to_vec(&header).expect("JSON value serialises");
+    while !json.len().is_multiple_of(8) {
+        json.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + json.len() + bytes.len() - 8 - len);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&bytes[8 + len..]);
+    out
 }
 
 /// Loads `path` into `vars`: the file's preset must be `preset`, and every variable must be
@@ -78,4 +102,29 @@ pub fn load(vars: &VarMap, path: &Path, preset: Preset) -> Result<BTreeMap<Strin
         var.set(&t).map_err(|source| CheckpointError::Candle { path: path.to_owned(), source })?;
     }
     Ok(metadata)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_checkpoints_are_equal_bytes() {
+        let dev = candle_core::Device::Cpu;
+        let vars = VarMap::new();
+        vars.get((2, 3), "b.w", candle_nn::Init::Const(1.0), DType::F32, &dev).unwrap();
+        vars.get(4, "a.w", candle_nn::Init::Const(2.0), DType::F32, &dev).unwrap();
+        let meta: BTreeMap<String, String> = (0..16).map(|i| (format!("k{i}"), i.to_string())).collect();
+        let dir = tempfile::tempdir().unwrap();
+        let files: Vec<Vec<u8>> = (0..4)
+            .map(|i| {
+                let p = dir.path().join(format!("{i}.safetensors"));
+                save(&vars, &p, &meta).unwrap();
+                std::fs::read(p).unwrap()
+            })
+            .collect();
+        assert!(files.windows(2).all(|w| w[0] == w[1]));
+        let st = safetensors::SafeTensors::deserialize(&files[0]).unwrap();
+        assert_eq!(st.tensor("b.w").unwrap().shape(), &[2, 3]);
+    }
 }

@@ -23,10 +23,16 @@ impl<M> std::fmt::Debug for Net<M> {
 /// Variables an optimiser may update: everything but BatchNorm running statistics, which the
 /// forward pass updates itself.
 pub fn trainable(vars: &VarMap) -> Vec<Var> {
+    named_trainable(vars).into_iter().map(|(_, v)| v).collect()
+}
+
+/// [`trainable`] with the variables' names, sorted by name (an optimiser's state is keyed by them).
+pub fn named_trainable(vars: &VarMap) -> Vec<(String, Var)> {
     let data = vars.data().lock().expect("var map lock");
-    let mut named: Vec<(&String, &Var)> = data.iter().filter(|(n, _)| !is_running_stat(n)).collect();
-    named.sort_by(|a, b| a.0.cmp(b.0));
-    named.into_iter().map(|(_, v)| v.clone()).collect()
+    let mut named: Vec<(String, Var)> =
+        data.iter().filter(|(n, _)| !is_running_stat(n)).map(|(n, v)| (n.clone(), v.clone())).collect();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    named
 }
 
 pub fn is_running_stat(name: &str) -> bool {

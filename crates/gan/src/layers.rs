@@ -1,27 +1,56 @@
 //! Building blocks: residual blocks, SAGAN self-attention, down and up stages.
 
 use candle_core::{D, Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig, PReLU, VarBuilder};
+use candle_nn::{BatchNorm, Conv2dConfig, ConvTranspose2dConfig, PReLU, VarBuilder};
+
+/// A convolution or transposed convolution. Its variables are made by `candle_nn` (so the
+/// initialisation and checkpoint keys, `weight` and `bias`, are Candle's), and it runs on
+/// `lodestar-kernels`' im2col + GEMM kernels, whose backward passes are GEMMs too.
+#[derive(Debug, Clone)]
+pub struct Conv {
+    weight: Tensor,
+    bias: Option<Tensor>,
+    stride: usize,
+    padding: usize,
+    transposed: bool,
+}
+
+impl Module for Conv {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        if self.transposed {
+            lodestar_kernels::conv_transpose2d(x, &self.weight, self.bias.as_ref(), self.stride, self.padding)
+        } else {
+            lodestar_kernels::conv2d(x, &self.weight, self.bias.as_ref(), self.stride, self.padding)
+        }
+    }
+}
+
+/// A k×k convolution with bias.
+pub fn conv(c_in: usize, c_out: usize, k: usize, stride: usize, padding: usize, vb: VarBuilder) -> Result<Conv> {
+    let layer = candle_nn::conv2d(c_in, c_out, k, Conv2dConfig { padding, stride, ..Default::default() }, vb)?;
+    Ok(Conv { weight: layer.weight().clone(), bias: layer.bias().cloned(), stride, padding, transposed: false })
+}
 
 /// A 3×3 convolution, stride 1, padding 1, with bias.
-pub fn conv3(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv2d> {
-    candle_nn::conv2d(c_in, c_out, 3, Conv2dConfig { padding: 1, ..Default::default() }, vb)
+pub fn conv3(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv> {
+    conv(c_in, c_out, 3, 1, 1, vb)
 }
 
 /// A 4×4 convolution, stride 2, padding 1 (halves the side), with bias.
-pub fn conv4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv2d> {
-    candle_nn::conv2d(c_in, c_out, 4, Conv2dConfig { padding: 1, stride: 2, ..Default::default() }, vb)
+pub fn conv4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv> {
+    conv(c_in, c_out, 4, 2, 1, vb)
 }
 
 /// A 4×4 transposed convolution, stride 2, padding 1 (doubles the side), with bias.
-pub fn convt4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<ConvTranspose2d> {
-    candle_nn::conv_transpose2d(
+pub fn convt4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv> {
+    let layer = candle_nn::conv_transpose2d(
         c_in,
         c_out,
         4,
         ConvTranspose2dConfig { padding: 1, stride: 2, ..Default::default() },
         vb,
-    )
+    )?;
+    Ok(Conv { weight: layer.weight().clone(), bias: layer.bias().cloned(), stride: 2, padding: 1, transposed: true })
 }
 
 pub fn bn(c: usize, vb: VarBuilder) -> Result<BatchNorm> {
@@ -32,10 +61,10 @@ pub fn bn(c: usize, vb: VarBuilder) -> Result<BatchNorm> {
 /// around each block, `F(x) + 2x`; the paper's residual cell does not, and neither does lodestar.)
 #[derive(Debug, Clone)]
 pub struct ResBlock {
-    conv1: Conv2d,
+    conv1: Conv,
     bn1: BatchNorm,
     prelu: PReLU,
-    conv2: Conv2d,
+    conv2: Conv,
     bn2: BatchNorm,
 }
 
@@ -64,9 +93,9 @@ impl ModuleT for ResBlock {
 /// keys, `γ·out + x` with a learnable γ that starts at 0 (so the block starts as the identity).
 #[derive(Debug, Clone)]
 pub struct SelfAttention {
-    query: Conv2d,
-    key: Conv2d,
-    value: Conv2d,
+    query: Conv,
+    key: Conv,
+    value: Conv,
     gamma: Tensor,
 }
 
@@ -78,9 +107,9 @@ impl SelfAttention {
     pub fn new(c: usize, vb: VarBuilder) -> Result<Self> {
         let c8 = qk_channels(c);
         Ok(Self {
-            query: candle_nn::conv2d(c, c8, 1, Default::default(), vb.pp("query"))?,
-            key: candle_nn::conv2d(c, c8, 1, Default::default(), vb.pp("key"))?,
-            value: candle_nn::conv2d(c, c, 1, Default::default(), vb.pp("value"))?,
+            query: conv(c, c8, 1, 1, 0, vb.pp("query"))?,
+            key: conv(c, c8, 1, 1, 0, vb.pp("key"))?,
+            value: conv(c, c, 1, 1, 0, vb.pp("value"))?,
             gamma: vb.get_with_hints(1, "gamma", candle_nn::Init::Const(0.0))?,
         })
     }
@@ -94,10 +123,11 @@ impl Module for SelfAttention {
         let k = self.key.forward(x)?.reshape((b, (), n))?; // B×C'×N
         let v = self.value.forward(x)?.reshape((b, c, n))?; // B×C×N
         let energy = q.transpose(1, 2)?.contiguous()?.matmul(&k)?; // B×N×N
-        // Composed softmax: Candle's fused `softmax_last_dim` has no backward pass, which would
-        // silently leave query and key untrained.
-        let attn = candle_nn::ops::softmax(&energy, D::Minus1)?;
-        let out = v.matmul(&attn.transpose(1, 2)?.contiguous()?)?.reshape((b, c, h, w))?;
+        // Candle's fused `softmax_last_dim` has no backward pass (it would silently leave query
+        // and key untrained); this one has, and is fused both ways.
+        let attn = lodestar_kernels::softmax_last_dim(&energy)?;
+        // The transposed view goes straight to the GEMM: no N×N copy.
+        let out = v.matmul(&attn.transpose(1, 2)?)?.reshape((b, c, h, w))?;
         out.broadcast_mul(&self.gamma)? + x
     }
 }
@@ -105,7 +135,7 @@ impl Module for SelfAttention {
 /// An optional halving convolution (Conv k4 s2 → BN → ReLU), then two residual blocks.
 #[derive(Debug, Clone)]
 pub struct DownStage {
-    down: Option<(Conv2d, BatchNorm)>,
+    down: Option<(Conv, BatchNorm)>,
     res: [ResBlock; 2],
 }
 
@@ -132,7 +162,7 @@ impl ModuleT for DownStage {
 /// A doubling transposed convolution (ConvT k4 s2 → BN → ReLU), then two residual blocks.
 #[derive(Debug, Clone)]
 pub struct UpStage {
-    up: ConvTranspose2d,
+    up: Conv,
     bn: BatchNorm,
     res: [ResBlock; 2],
 }

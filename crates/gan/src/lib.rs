@@ -14,8 +14,8 @@ pub mod predictor;
 pub mod preset;
 
 pub use checkpoint::CheckpointError;
-pub use gan::{Gan, Net, is_running_stat, parameter_count, trainable};
+pub use gan::{Gan, Net, is_running_stat, named_trainable, parameter_count, trainable};
 pub use loss::{PixelLoss, bce_with_logits, discriminator_loss, dynamic_weights, generator_loss};
 pub use model::{Discriminator, DiscriminatorKind, Generator};
 pub use predictor::{Region, RegionPredictor, noise_image};
-pub use preset::Preset;
+pub use preset::{ModelConfig, Preset};

@@ -1,9 +1,9 @@
 //! The generator and the two discriminators of PathGAN tag 2.0 (the paper's architecture), at a
 //! configurable width `h` (64 in the paper; every channel count scales by h/64).
 
-use crate::layers::{DownStage, SelfAttention, UpStage, bn, conv3, conv4s2};
+use crate::layers::{Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Conv2d, VarBuilder};
+use candle_nn::{BatchNorm, VarBuilder};
 
 fn scaled(c: usize, width: usize) -> usize {
     (c * width / 64).max(1)
@@ -12,15 +12,15 @@ fn scaled(c: usize, width: usize) -> usize {
 /// G(map, point, noise) → region image, all 64×64 (3, 3, 1 channels in; 3 out, tanh).
 #[derive(Debug, Clone)]
 pub struct Generator {
-    map_in: Conv2d,
-    point_in: Conv2d,
-    noise_in: Conv2d,
+    map_in: Conv,
+    point_in: Conv,
+    noise_in: Conv,
     down: [DownStage; 4],
     up: [UpStage; 3],
-    up0_conv: Conv2d,
+    up0_conv: Conv,
     up0_bn: BatchNorm,
     up0_res: DownStage,
-    out: Conv2d,
+    out: Conv,
 }
 
 impl Generator {
@@ -45,7 +45,7 @@ impl Generator {
             up0_conv: conv3(2 * h, h / 2, vb.pp("up0").pp("conv"))?,
             up0_bn: bn(h / 2, vb.pp("up0").pp("bn"))?,
             up0_res: DownStage::new(h / 2, h / 2, false, vb.pp("up0"))?,
-            out: candle_nn::conv2d(h / 2, 3, 1, Default::default(), vb.pp("out"))?,
+            out: conv(h / 2, 3, 1, 1, 0, vb.pp("out"))?,
         })
     }
 
@@ -83,16 +83,16 @@ pub enum DiscriminatorKind {
 /// input branch, 32×32) and after the third (8×8).
 #[derive(Debug, Clone)]
 pub struct Discriminator {
-    in_a: Conv2d,
+    in_a: Conv,
     in_a_bn: BatchNorm,
-    in_b: Conv2d,
+    in_b: Conv,
     attn_a: SelfAttention,
     attn_b: SelfAttention,
-    down1: (Conv2d, BatchNorm),
-    down2: (Conv2d, BatchNorm),
+    down1: (Conv, BatchNorm),
+    down2: (Conv, BatchNorm),
     attn3: SelfAttention,
-    down3: (Conv2d, BatchNorm),
-    out: Conv2d,
+    down3: (Conv, BatchNorm),
+    out: Conv,
 }
 
 const SLOPE: f64 = 0.2;
@@ -105,7 +105,7 @@ impl Discriminator {
             DiscriminatorKind::Point => (s(48), s(16)),
         };
         let h = s(64);
-        let stage = |c_in, c_out, name: &str| -> Result<(Conv2d, BatchNorm)> {
+        let stage = |c_in, c_out, name: &str| -> Result<(Conv, BatchNorm)> {
             Ok((conv4s2(c_in, c_out, vb.pp(name).pp("conv"))?, bn(c_out, vb.pp(name).pp("bn"))?))
         };
         Ok(Self {
@@ -118,7 +118,7 @@ impl Discriminator {
             down2: stage(2 * h, 4 * h, "down2")?,
             attn3: SelfAttention::new(4 * h, vb.pp("attn3"))?,
             down3: stage(4 * h, 8 * h, "down3")?,
-            out: candle_nn::conv2d(8 * h, 1, 4, Default::default(), vb.pp("out"))?,
+            out: conv(8 * h, 1, 4, 1, 0, vb.pp("out"))?,
         })
     }
 

@@ -52,3 +52,33 @@ impl FromStr for Preset {
             .ok_or_else(|| format!("unknown preset {s:?}; expected paper, small or tiny"))
     }
 }
+
+/// `[model]` of the pipeline config: which network, and how its images are drawn and read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub preset: Preset,
+    /// Radius in model pixels of the start and goal discs of the point image.
+    pub point_radius: u32,
+    /// A generated pixel is in the region when its mean red and blue is below this (in [-1, 1]).
+    pub threshold: f32,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self { preset: Preset::Small, point_radius: 1, threshold: 0.0 }
+    }
+}
+
+impl ModelConfig {
+    /// The first key out of range: (key, value, what was expected).
+    pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
+        if self.point_radius > 8 {
+            return Err(("model.point_radius", self.point_radius.to_string(), "0..=8 pixels"));
+        }
+        if !(-1.0..=1.0).contains(&self.threshold) {
+            return Err(("model.threshold", self.threshold.to_string(), "a value in [-1, 1]"));
+        }
+        Ok(())
+    }
+}

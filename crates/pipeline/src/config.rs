@@ -1,6 +1,8 @@
 //! The pipeline config: one TOML file; unknown keys and out-of-range values are errors naming
 //! the key. `pipeline/default.toml` is embedded, so lodestar runs with no file at all.
 
+use lodestar_gan::ModelConfig;
+use lodestar_trainer::TrainingConfig;
 use lodestar_world::MapFamily;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -55,6 +57,10 @@ pub struct GenerationConfig {
 pub struct Config {
     pub dataset: DatasetConfig,
     pub generation: GenerationConfig,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub training: TrainingConfig,
 }
 
 /// A config that cannot work; the message names the file and the key.
@@ -153,6 +159,10 @@ impl Config {
         }
         if !(4096..=lodestar_shards::reader::MAX_CHUNK_BYTES / 2).contains(&g.chunk_size) {
             return Err(range("generation.chunk_size", g.chunk_size.to_string(), "4096..=33554432 bytes"));
+        }
+        let checks = [self.model.check(), self.training.check()];
+        if let Some(Err((key, value, expected))) = checks.into_iter().find(|c| c.is_err()) {
+            return Err(range(key, value, expected));
         }
         Ok(())
     }

@@ -62,6 +62,14 @@ impl Dest {
         }
     }
 
+    /// The store, shareable with a loader thread.
+    pub fn into_shared(self) -> Arc<dyn DatasetStore + Send + Sync> {
+        match self {
+            Self::Local(d) => Arc::new(d),
+            Self::Object(o) => Arc::new(o),
+        }
+    }
+
     /// The local folder, if this is one.
     pub fn local(&self) -> Option<&std::path::Path> {
         match self {

@@ -5,6 +5,7 @@ mod maps;
 mod model;
 mod plan;
 mod shards;
+pub(crate) mod train;
 
 use crate::logging::LogFormat;
 use clap::{Args, Parser, Subcommand};
@@ -37,6 +38,8 @@ enum Command {
     /// The GAN: presets and their sizes.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Train the GAN on a dataset (or resume a run).
+    Train(train::TrainArgs),
     /// Datasets: inspect, verify, export a sample, build the manifest.
     #[command(subcommand)]
     Shards(shards::ShardsCommand),
@@ -49,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Maps(cmd) => maps::run(cmd),
         Command::Model(cmd) => model::run(cmd),
         Command::Shards(cmd) => shards::run(cmd),
+        Command::Train(args) => train::run(args),
     }
 }
 

@@ -1,0 +1,106 @@
+//! `lodestar train`: trains (or resumes) a run on a dataset.
+
+use crate::exit::{BadInput, VerifyFailed, bad_input};
+use clap::Args;
+use lodestar_gan::Preset;
+use lodestar_pipeline::{Config, Dest};
+use lodestar_trainer::{Dataset, LoaderError, TrainError, TrainOptions, parse_device, train};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Dataset folder or object-store URL holding `manifest.json` and the shards.
+    #[arg(long)]
+    pub data: String,
+    /// Run name: checkpoints go to CHECKPOINTS/RUN.
+    #[arg(long, default_value = "default")]
+    pub run: String,
+    #[arg(long, default_value = "checkpoints")]
+    pub checkpoints: PathBuf,
+    /// Continue from the run's `latest` checkpoint (starts fresh when it has none).
+    #[arg(long)]
+    pub resume: bool,
+    /// Override model.preset (paper, small, tiny).
+    #[arg(long)]
+    pub preset: Option<Preset>,
+    /// Override training.steps (the step to stop at).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Override training.seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+/// Loads the config and applies the command-line overrides (checked like the file).
+pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
+    let mut config = Config::load(args.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let t = &mut config.training;
+    if let Some(p) = args.preset {
+        config.model.preset = p;
+    }
+    t.steps = args.steps.unwrap_or(t.steps);
+    t.batch_size = args.batch_size.unwrap_or(t.batch_size);
+    t.checkpoint_every = args.checkpoint_every.unwrap_or(t.checkpoint_every);
+    t.seed = args.seed.unwrap_or(t.seed);
+    if let Err((key, value, expected)) = config.training.check() {
+        return Err(bad_input(format!("--{}: {value}: expected {expected}", key.trim_start_matches("training.").replace('_', "-"))));
+    }
+    Ok(config)
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let config = effective_config(&args)?;
+    let device = parse_device(&args.device).map_err(bad_input)?;
+    let store = Dest::parse(&args.data).map_err(|e| bad_input(e.to_string()))?.into_shared();
+    let dataset = Arc::new(Dataset::open(store).map_err(classify_loader)?);
+    let opts = TrainOptions {
+        run: args.run.clone(),
+        checkpoints: args.checkpoints.clone(),
+        model: config.model.clone(),
+        training: config.training.clone(),
+        resume: args.resume,
+        device,
+        config: serde_json::to_value(&config).expect("config serialises"),
+        config_hash: config.hash(),
+        progress: std::io::stderr().is_terminal(),
+    };
+    let summary = train(dataset, &opts).map_err(classify)?;
+    let iou = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
+    println!("run        {}", summary.run_dir.display());
+    println!("checkpoint {}", summary.latest.display());
+    println!("steps      {} → {}", summary.start_step, summary.final_step);
+    println!("throughput {:.1} samples/s (data wait {:.1}% of the time)", summary.samples_per_s, 100.0 * summary.data_wait_share);
+    println!("val IoU    {} → {}", iou(summary.initial_val_iou), iou(summary.final_val_iou));
+    Ok(())
+}
+
+fn classify_loader(e: LoaderError) -> anyhow::Error {
+    match e {
+        LoaderError::Corrupt { .. } | LoaderError::Shard(_) => VerifyFailed(e.to_string()).into(),
+        LoaderError::Invalid { .. } | LoaderError::NoTrainingSamples { .. } | LoaderError::Manifest(_) => {
+            BadInput(e.to_string()).into()
+        }
+        LoaderError::Io { .. } => e.into(),
+    }
+}
+
+/// Exit codes: bad data 4, settings that can never work 3, the rest 1.
+pub fn classify(e: TrainError) -> anyhow::Error {
+    match e {
+        TrainError::Loader(l) => classify_loader(l),
+        TrainError::Mismatch { .. } | TrainError::Exists { .. } | TrainError::Meta { .. } => BadInput(e.to_string()).into(),
+        other => other.into(),
+    }
+}

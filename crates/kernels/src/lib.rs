@@ -1,0 +1,12 @@
+//! Fused Candle kernels for the GAN's hot operations, as custom ops with a backward pass. On a
+//! CPU they replace chains of small Candle ops (each a full pass over memory and a fresh
+//! allocation); on any other device they fall back to Candle's own ops, so results agree within
+//! rounding everywhere.
+//!
+//! This crate owns kernels only; it must not know about models, data or training.
+
+pub mod conv;
+pub mod softmax;
+
+pub use conv::{conv_transpose2d, conv2d};
+pub use softmax::softmax_last_dim;

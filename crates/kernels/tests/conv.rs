@@ -1,0 +1,68 @@
+//! The im2col/col2im convolutions against Candle's own: values and gradients (input, weight,
+//! bias) over shapes, strides and padding, in f64 (exact up to summation order) and f32.
+
+use candle_core::{DType, Device, Tensor, Var};
+use proptest::prelude::*;
+
+fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+    (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+}
+
+fn rand(shape: &[usize], dtype: DType) -> Tensor {
+    Tensor::rand(-1f32, 1.0, shape, &Device::Cpu).unwrap().to_dtype(dtype).unwrap()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check(transpose: bool, b: usize, cin: usize, cout: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize, dtype: DType) {
+    let x = rand(&[b, cin, h, w], dtype);
+    let wshape = if transpose { [cin, cout, k, k] } else { [cout, cin, k, k] };
+    let wt = rand(&wshape, dtype);
+    let bias = rand(&[cout], dtype);
+    let vars = |t: &Tensor| (Var::from_tensor(t).unwrap(), Var::from_tensor(t).unwrap());
+    let ((xa, xb), (wa, wb), (ba, bb)) = (vars(&x), vars(&wt), vars(&bias));
+    let (ya, yb) = if transpose {
+        let ya = lodestar_kernels::conv_transpose2d(xa.as_tensor(), wa.as_tensor(), Some(ba.as_tensor()), stride, pad).unwrap();
+        let yb = xb.as_tensor().conv_transpose2d(wb.as_tensor(), pad, 0, stride, 1).unwrap();
+        (ya, yb.broadcast_add(&bb.as_tensor().reshape((1, cout, 1, 1)).unwrap()).unwrap())
+    } else {
+        let ya = lodestar_kernels::conv2d(xa.as_tensor(), wa.as_tensor(), Some(ba.as_tensor()), stride, pad).unwrap();
+        let yb = xb.as_tensor().conv2d(wb.as_tensor(), pad, stride, 1, 1).unwrap();
+        (ya, yb.broadcast_add(&bb.as_tensor().reshape((1, cout, 1, 1)).unwrap()).unwrap())
+    };
+    assert_eq!(ya.dims(), yb.dims());
+    let tol = if dtype == DType::F64 { 1e-10 } else { 1e-4 };
+    assert!(max_diff(&ya, &yb) < tol, "values differ by {}", max_diff(&ya, &yb));
+    let g = rand(ya.dims(), dtype);
+    let ga = (&ya * &g).unwrap().sum_all().unwrap().backward().unwrap();
+    let gb = (&yb * &g).unwrap().sum_all().unwrap().backward().unwrap();
+    for (name, a, b) in [("input", &xa, &xb), ("weight", &wa, &wb), ("bias", &ba, &bb)] {
+        let d = max_diff(ga.get(a.as_tensor()).unwrap(), gb.get(b.as_tensor()).unwrap());
+        assert!(d < tol * 10.0, "{name} gradients differ by {d}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+    #[test]
+    fn conv2d_matches_candle(b in 1usize..3, cin in 1usize..5, cout in 1usize..5, h in 4usize..12, w in 4usize..12,
+                             k in prop::sample::select(vec![1usize, 3, 4]), stride in 1usize..3, pad in 0usize..2) {
+        // Candle's own conv2d backward fails (a shape error) when the stride does not divide the
+        // padded extent; ours does not, but there is nothing to compare it with there.
+        prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
+        check(false, b, cin, cout, h, w, k, stride, pad, DType::F64);
+    }
+
+    #[test]
+    fn conv_transpose2d_matches_candle(b in 1usize..3, cin in 1usize..5, cout in 1usize..5, h in 2usize..9, w in 2usize..9,
+                                       k in prop::sample::select(vec![3usize, 4]), stride in 1usize..3, pad in 0usize..2) {
+        prop_assume!(pad < k && (k - 2 * pad) % stride == 0 || stride == 1);
+        check(true, b, cin, cout, h, w, k, stride, pad, DType::F64);
+    }
+}
+
+#[test]
+fn the_model_shapes_in_f32() {
+    check(false, 2, 8, 16, 64, 64, 3, 1, 1, DType::F32);
+    check(false, 2, 8, 16, 64, 64, 4, 2, 1, DType::F32);
+    check(true, 2, 16, 8, 16, 16, 4, 2, 1, DType::F32);
+}

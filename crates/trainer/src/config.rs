@@ -1,0 +1,171 @@
+//! `[training]` of the pipeline config.
+
+use lodestar_gan::PixelLoss;
+use serde::{Deserialize, Serialize};
+
+/// How the learning rates change over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LrSchedule {
+    Constant,
+    /// Linear warm-up over `warmup_steps`, then cosine decay to 0 at `steps`.
+    Cosine,
+}
+
+/// `[training]`: the optimisation and the trainer's bookkeeping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    /// Seeds the initial weights, the shuffle, the noise and the train/validation split.
+    pub seed: u64,
+    /// Generator steps in the run.
+    pub steps: u64,
+    pub batch_size: usize,
+    /// Discriminator steps per generator step (the paper: 2), each on its own batch.
+    pub n_critic: u32,
+    pub lr_generator: f64,
+    pub lr_discriminator: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+    pub lr_schedule: LrSchedule,
+    pub warmup_steps: u64,
+    /// k of the dynamic weighting (the paper: 3).
+    pub dynamic_k: f64,
+    /// An extra pixel loss against the ground truth (not in the paper; PathGAN adds 20·MSE).
+    pub pixel_loss: Option<PixelLoss>,
+    pub pixel_weight: f64,
+    /// Shards mixed together by the shuffle (more mixes better, costs memory).
+    pub shuffle_window: u32,
+    /// Batches prepared ahead of the trainer.
+    pub prefetch: usize,
+    /// Threads decoding and rasterising (0: one per core). Never changes the batches.
+    pub loader_threads: usize,
+    /// Share of the dataset's maps held out for validation (every task of a map goes one way).
+    pub validation_fraction: f64,
+    /// At most this many validation samples are scored.
+    pub validation_samples: usize,
+    pub log_every: u64,
+    pub validate_every: u64,
+    pub checkpoint_every: u64,
+    /// Checkpoints kept besides the one marked best.
+    pub keep_checkpoints: usize,
+}
+
+impl Default for TrainingConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            steps: 200,
+            batch_size: 8,
+            n_critic: 2,
+            lr_generator: 1e-4,
+            lr_discriminator: 1e-5,
+            beta1: 0.5,
+            beta2: 0.99,
+            eps: 1e-8,
+            lr_schedule: LrSchedule::Constant,
+            warmup_steps: 0,
+            dynamic_k: 3.0,
+            pixel_loss: None,
+            pixel_weight: 0.0,
+            shuffle_window: 4,
+            prefetch: 4,
+            loader_threads: 0,
+            validation_fraction: 0.1,
+            validation_samples: 256,
+            log_every: 10,
+            validate_every: 100,
+            checkpoint_every: 100,
+            keep_checkpoints: 3,
+        }
+    }
+}
+
+impl TrainingConfig {
+    /// The first key out of range: (key, value, what was expected).
+    pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        if self.steps == 0 {
+            return Err(("training.steps", "0".into(), "at least 1"));
+        }
+        if !(1..=4096).contains(&self.batch_size) {
+            return Err(("training.batch_size", self.batch_size.to_string(), "1..=4096"));
+        }
+        if !(1..=16).contains(&self.n_critic) {
+            return Err(("training.n_critic", self.n_critic.to_string(), "1..=16"));
+        }
+        for (key, v) in [
+            ("training.lr_generator", self.lr_generator),
+            ("training.lr_discriminator", self.lr_discriminator),
+            ("training.eps", self.eps),
+            ("training.dynamic_k", self.dynamic_k),
+        ] {
+            if !positive(v) {
+                return Err((key, v.to_string(), "a positive number"));
+            }
+        }
+        for (key, v) in [("training.beta1", self.beta1), ("training.beta2", self.beta2)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err((key, v.to_string(), "a value in [0, 1)"));
+            }
+        }
+        if !(self.pixel_weight >= 0.0 && self.pixel_weight.is_finite()) {
+            return Err(("training.pixel_weight", self.pixel_weight.to_string(), "a number ≥ 0"));
+        }
+        if !(1..=1024).contains(&self.shuffle_window) {
+            return Err(("training.shuffle_window", self.shuffle_window.to_string(), "1..=1024 shards"));
+        }
+        if !(1..=256).contains(&self.prefetch) {
+            return Err(("training.prefetch", self.prefetch.to_string(), "1..=256 batches"));
+        }
+        if self.loader_threads > 1024 {
+            return Err(("training.loader_threads", self.loader_threads.to_string(), "0..=1024 (0: one per core)"));
+        }
+        if !(self.validation_fraction > 0.0 && self.validation_fraction < 1.0) {
+            return Err(("training.validation_fraction", self.validation_fraction.to_string(), "a share in (0, 1)"));
+        }
+        for (key, v) in [
+            ("training.log_every", self.log_every),
+            ("training.validate_every", self.validate_every),
+            ("training.checkpoint_every", self.checkpoint_every),
+        ] {
+            if v == 0 {
+                return Err((key, "0".into(), "at least 1 step"));
+            }
+        }
+        if self.keep_checkpoints == 0 {
+            return Err(("training.keep_checkpoints", "0".into(), "at least 1"));
+        }
+        Ok(())
+    }
+
+    /// The learning-rate factor at `step` (0-based).
+    pub fn lr_factor(&self, step: u64) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => 1.0,
+            LrSchedule::Cosine => {
+                if step < self.warmup_steps {
+                    return (step + 1) as f64 / self.warmup_steps as f64;
+                }
+                let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
+                let t = ((step - self.warmup_steps) as f64 / span).min(1.0);
+                0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+
+    /// The fields that must match for `--resume`: everything that shapes the trajectory, not
+    /// the run's length or its bookkeeping.
+    pub fn trajectory_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).expect("config serialises");
+        let map = v.as_object_mut().expect("object");
+        for free in
+            ["steps", "log_every", "validate_every", "checkpoint_every", "keep_checkpoints", "prefetch", "loader_threads",
+            "validation_samples"]
+        {
+            map.remove(free);
+        }
+        v
+    }
+}

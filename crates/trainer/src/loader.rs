@@ -1,0 +1,469 @@
+//! The streaming data loader: reads a dataset's shards through its manifest, verifies every shard
+//! it reads (size and SHA-256 against the manifest, chunk CRCs in the reader), shuffles, and
+//! turns samples into model-image batches ahead of the trainer.
+//!
+//! The order is a pure function of (seed, epoch) and the manifest: shards are permuted per
+//! epoch, taken `shuffle_window` at a time, and the samples of each window permuted together.
+//! Decoding and rasterising run on the rayon pool, but results are collected in plan order, so
+//! the thread count never changes a batch. The loader's whole state is a [`Position`].
+
+use lodestar_shards::{DatasetStore, Manifest, ManifestError, ManifestShard, Sample, ShardError, ShardReader};
+use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, region_image};
+use lodestar_world::rng::{mix64, stream};
+use lodestar_world::{Point, RegionMask};
+use rand::seq::SliceRandom;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+
+/// A dataset store shared with the loader's thread.
+pub type SharedStore = Arc<dyn DatasetStore + Send + Sync>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LoaderError {
+    #[error(transparent)]
+    Manifest(#[from] ManifestError),
+    #[error(transparent)]
+    Shard(#[from] ShardError),
+    #[error("{location}: {source}")]
+    Io { location: String, source: std::io::Error },
+    #[error("{location}: fails verification: {message}")]
+    Corrupt { location: String, message: String },
+    #[error("{location}: `{field}`: {message}")]
+    Invalid { location: String, field: &'static str, message: String },
+    #[error("{location}: no training sample: every map is held out for validation or has no task")]
+    NoTrainingSamples { location: String },
+}
+
+/// Where the loader is: the next sample is number `cursor` of epoch `epoch`'s order (counting
+/// held-out samples too, so the position never depends on the split's bookkeeping).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Position {
+    pub epoch: u64,
+    pub cursor: u64,
+}
+
+/// An opened dataset: its manifest, and verified reads of its shards.
+pub struct Dataset {
+    store: SharedStore,
+    manifest: Manifest,
+    digest: String,
+    maps_per_shard: u32,
+}
+
+impl std::fmt::Debug for Dataset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Dataset").field("location", &self.location()).field("digest", &self.digest).finish()
+    }
+}
+
+impl Dataset {
+    /// Loads and checks the manifest (it must describe model-sized regions).
+    pub fn open(store: SharedStore) -> Result<Self, LoaderError> {
+        let manifest = Manifest::load_from(store.as_ref())?;
+        let location = store.locate("manifest.json");
+        let field = |pointer: &str| manifest.config.pointer(pointer).and_then(|v| v.as_u64());
+        let maps_per_shard = field("/dataset/maps_per_shard").ok_or_else(|| LoaderError::Invalid {
+            location: location.clone(),
+            field: "config.dataset.maps_per_shard",
+            message: "missing; expected a count of maps per shard".into(),
+        })?;
+        let region = field("/generation/region_size");
+        if region != Some(MODEL_SIZE as u64) {
+            return Err(LoaderError::Invalid {
+                location,
+                field: "config.generation.region_size",
+                message: format!("is {region:?}; the model needs {MODEL_SIZE}"),
+            });
+        }
+        let digest = lodestar_shards::sha256_hex(&serde_json::to_vec(&manifest).expect("manifest serialises"));
+        Ok(Self { store, manifest, digest, maps_per_shard: maps_per_shard.min(u32::MAX as u64) as u32 })
+    }
+
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// SHA-256 of the manifest: names exactly this dataset (shards, sizes, hashes, config).
+    pub fn digest(&self) -> &str {
+        &self.digest
+    }
+
+    pub fn location(&self) -> String {
+        self.store.locate("manifest.json")
+    }
+
+    pub fn maps_per_shard(&self) -> u32 {
+        self.maps_per_shard
+    }
+
+    /// Reads one shard and checks it against its manifest entry: size, SHA-256, sample count.
+    pub fn read_shard(&self, entry: &ManifestShard) -> Result<ShardReader, LoaderError> {
+        let location = self.store.locate(&entry.file);
+        let bytes = self
+            .store
+            .read(&entry.file)
+            .map_err(|source| LoaderError::Io { location: location.clone(), source })?
+            .ok_or_else(|| LoaderError::Corrupt { location: location.clone(), message: "missing".into() })?;
+        if bytes.len() as u64 != entry.bytes {
+            return Err(LoaderError::Corrupt {
+                location,
+                message: format!("{} bytes, the manifest says {}", bytes.len(), entry.bytes),
+            });
+        }
+        let sha = lodestar_shards::sha256_hex(&bytes);
+        if sha != entry.sha256 {
+            return Err(LoaderError::Corrupt {
+                location,
+                message: format!("SHA-256 {sha}, the manifest says {}", entry.sha256),
+            });
+        }
+        let reader = ShardReader::from_bytes(location.clone(), bytes)?;
+        if reader.len() != entry.samples {
+            return Err(LoaderError::Corrupt {
+                location,
+                message: format!("{} samples, the manifest says {}", reader.len(), entry.samples),
+            });
+        }
+        Ok(reader)
+    }
+
+    /// Every sample of a shard, in ordinal order, chunks decoded in parallel (CRC-checked).
+    pub fn read_samples(&self, entry: &ManifestShard) -> Result<Vec<Sample>, LoaderError> {
+        let reader = self.read_shard(entry)?;
+        let chunks: Vec<Vec<Sample>> =
+            (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
+        let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
+        for (i, s) in samples.iter().enumerate() {
+            if s.ordinal != i as u64 || s.region.size() != MODEL_SIZE {
+                return Err(LoaderError::Corrupt {
+                    location: reader.name().to_owned(),
+                    message: format!("sample {i}: ordinal {} / region side {}", s.ordinal, s.region.size()),
+                });
+            }
+        }
+        Ok(samples)
+    }
+}
+
+/// The train/validation split, by map: a map is held out when a hash of (seed, shard, map) falls
+/// below the fraction, so every task of a map goes the same way, and a grown dataset keeps the
+/// old maps on their side. If the hash picks no map (a tiny dataset), the map with the lowest
+/// hash is held out; if it picks all, the highest is kept for training.
+#[derive(Debug, Clone)]
+pub struct Split {
+    seed: u64,
+    threshold: u64,
+    forced_in: Option<(u32, u32)>,
+    forced_out: Option<(u32, u32)>,
+}
+
+impl Split {
+    pub fn new(dataset: &Dataset, fraction: f64, seed: u64) -> Self {
+        let threshold = (fraction.clamp(0.0, 1.0) * u64::MAX as f64) as u64;
+        let mut split = Self { seed, threshold, forced_in: None, forced_out: None };
+        let maps: Vec<(u32, u32)> = dataset
+            .manifest
+            .shards
+            .iter()
+            .flat_map(|s| (0..dataset.maps_per_shard).map(move |m| (s.index, m)))
+            .collect();
+        let held = maps.iter().filter(|&&(s, m)| split.hash(s, m) < threshold).count();
+        if held == 0 {
+            split.forced_in = maps.iter().copied().min_by_key(|&(s, m)| split.hash(s, m));
+        } else if held == maps.len() && maps.len() > 1 {
+            split.forced_out = maps.iter().copied().max_by_key(|&(s, m)| split.hash(s, m));
+        }
+        split
+    }
+
+    fn hash(&self, shard: u32, map: u32) -> u64 {
+        mix64(mix64(self.seed ^ 0x7370_6c69_74) ^ ((shard as u64) << 32 | map as u64))
+    }
+
+    pub fn is_validation(&self, shard: u32, map: u32) -> bool {
+        if self.forced_in == Some((shard, map)) {
+            return true;
+        }
+        if self.forced_out == Some((shard, map)) {
+            return false;
+        }
+        self.hash(shard, map) < self.threshold
+    }
+}
+
+/// One window of an epoch's plan: the shards (manifest positions) it reads and its samples
+/// (manifest position, ordinal) in shuffled order.
+#[derive(Debug, Clone)]
+pub struct Window {
+    pub shards: Vec<usize>,
+    pub items: Vec<(usize, u64)>,
+}
+
+/// The order of epoch `epoch`: a function of (seed, epoch) and the manifest only.
+pub fn epoch_plan(manifest: &Manifest, seed: u64, epoch: u64, window: u32) -> Vec<Window> {
+    let mut shards: Vec<usize> = (0..manifest.shards.len()).collect();
+    shards.shuffle(&mut stream(seed, &[0x5348_4152_44, epoch]));
+    shards
+        .chunks(window.max(1) as usize)
+        .enumerate()
+        .map(|(w, chunk)| {
+            let mut items: Vec<(usize, u64)> =
+                chunk.iter().flat_map(|&s| (0..manifest.shards[s].samples).map(move |o| (s, o))).collect();
+            items.shuffle(&mut stream(seed, &[0x5341_4d50_4c45, epoch, w as u64]));
+            Window { shards: chunk.to_vec(), items }
+        })
+        .collect()
+}
+
+/// Batches of model images, channel-major, ready for `Tensor::from_vec`.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    pub size: usize,
+    /// N×3×64×64 each; noise N×1×64×64.
+    pub map: Vec<f32>,
+    pub point: Vec<f32>,
+    pub noise: Vec<f32>,
+    pub region: Vec<f32>,
+    /// The loader's position after this batch.
+    pub next: Position,
+    /// Epoch of the batch's last sample.
+    pub epoch: u64,
+}
+
+impl Batch {
+    /// (map, point, noise, region) tensors on `device`.
+    pub fn tensors(&self, device: &candle_core::Device) -> candle_core::Result<[candle_core::Tensor; 4]> {
+        let s = MODEL_SIZE as usize;
+        let t = |v: &[f32], c: usize| candle_core::Tensor::from_slice(v, (self.size, c, s, s), device);
+        Ok([t(&self.map, 3)?, t(&self.point, 3)?, t(&self.noise, 1)?, t(&self.region, 3)?])
+    }
+}
+
+/// The seeded U[0, 1) noise image of the sample at `cursor` of `epoch` (stateless, so resuming
+/// draws the same noise).
+pub fn training_noise(seed: u64, epoch: u64, cursor: u64) -> Vec<f32> {
+    lodestar_gan::noise_image(seed, &[0x4e4f_4953_45, epoch, cursor])
+}
+
+/// A sample reduced to what a batch needs.
+#[derive(Debug, Clone)]
+pub struct Item {
+    pub map_image: Arc<ModelImage>,
+    pub start: Point,
+    pub goal: Point,
+    pub map_size: (u32, u32),
+    pub region: RegionMask,
+    pub family: String,
+    pub noise: Vec<f32>,
+}
+
+/// Builds a batch from items (rasterising in parallel; order kept).
+pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -> Batch {
+    let images: Vec<(ModelImage, ModelImage)> = items
+        .par_iter()
+        .map(|it| {
+            let (w, h) = it.map_size;
+            (points_image(it.start, it.goal, w, h, MODEL_SIZE, point_radius), region_image(&it.region))
+        })
+        .collect();
+    let mut b = Batch {
+        size: items.len(),
+        map: Vec::new(),
+        point: Vec::new(),
+        noise: Vec::new(),
+        region: Vec::new(),
+        next,
+        epoch,
+    };
+    for (it, (p, r)) in items.iter().zip(images) {
+        b.map.extend_from_slice(&it.map_image);
+        b.point.extend(p);
+        b.region.extend(r);
+        b.noise.extend_from_slice(&it.noise);
+    }
+    b
+}
+
+/// Map images of a set of samples, one per distinct map, computed in parallel.
+fn map_images<'a>(samples: impl Iterator<Item = &'a Sample>) -> HashMap<(u32, u32), Arc<ModelImage>> {
+    let mut firsts: Vec<&Sample> = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for s in samples {
+        if seen.insert((s.shard_index, s.map_index)) {
+            firsts.push(s);
+        }
+    }
+    firsts
+        .par_iter()
+        .map(|s| ((s.shard_index, s.map_index), Arc::new(map_image(&s.grid, MODEL_SIZE))))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
+}
+
+/// Options of [`Loader::start`].
+#[derive(Debug, Clone)]
+pub struct LoaderOptions {
+    pub batch_size: usize,
+    pub seed: u64,
+    pub shuffle_window: u32,
+    pub prefetch: usize,
+    pub point_radius: u32,
+    /// Decoding threads (0: one per core).
+    pub threads: usize,
+}
+
+/// The background loader: a thread walks the plan from a position and fills a bounded queue.
+#[derive(Debug)]
+pub struct Loader {
+    rx: Option<Receiver<Result<Batch, LoaderError>>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Loader {
+    pub fn start(dataset: Arc<Dataset>, split: Arc<Split>, options: LoaderOptions, from: Position) -> Self {
+        let (tx, rx) = sync_channel(options.prefetch.max(1));
+        let handle = std::thread::Builder::new()
+            .name("lodestar-loader".into())
+            .spawn(move || {
+                let pool = match rayon::ThreadPoolBuilder::new()
+                    .num_threads(options.threads)
+                    .thread_name(|i| format!("lodestar-loader-{i}"))
+                    .build()
+                {
+                    Ok(p) => p,
+                    Err(e) => {
+                        let _ = tx.send(Err(LoaderError::Io { location: "loader".into(), source: std::io::Error::other(e) }));
+                        return;
+                    }
+                };
+                if let Err(e) = pool.install(|| produce(&dataset, &split, &options, from, &tx)) {
+                    let _ = tx.send(Err(e));
+                }
+            })
+            .expect("spawn the loader thread");
+        Self { rx: Some(rx), handle: Some(handle) }
+    }
+
+    /// The next batch (blocks while the loader works).
+    pub fn next_batch(&mut self) -> Result<Batch, LoaderError> {
+        match self.rx.as_ref().expect("loader running").recv() {
+            Ok(b) => b,
+            Err(_) => Err(LoaderError::Io {
+                location: "loader".into(),
+                source: std::io::Error::other("the loader thread stopped unexpectedly"),
+            }),
+        }
+    }
+}
+
+impl Drop for Loader {
+    fn drop(&mut self) {
+        // Closing the queue makes the producer's next send fail, so it exits.
+        self.rx.take();
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Walks epochs from `from`, sending batches; returns `Ok` when the receiver is gone.
+fn produce(
+    dataset: &Dataset,
+    split: &Split,
+    options: &LoaderOptions,
+    from: Position,
+    tx: &SyncSender<Result<Batch, LoaderError>>,
+) -> Result<(), LoaderError> {
+    let manifest = dataset.manifest();
+    let mut pos = from;
+    let mut pending: Vec<Item> = Vec::with_capacity(options.batch_size);
+    loop {
+        let plan = epoch_plan(manifest, options.seed, pos.epoch, options.shuffle_window);
+        let mut offset = 0u64;
+        let mut trained_any = false;
+        for window in plan {
+            let len = window.items.len() as u64;
+            if pos.cursor >= offset + len {
+                offset += len;
+                continue;
+            }
+            let decoded: Vec<(usize, Vec<Sample>)> = window
+                .shards
+                .par_iter()
+                .map(|&s| dataset.read_samples(&manifest.shards[s]).map(|v| (s, v)))
+                .collect::<Result<_, _>>()?;
+            let by_shard: HashMap<usize, Vec<Sample>> = decoded.into_iter().collect();
+            let images = map_images(
+                by_shard.values().flatten().filter(|s| !split.is_validation(s.shard_index, s.map_index)),
+            );
+            for k in (pos.cursor - offset)..len {
+                let (s, o) = window.items[k as usize];
+                let sample = &by_shard[&s][o as usize];
+                if split.is_validation(sample.shard_index, sample.map_index) {
+                    continue;
+                }
+                trained_any = true;
+                let cursor = offset + k;
+                pending.push(Item {
+                    map_image: images[&(sample.shard_index, sample.map_index)].clone(),
+                    start: sample.start,
+                    goal: sample.goal,
+                    map_size: (sample.grid.width(), sample.grid.height()),
+                    region: sample.region.clone(),
+                    family: sample.map_family.clone(),
+                    noise: training_noise(options.seed, pos.epoch, cursor),
+                });
+                if pending.len() == options.batch_size {
+                    let next = Position { epoch: pos.epoch, cursor: cursor + 1 };
+                    let batch = assemble(&pending, options.point_radius, next, pos.epoch);
+                    pending.clear();
+                    if tx.send(Ok(batch)).is_err() {
+                        return Ok(());
+                    }
+                }
+            }
+            offset += len;
+            pos.cursor = offset;
+        }
+        if !trained_any && pos.epoch == from.epoch && from.cursor == 0 {
+            return Err(LoaderError::NoTrainingSamples { location: dataset.location() });
+        }
+        pos = Position { epoch: pos.epoch + 1, cursor: 0 };
+    }
+}
+
+/// The held-out samples (in shard, then ordinal order, at most `limit`), with fixed noise.
+pub fn validation_items(dataset: &Dataset, split: &Split, limit: usize, seed: u64) -> Result<Vec<Item>, LoaderError> {
+    let manifest = dataset.manifest();
+    let mut out = Vec::new();
+    for entry in &manifest.shards {
+        if out.len() >= limit {
+            break;
+        }
+        if !(0..dataset.maps_per_shard()).any(|m| split.is_validation(entry.index, m)) {
+            continue;
+        }
+        let samples = dataset.read_samples(entry)?;
+        let held: Vec<&Sample> = samples.iter().filter(|s| split.is_validation(s.shard_index, s.map_index)).collect();
+        let images = map_images(held.iter().copied());
+        for s in held {
+            if out.len() >= limit {
+                break;
+            }
+            out.push(Item {
+                map_image: images[&(s.shard_index, s.map_index)].clone(),
+                start: s.start,
+                goal: s.goal,
+                map_size: (s.grid.width(), s.grid.height()),
+                region: s.region.clone(),
+                family: s.map_family.clone(),
+                noise: lodestar_gan::noise_image(seed, &[0x5641_4c, out.len() as u64]),
+            });
+        }
+    }
+    Ok(out)
+}

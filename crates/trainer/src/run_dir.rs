@@ -1,0 +1,217 @@
+//! A run's folder, `checkpoints/<run>/` (DESIGN: Checkpoint): `step-NNNNNN/` checkpoints written
+//! under a temporary name and renamed, a `latest` file naming the newest complete one, an
+//! optional `best`, the metrics log and the loss-curve PNG. A lock file keeps a second trainer
+//! out of the same run.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+pub const LATEST: &str = "latest";
+pub const BEST: &str = "best";
+const INCOMPLETE: &str = ".incomplete-";
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("run name {0:?}: expected letters, digits, - _ . (a plain folder name)")]
+    BadName(String),
+    #[error("{path}: another lodestar process holds this run (lock {lock}); wait for it or choose another --run")]
+    Locked { path: PathBuf, lock: PathBuf },
+    #[error("{path}: names {name:?}, which is not a complete checkpoint of this run")]
+    BadPointer { path: PathBuf, name: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
+    move |source| RunDirError::Io { path: path.to_owned(), source }
+}
+
+/// `step-NNNNNN`.
+pub fn step_name(step: u64) -> String {
+    format!("step-{step:06}")
+}
+
+pub fn parse_step_name(name: &str) -> Option<u64> {
+    let digits = name.strip_prefix("step-")?;
+    (digits.len() >= 6 && digits.bytes().all(|b| b.is_ascii_digit())).then(|| digits.parse().ok())?
+}
+
+/// A run folder, locked for this process while the value lives.
+#[derive(Debug)]
+pub struct RunDir {
+    root: PathBuf,
+    _lock: File,
+}
+
+impl RunDir {
+    /// Creates (if needed) and locks `checkpoints/<run>`, and clears checkpoints a killed
+    /// process left half-written.
+    pub fn open(checkpoints: &Path, run: &str) -> Result<Self, RunDirError> {
+        if run.is_empty() || run.starts_with('.') || !run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(RunDirError::BadName(run.to_owned()));
+        }
+        let root = checkpoints.join(run);
+        std::fs::create_dir_all(&root).map_err(io(&root))?;
+        let lock_path = root.join(".lock");
+        let lock = File::options().create(true).truncate(false).write(true).open(&lock_path).map_err(io(&lock_path))?;
+        match lock.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(RunDirError::Locked { path: root, lock: lock_path });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(RunDirError::Io { path: lock_path, source: e }),
+        }
+        let dir = Self { root, _lock: lock };
+        for entry in std::fs::read_dir(&dir.root).map_err(io(&dir.root))? {
+            let entry = entry.map_err(io(&dir.root))?;
+            if entry.file_name().to_string_lossy().starts_with(INCOMPLETE) {
+                let p = entry.path();
+                std::fs::remove_dir_all(&p).map_err(io(&p))?;
+            }
+        }
+        Ok(dir)
+    }
+
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    pub fn metrics_path(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+
+    /// The checkpoint `latest` names, if any; it must exist and hold `meta.json`.
+    pub fn latest(&self) -> Result<Option<PathBuf>, RunDirError> {
+        self.pointer(LATEST)
+    }
+
+    /// The checkpoint `best` names, if any.
+    pub fn best(&self) -> Result<Option<PathBuf>, RunDirError> {
+        self.pointer(BEST)
+    }
+
+    fn pointer(&self, file: &str) -> Result<Option<PathBuf>, RunDirError> {
+        let path = self.root.join(file);
+        let name = match std::fs::read_to_string(&path) {
+            Ok(s) => s.trim().to_owned(),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(RunDirError::Io { path, source: e }),
+        };
+        let dir = self.root.join(&name);
+        if parse_step_name(&name).is_none() || !dir.join("meta.json").is_file() {
+            return Err(RunDirError::BadPointer { path, name });
+        }
+        Ok(Some(dir))
+    }
+
+    /// Points `best` at a checkpoint of this run.
+    pub fn set_best(&self, checkpoint: &Path) -> Result<(), RunDirError> {
+        let name = checkpoint.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let path = self.root.join(BEST);
+        lodestar_world::atomic_write(&path, format!("{name}\n").as_bytes()).map_err(io(&path))
+    }
+
+    /// Complete checkpoints, by step.
+    pub fn checkpoints(&self) -> Result<Vec<(u64, PathBuf)>, RunDirError> {
+        let mut out = Vec::new();
+        for entry in std::fs::read_dir(&self.root).map_err(io(&self.root))? {
+            let entry = entry.map_err(io(&self.root))?;
+            if let Some(step) = parse_step_name(&entry.file_name().to_string_lossy())
+                && entry.path().join("meta.json").is_file()
+            {
+                out.push((step, entry.path()));
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
+    /// Writes checkpoint `step`: `write` fills a temporary folder, which is synced and renamed
+    /// to `step-NNNNNN`; then `latest` is pointed at it and old checkpoints beyond `keep` (never
+    /// `best`) are removed. A failure leaves `latest` and every earlier checkpoint as they were.
+    pub fn commit(
+        &self,
+        step: u64,
+        keep: usize,
+        write: impl FnOnce(&Path) -> Result<(), String>,
+    ) -> Result<Result<PathBuf, String>, RunDirError> {
+        let name = step_name(step);
+        let tmp = self.root.join(format!("{INCOMPLETE}{name}"));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        }
+        std::fs::create_dir(&tmp).map_err(io(&tmp))?;
+        if let Err(message) = write(&tmp) {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Ok(Err(message));
+        }
+        for entry in std::fs::read_dir(&tmp).map_err(io(&tmp))? {
+            let p = entry.map_err(io(&tmp))?.path();
+            File::open(&p).and_then(|f| f.sync_all()).map_err(io(&p))?;
+        }
+        let fin = self.root.join(&name);
+        if fin.exists() {
+            // A checkpoint of this step from a run killed before `latest` moved: replace it.
+            std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
+        }
+        std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
+        File::open(&self.root).and_then(|d| d.sync_all()).map_err(io(&self.root))?;
+        let latest = self.root.join(LATEST);
+        lodestar_world::atomic_write(&latest, format!("{name}\n").as_bytes()).map_err(io(&latest))?;
+        self.prune(keep)?;
+        Ok(Ok(fin))
+    }
+
+    /// Keeps the newest `keep` checkpoints, `latest` and `best`.
+    pub fn prune(&self, keep: usize) -> Result<(), RunDirError> {
+        let protected: Vec<PathBuf> = [self.latest().ok().flatten(), self.best().ok().flatten()].into_iter().flatten().collect();
+        let all = self.checkpoints()?;
+        let cut = all.len().saturating_sub(keep);
+        for (_, path) in &all[..cut] {
+            if !protected.contains(path) {
+                std::fs::remove_dir_all(path).map_err(io(path))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fake(dir: &Path) -> Result<(), String> {
+        std::fs::write(dir.join("meta.json"), b"{}").map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn commit_points_latest_prunes_and_keeps_best() {
+        let t = tempfile::tempdir().unwrap();
+        let run = RunDir::open(t.path(), "r").unwrap();
+        assert!(run.latest().unwrap().is_none());
+        let first = run.commit(1, 2, fake).unwrap().unwrap();
+        run.set_best(&first).unwrap();
+        for s in 2..=4 {
+            run.commit(s, 2, fake).unwrap().unwrap();
+        }
+        let steps: Vec<u64> = run.checkpoints().unwrap().iter().map(|c| c.0).collect();
+        assert_eq!(steps, vec![1, 3, 4]);
+        assert_eq!(run.latest().unwrap().unwrap(), t.path().join("r/step-000004"));
+        let failed = run.commit(5, 2, |_| Err("disk full".into())).unwrap();
+        assert_eq!(failed.unwrap_err(), "disk full");
+        assert_eq!(run.latest().unwrap().unwrap(), t.path().join("r/step-000004"));
+        assert!(!t.path().join("r/.incomplete-step-000005").exists());
+    }
+
+    #[test]
+    fn a_second_process_is_refused_and_names_are_checked() {
+        let t = tempfile::tempdir().unwrap();
+        let _run = RunDir::open(t.path(), "r").unwrap();
+        let e = RunDir::open(t.path(), "r").unwrap_err().to_string();
+        assert!(e.contains("another lodestar process"), "{e}");
+        assert!(RunDir::open(t.path(), "../x").is_err());
+        assert_eq!(parse_step_name("step-000120"), Some(120));
+        assert_eq!(parse_step_name("step-12"), None);
+    }
+}
