@@ -82,7 +82,17 @@ fn loader_order_is_the_same_for_any_thread_count_and_resumes_from_its_position()
 }
 
 fn train(data: &Path, ck: &Path, run: &str, extra: &[&str]) -> Output {
-    let mut args = vec!["train", "--config", TINY, "--data", data.to_str().unwrap(), "--checkpoints", ck.to_str().unwrap(), "--run", run];
+    let mut args = vec![
+        "train",
+        "--config",
+        TINY,
+        "--data",
+        data.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        run,
+    ];
     args.extend_from_slice(extra);
     run_train(&args)
 }
@@ -118,7 +128,17 @@ fn resume_is_bit_exact_and_a_kill_mid_checkpoint_loses_nothing() {
     // reaches the same weights.
     let killed = lodestar()
         .env("LODESTAR_FAULT", "abort-in-checkpoint@2")
-        .args(["train", "--config", TINY, "--data", data.to_str().unwrap(), "--checkpoints", ck.to_str().unwrap(), "--run", "killed"])
+        .args([
+            "train",
+            "--config",
+            TINY,
+            "--data",
+            data.to_str().unwrap(),
+            "--checkpoints",
+            ck.to_str().unwrap(),
+            "--run",
+            "killed",
+        ])
         .output()
         .unwrap();
     assert!(!killed.status.success() && killed.status.code().is_none(), "{}", text(&killed));
@@ -160,10 +180,24 @@ fn bad_inputs_are_named_and_lose_nothing() {
     assert!(text(&o).contains("--resume"), "{}", text(&o));
     // Resuming with another learning rate: the field is named.
     let cfg = t.path().join("other-lr.toml");
-    std::fs::write(&cfg, std::fs::read_to_string(TINY).unwrap().replace("lr_generator = 0.001", "lr_generator = 0.002")).unwrap();
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(TINY).unwrap().replace("lr_generator = 0.001", "lr_generator = 0.002"),
+    )
+    .unwrap();
     let o = run_train(&[
-        "train", "--config", cfg.to_str().unwrap(), "--data", data.to_str().unwrap(), "--checkpoints", ck.to_str().unwrap(),
-        "--run", "r", "--resume", "--steps", "2",
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        "r",
+        "--resume",
+        "--steps",
+        "2",
     ]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("training.lr_generator"), "{}", text(&o));
@@ -181,10 +215,23 @@ fn bad_inputs_are_named_and_lose_nothing() {
     let data2 = t.path().join("data2");
     ok(run(&["generate", "--config", TINY, "--out", data2.to_str().unwrap()]));
     let cfg = t.path().join("diverge.toml");
-    std::fs::write(&cfg, std::fs::read_to_string(TINY).unwrap().replace("lr_discriminator = 0.0001", "lr_discriminator = 1e38")).unwrap();
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(TINY).unwrap().replace("lr_discriminator = 0.0001", "lr_discriminator = 1e38"),
+    )
+    .unwrap();
     let o = run_train(&[
-        "train", "--config", cfg.to_str().unwrap(), "--data", data2.to_str().unwrap(), "--checkpoints", ck.to_str().unwrap(),
-        "--run", "nan", "--steps", "20",
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--data",
+        data2.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        "nan",
+        "--steps",
+        "20",
     ]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("not finite") && text(&o).contains("last good checkpoint"), "{}", text(&o));

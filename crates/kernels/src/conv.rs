@@ -29,7 +29,9 @@ impl Geometry {
             (Some(grid_h), Some(grid_w)) if stride > 0 => {
                 Ok(Self { channels, height, width, kernel, stride, padding, grid_h, grid_w })
             }
-            _ => bail!("conv: kernel {kernel} (stride {stride}, padding {padding}) does not fit a {height}×{width} image"),
+            _ => bail!(
+                "conv: kernel {kernel} (stride {stride}, padding {padding}) does not fit a {height}×{width} image"
+            ),
         }
     }
 
@@ -183,7 +185,13 @@ pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padd
 }
 
 /// `conv_transpose2d(x, w) + bias` for x (B, Cin, H, W), w (Cin, Cout, k, k), no output padding.
-pub fn conv_transpose2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
+pub fn conv_transpose2d(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
     let (cin, cout, k, k2) = w.dims4()?;
     let (b, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {

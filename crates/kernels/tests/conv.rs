@@ -5,7 +5,18 @@ use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
 fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
-    (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_dtype(DType::F64)
+        .unwrap()
+        .to_scalar::<f64>()
+        .unwrap()
 }
 
 fn rand(shape: &[usize], dtype: DType) -> Tensor {
@@ -13,7 +24,18 @@ fn rand(shape: &[usize], dtype: DType) -> Tensor {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn check(transpose: bool, b: usize, cin: usize, cout: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize, dtype: DType) {
+fn check(
+    transpose: bool,
+    b: usize,
+    cin: usize,
+    cout: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    dtype: DType,
+) {
     let x = rand(&[b, cin, h, w], dtype);
     let wshape = if transpose { [cin, cout, k, k] } else { [cout, cin, k, k] };
     let wt = rand(&wshape, dtype);
@@ -21,7 +43,8 @@ fn check(transpose: bool, b: usize, cin: usize, cout: usize, h: usize, w: usize,
     let vars = |t: &Tensor| (Var::from_tensor(t).unwrap(), Var::from_tensor(t).unwrap());
     let ((xa, xb), (wa, wb), (ba, bb)) = (vars(&x), vars(&wt), vars(&bias));
     let (ya, yb) = if transpose {
-        let ya = lodestar_kernels::conv_transpose2d(xa.as_tensor(), wa.as_tensor(), Some(ba.as_tensor()), stride, pad).unwrap();
+        let ya = lodestar_kernels::conv_transpose2d(xa.as_tensor(), wa.as_tensor(), Some(ba.as_tensor()), stride, pad)
+            .unwrap();
         let yb = xb.as_tensor().conv_transpose2d(wb.as_tensor(), pad, 0, stride, 1).unwrap();
         (ya, yb.broadcast_add(&bb.as_tensor().reshape((1, cout, 1, 1)).unwrap()).unwrap())
     } else {

@@ -6,14 +6,26 @@ use proptest::prelude::*;
 fn check(shape: &[usize], seed: u64, dtype: DType, scale: f64) {
     let dev = Device::Cpu;
     let n: usize = shape.iter().product();
-    let vals: Vec<f64> = (0..n).map(|i| ((i as u64 * 2654435761 + seed) % 1000) as f64 / 1000.0 * scale - scale / 2.0).collect();
+    let vals: Vec<f64> =
+        (0..n).map(|i| ((i as u64 * 2654435761 + seed) % 1000) as f64 / 1000.0 * scale - scale / 2.0).collect();
     let x = Tensor::from_vec(vals, shape, &dev).unwrap().to_dtype(dtype).unwrap();
     let w = Tensor::rand(-1f32, 1.0, shape, &dev).unwrap().to_dtype(dtype).unwrap();
     let (a, b) = (Var::from_tensor(&x).unwrap(), Var::from_tensor(&x).unwrap());
     let ya = lodestar_kernels::softmax_last_dim(a.as_tensor()).unwrap();
     let yb = candle_nn::ops::softmax(b.as_tensor(), D::Minus1).unwrap();
     let diff = |p: &Tensor, q: &Tensor| {
-        (p - q).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+        (p - q)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_scalar::<f64>()
+            .unwrap()
     };
     let tol = if dtype == DType::F64 { 1e-12 } else { 1e-6 };
     assert!(diff(&ya, &yb) < tol, "values differ by {}", diff(&ya, &yb));

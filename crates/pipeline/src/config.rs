@@ -1,6 +1,7 @@
 //! The pipeline config: one TOML file; unknown keys and out-of-range values are errors naming
 //! the key. `pipeline/default.toml` is embedded, so lodestar runs with no file at all.
 
+use lodestar_evaluator::EvaluationConfig;
 use lodestar_gan::ModelConfig;
 use lodestar_trainer::TrainingConfig;
 use lodestar_world::MapFamily;
@@ -61,6 +62,8 @@ pub struct Config {
     pub model: ModelConfig,
     #[serde(default)]
     pub training: TrainingConfig,
+    #[serde(default)]
+    pub evaluation: EvaluationConfig,
 }
 
 /// A config that cannot work; the message names the file and the key.
@@ -160,7 +163,7 @@ impl Config {
         if !(4096..=lodestar_shards::reader::MAX_CHUNK_BYTES / 2).contains(&g.chunk_size) {
             return Err(range("generation.chunk_size", g.chunk_size.to_string(), "4096..=33554432 bytes"));
         }
-        let checks = [self.model.check(), self.training.check()];
+        let checks = [self.model.check(), self.training.check(), self.evaluation.check()];
         if let Some(Err((key, value, expected))) = checks.into_iter().find(|c| c.is_err()) {
             return Err(range(key, value, expected));
         }

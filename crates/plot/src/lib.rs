@@ -107,7 +107,8 @@ pub fn line_chart(path: &Path, labels: &Labels, series: &[Series], size: (u32, u
             .map_err(|e| err(path, e))?;
         for (i, s) in series.iter().enumerate() {
             let color = PALETTE[i % PALETTE.len()];
-            let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+            let pts: Vec<(f64, f64)> =
+                s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
             chart
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(|e| err(path, e))?
@@ -127,7 +128,12 @@ pub fn line_chart(path: &Path, labels: &Labels, series: &[Series], size: (u32, u
 }
 
 /// One box (quartiles, whiskers at 1.5 IQR) per named group of values, groups left to right.
-pub fn box_plot(path: &Path, labels: &Labels, groups: &[(String, Vec<f64>)], size: (u32, u32)) -> Result<(), PlotError> {
+pub fn box_plot(
+    path: &Path,
+    labels: &Labels,
+    groups: &[(String, Vec<f64>)],
+    size: (u32, u32),
+) -> Result<(), PlotError> {
     register_font();
     let tmp = temp_name(path);
     {
@@ -189,8 +195,13 @@ mod tests {
         assert_eq!(img.dimensions(), (640, 360));
         assert!(img.pixels().filter(|px| px.0 != [255, 255, 255]).count() > 2000);
         let b = dir.path().join("box.png");
-        box_plot(&b, &Labels::new("t", "", "v"), &[("u".into(), vec![1.0, 2.0, 3.0, 9.0]), ("h".into(), vec![0.5])], (400, 300))
-            .unwrap();
+        box_plot(
+            &b,
+            &Labels::new("t", "", "v"),
+            &[("u".into(), vec![1.0, 2.0, 3.0, 9.0]), ("h".into(), vec![0.5])],
+            (400, 300),
+        )
+        .unwrap();
         image::open(&b).unwrap();
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2, "no temporary file is left");
     }

@@ -160,10 +160,16 @@ impl TrainingConfig {
     pub fn trajectory_json(&self) -> serde_json::Value {
         let mut v = serde_json::to_value(self).expect("config serialises");
         let map = v.as_object_mut().expect("object");
-        for free in
-            ["steps", "log_every", "validate_every", "checkpoint_every", "keep_checkpoints", "prefetch", "loader_threads",
-            "validation_samples"]
-        {
+        for free in [
+            "steps",
+            "log_every",
+            "validate_every",
+            "checkpoint_every",
+            "keep_checkpoints",
+            "prefetch",
+            "loader_threads",
+            "validation_samples",
+        ] {
             map.remove(free);
         }
         v

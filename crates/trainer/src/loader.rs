@@ -180,7 +180,7 @@ impl Split {
     }
 
     fn hash(&self, shard: u32, map: u32) -> u64 {
-        mix64(mix64(self.seed ^ 0x7370_6c69_74) ^ ((shard as u64) << 32 | map as u64))
+        mix64(mix64(self.seed ^ 0x0073_706c_6974) ^ ((shard as u64) << 32 | map as u64))
     }
 
     pub fn is_validation(&self, shard: u32, map: u32) -> bool {
@@ -205,7 +205,7 @@ pub struct Window {
 /// The order of epoch `epoch`: a function of (seed, epoch) and the manifest only.
 pub fn epoch_plan(manifest: &Manifest, seed: u64, epoch: u64, window: u32) -> Vec<Window> {
     let mut shards: Vec<usize> = (0..manifest.shards.len()).collect();
-    shards.shuffle(&mut stream(seed, &[0x5348_4152_44, epoch]));
+    shards.shuffle(&mut stream(seed, &[0x0053_4841_5244, epoch]));
     shards
         .chunks(window.max(1) as usize)
         .enumerate()
@@ -245,7 +245,7 @@ impl Batch {
 /// The seeded U[0, 1) noise image of the sample at `cursor` of `epoch` (stateless, so resuming
 /// draws the same noise).
 pub fn training_noise(seed: u64, epoch: u64, cursor: u64) -> Vec<f32> {
-    lodestar_gan::noise_image(seed, &[0x4e4f_4953_45, epoch, cursor])
+    lodestar_gan::noise_image(seed, &[0x004e_4f49_5345, epoch, cursor])
 }
 
 /// A sample reduced to what a batch needs.
@@ -336,7 +336,8 @@ impl Loader {
                 {
                     Ok(p) => p,
                     Err(e) => {
-                        let _ = tx.send(Err(LoaderError::Io { location: "loader".into(), source: std::io::Error::other(e) }));
+                        let _ = tx
+                            .send(Err(LoaderError::Io { location: "loader".into(), source: std::io::Error::other(e) }));
                         return;
                     }
                 };
@@ -397,9 +398,8 @@ fn produce(
                 .map(|&s| dataset.read_samples(&manifest.shards[s]).map(|v| (s, v)))
                 .collect::<Result<_, _>>()?;
             let by_shard: HashMap<usize, Vec<Sample>> = decoded.into_iter().collect();
-            let images = map_images(
-                by_shard.values().flatten().filter(|s| !split.is_validation(s.shard_index, s.map_index)),
-            );
+            let images =
+                map_images(by_shard.values().flatten().filter(|s| !split.is_validation(s.shard_index, s.map_index)));
             for k in (pos.cursor - offset)..len {
                 let (s, o) = window.items[k as usize];
                 let sample = &by_shard[&s][o as usize];
@@ -461,7 +461,7 @@ pub fn validation_items(dataset: &Dataset, split: &Split, limit: usize, seed: u6
                 map_size: (s.grid.width(), s.grid.height()),
                 region: s.region.clone(),
                 family: s.map_family.clone(),
-                noise: lodestar_gan::noise_image(seed, &[0x5641_4c, out.len() as u64]),
+                noise: lodestar_gan::noise_image(seed, &[0x0056_414c, out.len() as u64]),
             });
         }
     }

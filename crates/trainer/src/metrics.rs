@@ -147,7 +147,10 @@ impl MetricsLog {
             series("D_point", |r| r.loss_d_point),
             series("G (total)", |r| r.loss_g),
         ];
-        let to_err = |e: lodestar_plot::PlotError| TrainError::Io { path: e.path.clone(), source: std::io::Error::other(e.message) };
+        let to_err = |e: lodestar_plot::PlotError| TrainError::Io {
+            path: e.path.clone(),
+            source: std::io::Error::other(e.message),
+        };
         line_chart(&dir.join("losses.png"), &Labels::new("Training losses", "step", "loss"), &losses, (800, 450))
             .map_err(to_err)?;
         let val: Vec<(f64, f64)> = self

@@ -60,7 +60,12 @@ impl Adam {
     }
 
     /// Restores [`Adam::state`]; every moment must be present with its parameter's shape.
-    pub fn restore(&mut self, prefix: &str, tensors: &HashMap<String, Tensor>, step: u64) -> std::result::Result<(), String> {
+    pub fn restore(
+        &mut self,
+        prefix: &str,
+        tensors: &HashMap<String, Tensor>,
+        step: u64,
+    ) -> std::result::Result<(), String> {
         for (i, (name, var)) in self.params.iter().enumerate() {
             for (kind, slot) in [("exp_avg", &mut self.exp_avg[i]), ("exp_avg_sq", &mut self.exp_avg_sq[i])] {
                 let key = format!("{prefix}.{name}.{kind}");

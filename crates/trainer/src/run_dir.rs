@@ -47,7 +47,9 @@ impl RunDir {
     /// Creates (if needed) and locks `checkpoints/<run>`, and clears checkpoints a killed
     /// process left half-written.
     pub fn open(checkpoints: &Path, run: &str) -> Result<Self, RunDirError> {
-        if run.is_empty() || run.starts_with('.') || !run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        if run.is_empty()
+            || run.starts_with('.')
+            || !run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
         {
             return Err(RunDirError::BadName(run.to_owned()));
         }
@@ -165,7 +167,8 @@ impl RunDir {
 
     /// Keeps the newest `keep` checkpoints, `latest` and `best`.
     pub fn prune(&self, keep: usize) -> Result<(), RunDirError> {
-        let protected: Vec<PathBuf> = [self.latest().ok().flatten(), self.best().ok().flatten()].into_iter().flatten().collect();
+        let protected: Vec<PathBuf> =
+            [self.latest().ok().flatten(), self.best().ok().flatten()].into_iter().flatten().collect();
         let all = self.checkpoints()?;
         let cut = all.len().saturating_sub(keep);
         for (_, path) in &all[..cut] {

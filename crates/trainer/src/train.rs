@@ -2,7 +2,9 @@
 //! the dynamic weighting, Adam per network, validation IoU, checkpoints, metrics.
 
 use crate::config::TrainingConfig;
-use crate::loader::{Batch, Dataset, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items};
+use crate::loader::{
+    Batch, Dataset, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items,
+};
 use crate::metrics::{MetricsLog, TrainRecord, ValRecord};
 use crate::optim::Adam;
 use crate::run_dir::{RunDir, RunDirError, step_name};
@@ -32,9 +34,7 @@ pub enum TrainError {
         "{path}: `{field}` differs from this run's checkpoint (checkpoint {found}, now {expected}); resume with the same settings or start another --run"
     )]
     Mismatch { path: PathBuf, field: String, found: String, expected: String },
-    #[error(
-        "{run}: already has checkpoints (latest {latest}); pass --resume to continue it, or choose another --run"
-    )]
+    #[error("{run}: already has checkpoints (latest {latest}); pass --resume to continue it, or choose another --run")]
     Exists { run: PathBuf, latest: String },
     #[error("step {step}: {what} is not finite ({value}); training stopped, the last good checkpoint is {last_good}")]
     NonFinite { step: u64, what: &'static str, value: f64, last_good: String },
@@ -126,9 +126,8 @@ pub fn parse_device(name: &str) -> Result<Device, String> {
                     .ok_or_else(|| format!("--device {name:?}: expected cpu, cuda or cuda:N"))?,
                 None => return Err(format!("--device {name:?}: expected cpu, cuda or cuda:N")),
             };
-            Device::new_cuda(ordinal).map_err(|e| {
-                format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)")
-            })
+            Device::new_cuda(ordinal)
+                .map_err(|e| format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)"))
         }
     }
 }
@@ -155,8 +154,8 @@ impl Optimisers {
             ("d_map_step".to_owned(), self.m.step_count().to_string()),
             ("d_point_step".to_owned(), self.p.step_count().to_string()),
         ]);
-        let bytes =
-            safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(meta)).map_err(|e| e.to_string())?;
+        let bytes = safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
+            .map_err(|e| e.to_string())?;
         let bytes = lodestar_gan::checkpoint::canonical_header(bytes);
         lodestar_world::atomic_write(path, &bytes).map_err(|e| format!("{}: {e}", path.display()))
     }
@@ -184,7 +183,8 @@ pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device)
         let out = gan.generator.model.forward_t(&map, &point, &noise, false)?;
         let out = out.flatten_all()?.to_device(&Device::Cpu)?.to_vec1::<f32>()?;
         for (i, item) in chunk.iter().enumerate() {
-            let pred = RegionMask::from_model_image(&out[i * 3 * s * s..(i + 1) * 3 * s * s], MODEL_SIZE, model.threshold);
+            let pred =
+                RegionMask::from_model_image(&out[i * 3 * s * s..(i + 1) * 3 * s * s], MODEL_SIZE, model.threshold);
             iou += pred.iou(&item.region);
             dice += pred.dice(&item.region);
         }
@@ -193,7 +193,7 @@ pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device)
 }
 
 fn scalar(t: &Tensor) -> candle_core::Result<f64> {
-    Ok(t.to_dtype(candle_core::DType::F64)?.to_scalar::<f64>()?)
+    t.to_dtype(candle_core::DType::F64)?.to_scalar::<f64>()
 }
 
 /// Share of logits on the right side of 0.
@@ -286,7 +286,8 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             let batch = next_batch(&mut loader, &mut wait)?;
             let [map, point, noise, real] = batch.tensors(device)?;
             let fake = gan.generator.model.forward_t(&map, &point, &noise, true)?.detach();
-            let (rm, fm) = (gan.d_map.model.forward_t(&map, &real, true)?, gan.d_map.model.forward_t(&map, &fake, true)?);
+            let (rm, fm) =
+                (gan.d_map.model.forward_t(&map, &real, true)?, gan.d_map.model.forward_t(&map, &fake, true)?);
             let loss_m = discriminator_loss(&rm, &fm)?;
             lm = scalar(&loss_m)?;
             optim.m.backward_step(&loss_m, lr_d)?;
@@ -323,7 +324,18 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
         position = next;
         let epoch = batch_epoch;
         let n = t.n_critic as f64;
-        let values = [lm, lp, loss_g, gl.adversarial_map, gl.adversarial_point, gl.pixel, gl.alpha1, gl.alpha2, acc_r / n, acc_f / n];
+        let values = [
+            lm,
+            lp,
+            loss_g,
+            gl.adversarial_map,
+            gl.adversarial_point,
+            gl.pixel,
+            gl.alpha1,
+            gl.alpha2,
+            acc_r / n,
+            acc_f / n,
+        ];
         for (s, v) in interval.sums.iter_mut().zip(values) {
             *s += v;
         }
@@ -332,7 +344,7 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
         total_wait += wait;
         bar.set_position(step);
         bar.set_message(format!("D_map {lm:.3} D_point {lp:.3} G {loss_g:.3}"));
-        if step % t.log_every == 0 || step == t.steps {
+        if step.is_multiple_of(t.log_every) || step == t.steps {
             let elapsed = interval.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
             let k = interval.steps as f64;
             let m = |i: usize| interval.sums[i] / k;
@@ -365,7 +377,7 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             log.train(record)?;
             interval = Interval { started: Some(Instant::now()), ..Default::default() };
         }
-        if step % t.validate_every == 0 || step == t.steps {
+        if step.is_multiple_of(t.validate_every) || step == t.steps {
             let (iou, dice) = validate(&gan, &val, &opts.model, device)?;
             final_val = Some(iou);
             log.val(ValRecord { step, iou, dice, samples: val.len() })?;
@@ -374,7 +386,7 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
                 obj.insert("val_dice".into(), dice.into());
             }
         }
-        if step % t.checkpoint_every == 0 || step == t.steps {
+        if step.is_multiple_of(t.checkpoint_every) || step == t.steps {
             let meta = CheckpointMeta {
                 format_version: META_FORMAT,
                 run: opts.run.clone(),
@@ -437,7 +449,12 @@ fn non_finite(step: u64, what: &'static str, value: f64, last_good: &Option<Stri
 }
 
 /// Refuses to resume with settings that would change the trajectory, naming the first field.
-fn check_resumable(meta: &CheckpointMeta, dir: &Path, opts: &TrainOptions, dataset: &Dataset) -> Result<(), TrainError> {
+fn check_resumable(
+    meta: &CheckpointMeta,
+    dir: &Path,
+    opts: &TrainOptions,
+    dataset: &Dataset,
+) -> Result<(), TrainError> {
     let path = dir.join("meta.json");
     let mismatch = |field: String, found: String, expected: String| TrainError::Mismatch {
         path: path.clone(),
@@ -494,4 +511,3 @@ fn progress_bar(show: bool, start: u64, total: u64) -> indicatif::ProgressBar {
     bar.set_position(start);
     bar
 }
-

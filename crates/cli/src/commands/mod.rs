@@ -1,6 +1,8 @@
 //! Subcommands, one file each.
 
+pub(crate) mod eval;
 mod generate;
+mod leaderboard;
 mod maps;
 mod model;
 mod plan;
@@ -38,6 +40,10 @@ enum Command {
     /// The GAN: presets and their sizes.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Evaluate checkpoints: connectivity, IoU, unseen maps, heuristic RRT* against RRT*.
+    Eval(eval::EvalArgs),
+    /// The evaluations of a checkpoints folder, ranked.
+    Leaderboard(leaderboard::LeaderboardArgs),
     /// Train the GAN on a dataset (or resume a run).
     Train(train::TrainArgs),
     /// Datasets: inspect, verify, export a sample, build the manifest.
@@ -53,6 +59,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model(cmd) => model::run(cmd),
         Command::Shards(cmd) => shards::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Leaderboard(args) => leaderboard::run(args),
     }
 }
 

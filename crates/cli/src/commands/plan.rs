@@ -29,11 +29,16 @@ pub struct PlanArgs {
     /// Goal as X,Y in cells.
     #[arg(long, value_parser = super::parse_point, allow_hyphen_values = true)]
     goal: Point,
-    #[arg(long, value_enum, default_value = "rrt-star")]
-    planner: PlannerKind,
+    /// Default: heuristic-rrt-star with --checkpoint or --region, rrt-star otherwise.
+    #[arg(long, value_enum)]
+    planner: Option<PlannerKind>,
     /// Region picture for heuristic RRT* (green = region), any resolution.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "checkpoint")]
     region: Option<PathBuf>,
+    /// A checkpoint folder: its generator predicts the region, and the planner defaults to
+    /// heuristic RRT*.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Share of uniform samples in heuristic RRT*.
     #[arg(long, default_value_t = 0.1)]
     mu: f64,
@@ -86,7 +91,13 @@ fn check_point(grid: &Grid, checker: &CollisionChecker, p: Point, flag: &str, ma
     Ok(())
 }
 
-pub fn run(a: PlanArgs) -> anyhow::Result<()> {
+pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
+    let planner = a.planner.unwrap_or(if a.checkpoint.is_some() || a.region.is_some() {
+        PlannerKind::HeuristicRrtStar
+    } else {
+        PlannerKind::RrtStar
+    });
+    a.planner = Some(planner);
     let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
     let checker = CollisionChecker::new(&grid);
     check_point(&grid, &checker, a.start, "start", &a.map)?;
@@ -110,12 +121,22 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         goal_radius: a.goal_radius,
         max_iterations: a.max_iterations,
     };
-    let region = match (&a.region, a.planner) {
-        (Some(path), _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
-        (None, PlannerKind::HeuristicRrtStar) => {
-            return Err(bad_input("--planner heuristic-rrt-star needs --region FILE (a region picture)"));
+    let region = match (&a.region, &a.checkpoint, planner) {
+        (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
+        (None, Some(dir), _) => {
+            let mut predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
+            if let Ok(meta) = lodestar_trainer::CheckpointMeta::load(dir) {
+                predictor.threshold = meta.model.threshold;
+                predictor.point_radius = meta.model.point_radius;
+            }
+            let predicted = predictor.predict(&grid, a.start, a.goal, a.seed)?;
+            println!("region: {} of 64×64 pixels predicted by {}", predicted.mask.count(), dir.display());
+            Some(predicted.mask)
         }
-        (None, _) => None,
+        (None, None, PlannerKind::HeuristicRrtStar) => {
+            return Err(bad_input("--planner heuristic-rrt-star needs --checkpoint DIR or --region FILE"));
+        }
+        (None, None, _) => None,
     };
     let region_cells: Vec<u32> = region
         .as_ref()
@@ -130,7 +151,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         .unwrap_or_default();
     let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();
-    let result = match a.planner {
+    let result = match planner {
         PlannerKind::Rrt => rrt(&checker, a.start, a.goal, &opts, keep_tree, &mut rng),
         PlannerKind::RrtStar => rrt_star(
             &checker,
@@ -168,7 +189,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
 }
 
 fn report(a: &PlanArgs, r: &PlanResult, optimum: Option<f64>) {
-    let planner = a.planner.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default();
+    let planner = a.planner.and_then(|p| p.to_possible_value()).map(|v| v.get_name().to_owned()).unwrap_or_default();
     match r.cost {
         Some(cost) => {
             print!("{planner}: path found, cost {cost:.3}");

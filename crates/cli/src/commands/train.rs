@@ -55,7 +55,10 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
     t.checkpoint_every = args.checkpoint_every.unwrap_or(t.checkpoint_every);
     t.seed = args.seed.unwrap_or(t.seed);
     if let Err((key, value, expected)) = config.training.check() {
-        return Err(bad_input(format!("--{}: {value}: expected {expected}", key.trim_start_matches("training.").replace('_', "-"))));
+        return Err(bad_input(format!(
+            "--{}: {value}: expected {expected}",
+            key.trim_start_matches("training.").replace('_', "-")
+        )));
     }
     Ok(config)
 }
@@ -81,7 +84,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     println!("run        {}", summary.run_dir.display());
     println!("checkpoint {}", summary.latest.display());
     println!("steps      {} → {}", summary.start_step, summary.final_step);
-    println!("throughput {:.1} samples/s (data wait {:.1}% of the time)", summary.samples_per_s, 100.0 * summary.data_wait_share);
+    println!(
+        "throughput {:.1} samples/s (data wait {:.1}% of the time)",
+        summary.samples_per_s,
+        100.0 * summary.data_wait_share
+    );
     println!("val IoU    {} → {}", iou(summary.initial_val_iou), iou(summary.final_val_iou));
     Ok(())
 }
@@ -100,7 +107,9 @@ fn classify_loader(e: LoaderError) -> anyhow::Error {
 pub fn classify(e: TrainError) -> anyhow::Error {
     match e {
         TrainError::Loader(l) => classify_loader(l),
-        TrainError::Mismatch { .. } | TrainError::Exists { .. } | TrainError::Meta { .. } => BadInput(e.to_string()).into(),
+        TrainError::Mismatch { .. } | TrainError::Exists { .. } | TrainError::Meta { .. } => {
+            BadInput(e.to_string()).into()
+        }
         other => other.into(),
     }
 }

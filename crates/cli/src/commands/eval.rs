@@ -1,0 +1,150 @@
+//! `lodestar eval`: scores one checkpoint, or every checkpoint a pattern matches (skipping those
+//! already evaluated on the same evaluation set).
+
+use crate::exit::{BadInput, VerifyFailed, bad_input};
+use clap::Args;
+use lodestar_evaluator::{EvalError, EvalOptions, EvalSet, evaluate, from_dataset, from_maps};
+use lodestar_pipeline::store::is_url;
+use lodestar_pipeline::{Config, Dest};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Pipeline config (TOML) for `[evaluation]`; without it, the embedded default.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// One checkpoint folder (checkpoints/RUN/step-NNNNNN).
+    #[arg(long, required_unless_present = "checkpoints", conflicts_with = "checkpoints")]
+    pub checkpoint: Option<PathBuf>,
+    /// A glob of checkpoint folders, e.g. 'checkpoints/default/step-*'.
+    #[arg(long)]
+    pub checkpoints: Option<String>,
+    /// The evaluation dataset (folder or object-store URL with manifest.json).
+    #[arg(long)]
+    pub data: String,
+    /// Unseen maps: a dataset of held-out families, or a folder of .map/.png/.yaml maps.
+    #[arg(long)]
+    pub data_unseen: Vec<String>,
+    /// Output folder (default: CHECKPOINT/eval).
+    #[arg(long, conflicts_with = "checkpoints")]
+    pub out: Option<PathBuf>,
+    /// The leaderboard to append to (default: leaderboard.jsonl two levels above the checkpoint,
+    /// i.e. checkpoints/leaderboard.jsonl).
+    #[arg(long)]
+    pub leaderboard: Option<PathBuf>,
+    /// Override evaluation.runs.
+    #[arg(long)]
+    pub runs: Option<u32>,
+    /// Override evaluation.rrt_star_tasks.
+    #[arg(long)]
+    pub rrt_star_tasks: Option<usize>,
+    /// Override evaluation.max_tasks.
+    #[arg(long)]
+    pub max_tasks: Option<usize>,
+    /// Evaluate again even when eval.json has this evaluation set already.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn classify(e: EvalError) -> anyhow::Error {
+    match e {
+        EvalError::Loader(lodestar_trainer::LoaderError::Corrupt { .. } | lodestar_trainer::LoaderError::Shard(_)) => {
+            VerifyFailed(e.to_string()).into()
+        }
+        EvalError::Loader(_) | EvalError::Checkpoint(_) | EvalError::Input { .. } => BadInput(e.to_string()).into(),
+        other => other.into(),
+    }
+}
+
+/// The evaluation sets of the arguments: the dataset, then each unseen set.
+pub fn eval_sets(
+    data: &str,
+    unseen: &[String],
+    c: &lodestar_evaluator::EvaluationConfig,
+) -> anyhow::Result<Vec<EvalSet>> {
+    let dataset = |name: &str, loc: &str| -> anyhow::Result<EvalSet> {
+        let store = Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared();
+        from_dataset(name, store, c.max_tasks, c.seed).map_err(classify)
+    };
+    let mut sets = vec![dataset("test", data)?];
+    for (i, loc) in unseen.iter().enumerate() {
+        let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
+        if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
+            sets.push(dataset(&name, loc)?);
+        } else {
+            sets.push(
+                from_maps(&name, Path::new(loc), c.tasks_per_map, c.min_distance_share, c.seed).map_err(classify)?,
+            );
+        }
+    }
+    Ok(sets)
+}
+
+fn default_leaderboard(checkpoint: &Path) -> PathBuf {
+    checkpoint.parent().and_then(Path::parent).unwrap_or(Path::new(".")).join("leaderboard.jsonl")
+}
+
+pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?.evaluation;
+    config.runs = a.runs.unwrap_or(config.runs);
+    config.rrt_star_tasks = a.rrt_star_tasks.unwrap_or(config.rrt_star_tasks);
+    config.max_tasks = a.max_tasks.unwrap_or(config.max_tasks);
+    if let Err((key, value, expected)) = config.check() {
+        return Err(bad_input(format!("{key} = {value}: expected {expected}")));
+    }
+    let checkpoints: Vec<PathBuf> = match (&a.checkpoint, &a.checkpoints) {
+        (Some(c), _) => vec![c.clone()],
+        (None, Some(pattern)) => {
+            let mut v: Vec<PathBuf> = glob::glob(pattern)
+                .map_err(|e| bad_input(format!("--checkpoints {pattern:?}: {e}")))?
+                .filter_map(Result::ok)
+                .filter(|p| p.join("meta.json").is_file())
+                .collect();
+            v.sort();
+            if v.is_empty() {
+                return Err(bad_input(format!(
+                    "--checkpoints {pattern:?} matches no checkpoint folder (with meta.json)"
+                )));
+            }
+            v
+        }
+        (None, None) => unreachable!("clap requires one"),
+    };
+    let sets = eval_sets(&a.data, &a.data_unseen, &config)?;
+    for ck in checkpoints {
+        let out = a.out.clone().unwrap_or_else(|| ck.join("eval"));
+        let digest = lodestar_evaluator::evaluate::digest_of(&sets, &config);
+        if !a.force && lodestar_evaluator::evaluate::load_report(&out).is_some_and(|r| r.eval_set_digest == digest) {
+            println!("{}: already evaluated on this set ({}); skipped", ck.display(), &digest[..12]);
+            continue;
+        }
+        let opts = EvalOptions {
+            checkpoint: ck.clone(),
+            out: out.clone(),
+            config: config.clone(),
+            leaderboard: Some(a.leaderboard.clone().unwrap_or_else(|| default_leaderboard(&ck))),
+        };
+        let report = evaluate(&sets, &opts).map_err(classify)?;
+        print_summary(&report, &out);
+    }
+    Ok(())
+}
+
+pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
+    println!("{} (step {})", r.checkpoint, r.step.map_or("?".into(), |s| s.to_string()));
+    for s in &r.sets {
+        let c = s.connectivity.get("predicted");
+        let speed =
+            s.rrt_star.get("predicted").and_then(|m| m.near_optimal.values().next()).and_then(|n| n.speedup_iterations);
+        println!(
+            "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  RRT* speedup ×{}",
+            s.name,
+            s.tasks,
+            c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.strict)),
+            c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.paper)),
+            s.iou.map_or("-".into(), |v| format!("{v:.3}")),
+            speed.map_or("-".into(), |v| format!("{v:.2}")),
+        );
+    }
+    println!("  report {}", out.join("report.md").display());
+}

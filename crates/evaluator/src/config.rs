@@ -1,0 +1,98 @@
+//! `[evaluation]` of the pipeline config.
+
+use serde::{Deserialize, Serialize};
+
+/// How checkpoints are scored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationConfig {
+    /// Seeds the task subsets, the noise and every planner run.
+    pub seed: u64,
+    /// At most this many tasks of an eval set are scored for connectivity and IoU.
+    pub max_tasks: usize,
+    /// Tasks of the RRT* comparison (a seeded subset).
+    pub rrt_star_tasks: usize,
+    /// Runs per task and method in the RRT* comparison (the paper: 50).
+    pub runs: u32,
+    /// Iteration cap of each RRT* run.
+    pub rrt_star_iterations: u32,
+    /// Iteration cap of the connectivity RRT.
+    pub connectivity_iterations: u32,
+    /// Share of uniform samples in heuristic RRT* (the paper's μ).
+    pub mu: f64,
+    /// Near-optimal means cost ≤ (1 + ε)·c*; each ε is reported.
+    pub epsilons: Vec<f64>,
+    pub step: f64,
+    pub goal_bias: f64,
+    pub goal_radius: f64,
+    /// Width in model pixels of the straight start–goal corridor (the floor baseline).
+    pub corridor_width: u32,
+    /// Tasks drawn per imported map (`--data-unseen MAPS_DIR`).
+    pub tasks_per_map: u32,
+    /// Least start–goal distance on imported maps, as a share of the map's diagonal.
+    pub min_distance_share: f64,
+    /// Example predictions drawn in `plots/predictions.png`.
+    pub examples: usize,
+}
+
+impl Default for EvaluationConfig {
+    fn default() -> Self {
+        Self {
+            seed: 17,
+            max_tasks: 200,
+            rrt_star_tasks: 20,
+            runs: 50,
+            rrt_star_iterations: 20_000,
+            connectivity_iterations: 20_000,
+            mu: 0.1,
+            epsilons: vec![0.05, 0.01],
+            step: 5.0,
+            goal_bias: 0.05,
+            goal_radius: 5.0,
+            corridor_width: 3,
+            tasks_per_map: 5,
+            min_distance_share: 0.25,
+            examples: 6,
+        }
+    }
+}
+
+impl EvaluationConfig {
+    /// The first key out of range: (key, value, what was expected).
+    pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
+        let positive = |v: f64| v > 0.0 && v.is_finite();
+        if self.max_tasks == 0 {
+            return Err(("evaluation.max_tasks", "0".into(), "at least 1"));
+        }
+        if self.runs == 0 || self.runs > 10_000 {
+            return Err(("evaluation.runs", self.runs.to_string(), "1..=10000"));
+        }
+        if self.rrt_star_iterations == 0 || self.connectivity_iterations == 0 {
+            return Err(("evaluation.rrt_star_iterations", "0".into(), "at least 1 (and connectivity_iterations too)"));
+        }
+        if !(0.0..=1.0).contains(&self.mu) {
+            return Err(("evaluation.mu", self.mu.to_string(), "a probability in [0, 1]"));
+        }
+        if self.epsilons.is_empty() || !self.epsilons.iter().all(|&e| positive(e)) {
+            return Err(("evaluation.epsilons", format!("{:?}", self.epsilons), "one or more positive numbers"));
+        }
+        if !positive(self.step) || !positive(self.goal_radius) {
+            return Err(("evaluation.step", self.step.to_string(), "positive step and goal_radius, in cells"));
+        }
+        if !(0.0..=1.0).contains(&self.goal_bias) {
+            return Err(("evaluation.goal_bias", self.goal_bias.to_string(), "a probability in [0, 1]"));
+        }
+        if !(1..=32).contains(&self.corridor_width) {
+            return Err(("evaluation.corridor_width", self.corridor_width.to_string(), "1..=32 pixels"));
+        }
+        if !(0.0..1.0).contains(&self.min_distance_share) {
+            return Err(("evaluation.min_distance_share", self.min_distance_share.to_string(), "a share in [0, 1)"));
+        }
+        Ok(())
+    }
+
+    /// The smallest ε: RRT* runs stop once within it.
+    pub fn tightest_epsilon(&self) -> f64 {
+        self.epsilons.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+}

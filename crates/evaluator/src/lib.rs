@@ -1,0 +1,39 @@
+//! Scores a checkpoint the way the paper measures it: connectivity of the predicted region
+//! (the paper's way and strict), IoU and Dice against the ground truth, generalisation to
+//! held-out families and imported maps, and heuristic RRT* against uniform RRT*, with the
+//! ground-truth region (oracle, the upper bound) and a straight corridor (the floor) as
+//! baselines in the same run. Writes `eval.json`, `report.md`, PNG plots, and a leaderboard line.
+//!
+//! This crate owns evaluation. It must not train.
+
+pub mod config;
+pub mod evaluate;
+pub mod report;
+pub mod score;
+pub mod tasks;
+
+pub use config::EvaluationConfig;
+pub use evaluate::{EvalOptions, EvalReport, SetReport, evaluate, set_report};
+pub use report::{LeaderboardEntry, append_leaderboard, read_leaderboard};
+pub use score::{Method, Quartiles, geometric_mean, quartiles};
+pub use tasks::{EvalSet, EvalTask, from_dataset, from_maps};
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Loader(#[from] lodestar_trainer::LoaderError),
+    #[error(transparent)]
+    Checkpoint(#[from] lodestar_gan::CheckpointError),
+    #[error(transparent)]
+    Train(#[from] lodestar_trainer::TrainError),
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Plot { path: PathBuf, message: String },
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+}

@@ -1,0 +1,124 @@
+//! Evaluation sets: tasks from a dataset of shards (with their ground truth), or tasks drawn with
+//! a fixed seed on a folder of imported maps (MovingAI `.map`, ROS `.yaml`, `.png`).
+
+use crate::EvalError;
+use lodestar_shards::DatasetStore;
+use lodestar_trainer::Dataset;
+use lodestar_world::rng::stream;
+use lodestar_world::{Grid, PngImport, Point, RegionMask, TaskOptions, load_map, sample_tasks};
+use rand::seq::SliceRandom;
+use std::path::Path;
+use std::sync::Arc;
+
+/// One task to score.
+#[derive(Debug, Clone)]
+pub struct EvalTask {
+    /// `shard-00003.mcap#12` or `maps/arena.map#2`.
+    pub name: String,
+    pub family: String,
+    pub grid: Arc<Grid>,
+    pub start: Point,
+    pub goal: Point,
+    /// The ground-truth region (64×64), when the set has one.
+    pub truth: Option<RegionMask>,
+}
+
+/// A named set of tasks and the digest that identifies it.
+#[derive(Debug, Clone)]
+pub struct EvalSet {
+    pub name: String,
+    pub location: String,
+    pub digest: String,
+    pub tasks: Vec<EvalTask>,
+}
+
+/// Up to `max` tasks of a dataset (a seeded subset when it holds more), verified as read.
+pub fn from_dataset(
+    name: &str,
+    store: Arc<dyn DatasetStore + Send + Sync>,
+    max: usize,
+    seed: u64,
+) -> Result<EvalSet, EvalError> {
+    let location = store.locate("");
+    let dataset = Dataset::open(store)?;
+    let mut ids: Vec<(usize, u64)> =
+        dataset.manifest().shards.iter().enumerate().flat_map(|(i, s)| (0..s.samples).map(move |o| (i, o))).collect();
+    ids.shuffle(&mut stream(seed, &[0x4556_414c, 0]));
+    ids.truncate(max);
+    ids.sort();
+    let mut tasks = Vec::with_capacity(ids.len());
+    let mut current: Option<(usize, Vec<lodestar_shards::Sample>)> = None;
+    let mut grids: std::collections::HashMap<(u32, u32), Arc<Grid>> = Default::default();
+    for (shard, ordinal) in ids {
+        if current.as_ref().map(|c| c.0) != Some(shard) {
+            current = Some((shard, dataset.read_samples(&dataset.manifest().shards[shard])?));
+        }
+        let s = &current.as_ref().expect("loaded").1[ordinal as usize];
+        let grid = grids.entry((s.shard_index, s.map_index)).or_insert_with(|| Arc::new(s.grid.clone())).clone();
+        tasks.push(EvalTask {
+            name: format!("{}#{}", dataset.manifest().shards[shard].file, ordinal),
+            family: s.map_family.clone(),
+            grid,
+            start: s.start,
+            goal: s.goal,
+            truth: Some(s.region.clone()),
+        });
+    }
+    let digest = lodestar_shards::sha256_hex(format!("{}:{}:{max}", dataset.digest(), seed).as_bytes());
+    Ok(EvalSet { name: name.into(), location, digest, tasks })
+}
+
+/// Tasks drawn on every map of a folder (sorted by file name), `per_map` each, with a fixed seed.
+pub fn from_maps(
+    name: &str,
+    dir: &Path,
+    per_map: u32,
+    min_distance_share: f64,
+    seed: u64,
+) -> Result<EvalSet, EvalError> {
+    let io = |e: std::io::Error| EvalError::Io { path: dir.to_owned(), source: e };
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| matches!(p.extension().and_then(|e| e.to_str()), Some("map" | "png" | "yaml" | "yml")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(EvalError::Input {
+            path: dir.to_owned(),
+            message: "no .map, .png or .yaml map in the folder".into(),
+        });
+    }
+    let mut tasks = Vec::new();
+    let mut digest_input = Vec::new();
+    for (i, path) in files.iter().enumerate() {
+        let grid = load_map(path, PngImport::default())
+            .map_err(|e| EvalError::Input { path: path.clone(), message: e.to_string() })?;
+        digest_input.extend(std::fs::read(path).map_err(|e| EvalError::Io { path: path.clone(), source: e })?);
+        let diagonal = ((grid.width() as f64).powi(2) + (grid.height() as f64).powi(2)).sqrt();
+        let opts = TaskOptions {
+            min_tasks: per_map,
+            max_tasks: per_map,
+            min_distance: diagonal * min_distance_share,
+            max_attempts_per_task: 2000,
+        };
+        let drawn = sample_tasks(&grid, &opts, &mut stream(seed, &[0x4d41_5053, i as u64]))
+            .map_err(|e| EvalError::Input { path: path.clone(), message: format!("cannot draw tasks: {e}") })?;
+        let grid = Arc::new(grid);
+        let stem = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        for (k, t) in drawn.into_iter().enumerate() {
+            tasks.push(EvalTask {
+                name: format!("{stem}#{k}"),
+                family: format!("imported:{stem}"),
+                grid: grid.clone(),
+                start: t.start,
+                goal: t.goal,
+                truth: None,
+            });
+        }
+    }
+    let digest = lodestar_shards::sha256_hex(
+        &[digest_input, format!(":{per_map}:{min_distance_share}:{seed}").into_bytes()].concat(),
+    );
+    Ok(EvalSet { name: name.into(), location: dir.display().to_string(), digest, tasks })
+}

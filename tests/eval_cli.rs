@@ -1,0 +1,145 @@
+//! End-to-end evaluation: baselines that must hold, identical reruns, plots, the leaderboard,
+//! and the bad inputs of `lodestar eval`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
+
+fn lodestar() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
+    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
+    c
+}
+
+fn ok(o: Output) -> Output {
+    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+/// A tiny dataset and a one-step checkpoint of it; the eval config asks for enough RRT*
+/// iterations that uniform RRT* gets near the optimum.
+fn setup(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let data = dir.join("data");
+    ok(lodestar().args(["generate", "--config", TINY, "--out", data.to_str().unwrap()]).output().unwrap());
+    let ck = dir.join("ck");
+    ok(lodestar()
+        .args(["train", "--config", TINY, "--data", data.to_str().unwrap(), "--checkpoints", ck.to_str().unwrap()])
+        .args(["--run", "r", "--steps", "1"])
+        .output()
+        .unwrap());
+    let cfg = dir.join("eval.toml");
+    let text = std::fs::read_to_string(TINY)
+        .unwrap()
+        .replace("rrt_star_iterations = 4000", "rrt_star_iterations = 30000")
+        .replace("runs = 4", "runs = 6");
+    std::fs::write(&cfg, text).unwrap();
+    (data, ck.join("r/step-000001"), cfg)
+}
+
+fn eval(cfg: &Path, ck: &Path, data: &Path, out: &Path, extra: &[&str]) -> Output {
+    lodestar()
+        .args(["eval", "--config", cfg.to_str().unwrap(), "--checkpoint", ck.to_str().unwrap()])
+        .args(["--data", data.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// eval.json without its wall-clock figures (every key naming seconds) and output paths.
+fn timeless(v: &serde_json::Value) -> serde_json::Value {
+    match v {
+        serde_json::Value::Object(m) => serde_json::Value::Object(
+            m.iter().filter(|(k, _)| !k.contains("seconds")).map(|(k, v)| (k.clone(), timeless(v))).collect(),
+        ),
+        serde_json::Value::Array(a) => serde_json::Value::Array(a.iter().map(timeless).collect()),
+        other => other.clone(),
+    }
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+#[test]
+fn oracle_bounds_hold_reruns_are_identical_and_plots_are_pngs() {
+    let t = tempfile::tempdir().unwrap();
+    let (data, ck, cfg) = setup(t.path());
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../crates/world/tests/fixtures");
+    let maps_dir = t.path().join("maps");
+    std::fs::create_dir_all(&maps_dir).unwrap();
+    for f in ["brc000d.map", "tiny.png"] {
+        std::fs::copy(fixtures.join(f), maps_dir.join(f)).unwrap();
+    }
+    let maps = maps_dir.to_str().unwrap();
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    ok(eval(&cfg, &ck, &data, &a, &["--data-unseen", maps]));
+    ok(eval(&cfg, &ck, &data, &b, &["--data-unseen", maps]));
+    let (ja, jb) = (json(&a.join("eval.json")), json(&b.join("eval.json")));
+    assert_eq!(timeless(&ja), timeless(&jb), "reruns differ beyond wall-clock fields");
+    let test = &ja["sets"][0];
+    assert_eq!(test["connectivity"]["oracle"]["strict"], 1.0, "the ground truth must connect every task");
+    let oracle = test["rrt_star"]["oracle"]["near_optimal"]["0.05"]["speedup_iterations"].as_f64().unwrap();
+    assert!(oracle > 1.0, "the oracle region should speed RRT* up, got ×{oracle}");
+    assert!(test["iou"].as_f64().unwrap() >= 0.0 && ja["sets"][1]["tasks"].as_u64().unwrap() > 0);
+    for png in ["convergence.png", "predictions.png", "box_first_cost_ratio.png", "box_near_iterations.png"] {
+        let bytes = std::fs::read(a.join("plots").join(png)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
+    }
+    assert!(std::fs::read_to_string(a.join("report.md")).unwrap().contains("| oracle |"));
+    // Two evaluations → two leaderboard lines (beside the run folder), and the ranked table.
+    let board = ck.parent().unwrap().parent().unwrap().join("leaderboard.jsonl");
+    assert_eq!(std::fs::read_to_string(&board).unwrap().lines().count(), 2);
+    let o = ok(lodestar().args(["leaderboard", "--file", board.to_str().unwrap()]).output().unwrap());
+    assert!(text(&o).contains("| 1 |") && !text(&o).contains("| 2 |"), "one row per checkpoint and set: {}", text(&o));
+    // --checkpoints skips what was evaluated on the same set.
+    let pattern = format!("{}/step-*", ck.parent().unwrap().display());
+    let o = ok(lodestar()
+        .args(["eval", "--config", cfg.to_str().unwrap(), "--checkpoints", &pattern, "--data", data.to_str().unwrap()])
+        .output()
+        .unwrap());
+    assert!(text(&o).contains("step-000001"), "{}", text(&o));
+    let o = ok(lodestar()
+        .args(["eval", "--config", cfg.to_str().unwrap(), "--checkpoints", &pattern, "--data", data.to_str().unwrap()])
+        .output()
+        .unwrap());
+    assert!(text(&o).contains("already evaluated"), "{}", text(&o));
+}
+
+#[test]
+fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
+    let t = tempfile::tempdir().unwrap();
+    let (data, ck, cfg) = setup(t.path());
+    let board = t.path().join("board.jsonl");
+    // A checkpoint with a tensor missing.
+    let broken = t.path().join("broken");
+    std::fs::create_dir_all(&broken).unwrap();
+    for f in std::fs::read_dir(&ck).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), broken.join(f.file_name())).unwrap();
+    }
+    let g = broken.join("generator.safetensors");
+    let len = std::fs::metadata(&g).unwrap().len();
+    std::fs::write(&g, &std::fs::read(&g).unwrap()[..(len / 2) as usize]).unwrap();
+    let o = eval(&cfg, &broken, &data, &t.path().join("o1"), &["--leaderboard", board.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("generator.safetensors"), "{}", text(&o));
+    // A map folder with an unreadable map.
+    let maps = t.path().join("maps");
+    std::fs::create_dir_all(&maps).unwrap();
+    std::fs::write(maps.join("bad.map"), "type octile\nheight 3\nwidth x\nmap\n").unwrap();
+    let o = eval(
+        &cfg,
+        &ck,
+        &data,
+        &t.path().join("o2"),
+        &["--data-unseen", maps.to_str().unwrap(), "--leaderboard", board.to_str().unwrap()],
+    );
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("bad.map"), "{}", text(&o));
+    assert!(!board.exists(), "a failed evaluation must not touch the leaderboard");
+}
