@@ -55,7 +55,7 @@ fn same(a: &Batch, b: &Batch) -> bool {
 fn loader_order_is_the_same_for_any_thread_count_and_resumes_from_its_position() {
     let t = tempfile::tempdir().unwrap();
     let ds = open(&dataset(t.path()));
-    let total = ds.manifest().total_samples as usize;
+    let total = ds.total_samples() as usize;
     let n = total; // about three epochs of training samples at batch 3
     let one = batches(&ds, 1, Position::default(), n);
     let three = batches(&ds, 3, Position::default(), n);
@@ -72,11 +72,10 @@ fn loader_order_is_the_same_for_any_thread_count_and_resumes_from_its_position()
     // No validation map's sample is ever trained on.
     let split = Split::new(&ds, 0.2, 3);
     let held: Vec<_> = ds
-        .manifest()
-        .shards
+        .shards()
         .iter()
-        .flat_map(|s| (0..ds.maps_per_shard()).map(move |m| (s.index, m)))
-        .filter(|&(s, m)| split.is_validation(s, m))
+        .flat_map(|s| (0..ds.maps_per_shard(s.part)).map(move |m| (s.part, s.entry.index, m)))
+        .filter(|&(p, s, m)| split.is_validation(p, s, m))
         .collect();
     assert!(!held.is_empty());
 }

@@ -33,6 +33,8 @@ pub struct EvaluationConfig {
     pub min_distance_share: f64,
     /// Example predictions drawn in `plots/predictions.png`.
     pub examples: usize,
+    /// Shards of the held-out evaluation dataset `lodestar run` generates (seed + 1000000).
+    pub eval_shards: u32,
 }
 
 impl Default for EvaluationConfig {
@@ -53,6 +55,7 @@ impl Default for EvaluationConfig {
             tasks_per_map: 5,
             min_distance_share: 0.25,
             examples: 6,
+            eval_shards: 1,
         }
     }
 }
@@ -87,6 +90,9 @@ impl EvaluationConfig {
         }
         if !(0.0..1.0).contains(&self.min_distance_share) {
             return Err(("evaluation.min_distance_share", self.min_distance_share.to_string(), "a share in [0, 1)"));
+        }
+        if !(1..=100_000).contains(&self.eval_shards) {
+            return Err(("evaluation.eval_shards", self.eval_shards.to_string(), "1..=100000"));
         }
         Ok(())
     }

@@ -42,7 +42,7 @@ pub fn from_dataset(
     let location = store.locate("");
     let dataset = Dataset::open(store)?;
     let mut ids: Vec<(usize, u64)> =
-        dataset.manifest().shards.iter().enumerate().flat_map(|(i, s)| (0..s.samples).map(move |o| (i, o))).collect();
+        dataset.shards().iter().enumerate().flat_map(|(i, s)| (0..s.entry.samples).map(move |o| (i, o))).collect();
     ids.shuffle(&mut stream(seed, &[0x4556_414c, 0]));
     ids.truncate(max);
     ids.sort();
@@ -51,12 +51,12 @@ pub fn from_dataset(
     let mut grids: std::collections::HashMap<(u32, u32), Arc<Grid>> = Default::default();
     for (shard, ordinal) in ids {
         if current.as_ref().map(|c| c.0) != Some(shard) {
-            current = Some((shard, dataset.read_samples(&dataset.manifest().shards[shard])?));
+            current = Some((shard, dataset.read_samples(shard)?));
         }
         let s = &current.as_ref().expect("loaded").1[ordinal as usize];
         let grid = grids.entry((s.shard_index, s.map_index)).or_insert_with(|| Arc::new(s.grid.clone())).clone();
         tasks.push(EvalTask {
-            name: format!("{}#{}", dataset.manifest().shards[shard].file, ordinal),
+            name: format!("{}#{}", dataset.shards()[shard].entry.file, ordinal),
             family: s.map_family.clone(),
             grid,
             start: s.start,

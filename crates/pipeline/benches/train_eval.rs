@@ -23,8 +23,8 @@ fn main() {
     Manifest::build(&data).unwrap().write(&data).unwrap();
     let store: SharedStore = Arc::new(LocalDir::new(&data));
     let dataset = Arc::new(Dataset::open(store).unwrap());
-    let total = dataset.manifest().total_samples;
-    println!("dataset: {total} samples in {} shards", dataset.manifest().shards.len());
+    let total = dataset.total_samples();
+    println!("dataset: {total} samples in {} shards", dataset.shards().len());
 
     // Loader: batches of 16 model images, three epochs.
     let split = Arc::new(Split::new(&dataset, 0.1, 1));
@@ -61,6 +61,7 @@ fn main() {
             config: serde_json::to_value(&c).unwrap(),
             config_hash: c.hash(),
             progress: false,
+            init_from: None,
         };
         let s = train(dataset.clone(), &opts).unwrap();
         println!(

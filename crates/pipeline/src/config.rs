@@ -64,6 +64,8 @@ pub struct Config {
     pub training: TrainingConfig,
     #[serde(default)]
     pub evaluation: EvaluationConfig,
+    #[serde(default)]
+    pub retrain: crate::retrain::RetrainConfig,
 }
 
 /// A config that cannot work; the message names the file and the key.
@@ -163,7 +165,7 @@ impl Config {
         if !(4096..=lodestar_shards::reader::MAX_CHUNK_BYTES / 2).contains(&g.chunk_size) {
             return Err(range("generation.chunk_size", g.chunk_size.to_string(), "4096..=33554432 bytes"));
         }
-        let checks = [self.model.check(), self.training.check(), self.evaluation.check()];
+        let checks = [self.model.check(), self.training.check(), self.evaluation.check(), self.retrain.check()];
         if let Some(Err((key, value, expected))) = checks.into_iter().find(|c| c.is_err()) {
             return Err(range(key, value, expected));
         }

@@ -9,9 +9,11 @@
 pub mod config;
 pub mod generate;
 pub mod pool;
+pub mod retrain;
 pub mod store;
 
 pub use config::{Config, ConfigError};
 pub use generate::{GenerateError, Outcome, generate_shard};
 pub use pool::{PERMANENT_FAILURE_CODE, PoolError, PoolOptions, PoolReport, run_local};
+pub use retrain::{CycleOutcome, RetrainConfig, RetrainError, RetrainOptions, RetrainState, retrain_cycle};
 pub use store::{Dest, redact};

@@ -31,3 +31,14 @@ fn indexed_job_fails_an_index_on_the_permanent_exit_code() {
     assert_eq!(margs[0], "shards");
     assert_eq!(margs[1], "index");
 }
+
+#[test]
+fn the_retrain_cronjob_runs_one_cycle_at_a_time() {
+    let cron = yaml("retrain-cronjob.yaml");
+    assert_eq!(cron["kind"], "CronJob");
+    assert_eq!(cron["spec"]["concurrencyPolicy"], "Forbid");
+    let container = &cron["spec"]["jobTemplate"]["spec"]["template"]["spec"]["containers"][0];
+    assert_eq!(container["args"][0], "retrain");
+    let text = std::fs::read_to_string(format!("{}/../../pipeline/retrain.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    lodestar_pipeline::Config::from_toml(&text, "pipeline/retrain.toml").unwrap();
+}

@@ -13,7 +13,9 @@ pub mod run_dir;
 pub mod train;
 
 pub use config::{LrSchedule, TrainingConfig};
-pub use loader::{Batch, Dataset, Loader, LoaderError, LoaderOptions, Position, SharedStore, Split, epoch_plan};
+pub use loader::{
+    Batch, Dataset, Loader, LoaderError, LoaderOptions, Position, ShardRef, SharedStore, Split, epoch_plan,
+};
 pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord};
 pub use optim::Adam;
 pub use run_dir::{RunDir, RunDirError, parse_step_name, step_name};

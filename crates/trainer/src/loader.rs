@@ -45,12 +45,26 @@ pub struct Position {
     pub cursor: u64,
 }
 
-/// An opened dataset: its manifest, and verified reads of its shards.
-pub struct Dataset {
+/// One part of a dataset: a folder (or prefix) with its own manifest.
+struct Part {
     store: SharedStore,
     manifest: Manifest,
-    digest: String,
     maps_per_shard: u32,
+}
+
+/// One shard of a dataset: its part and its manifest entry.
+#[derive(Debug, Clone)]
+pub struct ShardRef {
+    pub part: usize,
+    pub entry: ManifestShard,
+}
+
+/// An opened dataset: one or more parts (each a complete dataset with its manifest; a dataset
+/// that grows by cycles of generation is a list of parts), and verified reads of their shards.
+pub struct Dataset {
+    parts: Vec<Part>,
+    shards: Vec<ShardRef>,
+    digest: String,
 }
 
 impl std::fmt::Debug for Dataset {
@@ -59,51 +73,91 @@ impl std::fmt::Debug for Dataset {
     }
 }
 
+fn open_part(store: SharedStore) -> Result<Part, LoaderError> {
+    let manifest = Manifest::load_from(store.as_ref())?;
+    let location = store.locate("manifest.json");
+    let field = |pointer: &str| manifest.config.pointer(pointer).and_then(|v| v.as_u64());
+    let maps_per_shard = field("/dataset/maps_per_shard").ok_or_else(|| LoaderError::Invalid {
+        location: location.clone(),
+        field: "config.dataset.maps_per_shard",
+        message: "missing; expected a count of maps per shard".into(),
+    })?;
+    let region = field("/generation/region_size");
+    if region != Some(MODEL_SIZE as u64) {
+        return Err(LoaderError::Invalid {
+            location,
+            field: "config.generation.region_size",
+            message: format!("is {region:?}; the model needs {MODEL_SIZE}"),
+        });
+    }
+    Ok(Part { store, manifest, maps_per_shard: maps_per_shard.min(u32::MAX as u64) as u32 })
+}
+
 impl Dataset {
     /// Loads and checks the manifest (it must describe model-sized regions).
     pub fn open(store: SharedStore) -> Result<Self, LoaderError> {
-        let manifest = Manifest::load_from(store.as_ref())?;
-        let location = store.locate("manifest.json");
-        let field = |pointer: &str| manifest.config.pointer(pointer).and_then(|v| v.as_u64());
-        let maps_per_shard = field("/dataset/maps_per_shard").ok_or_else(|| LoaderError::Invalid {
-            location: location.clone(),
-            field: "config.dataset.maps_per_shard",
-            message: "missing; expected a count of maps per shard".into(),
-        })?;
-        let region = field("/generation/region_size");
-        if region != Some(MODEL_SIZE as u64) {
-            return Err(LoaderError::Invalid {
-                location,
-                field: "config.generation.region_size",
-                message: format!("is {region:?}; the model needs {MODEL_SIZE}"),
-            });
-        }
-        let digest = lodestar_shards::sha256_hex(&serde_json::to_vec(&manifest).expect("manifest serialises"));
-        Ok(Self { store, manifest, digest, maps_per_shard: maps_per_shard.min(u32::MAX as u64) as u32 })
+        Self::open_parts(vec![store])
     }
 
-    pub fn manifest(&self) -> &Manifest {
-        &self.manifest
+    /// A dataset made of several parts, in this order.
+    pub fn open_parts(stores: Vec<SharedStore>) -> Result<Self, LoaderError> {
+        let parts: Vec<Part> = stores.into_iter().map(open_part).collect::<Result<_, _>>()?;
+        let digests: Vec<String> = parts
+            .iter()
+            .map(|p| lodestar_shards::sha256_hex(&serde_json::to_vec(&p.manifest).expect("manifest serialises")))
+            .collect();
+        let digest = match digests.as_slice() {
+            [one] => one.clone(),
+            many => lodestar_shards::sha256_hex(many.join(",").as_bytes()),
+        };
+        let shards = parts
+            .iter()
+            .enumerate()
+            .flat_map(|(i, p)| p.manifest.shards.iter().map(move |e| ShardRef { part: i, entry: e.clone() }))
+            .collect();
+        Ok(Self { parts, shards, digest })
     }
 
-    /// SHA-256 of the manifest: names exactly this dataset (shards, sizes, hashes, config).
+    /// Every shard of every part, in order.
+    pub fn shards(&self) -> &[ShardRef] {
+        &self.shards
+    }
+
+    pub fn total_samples(&self) -> u64 {
+        self.parts.iter().map(|p| p.manifest.total_samples).sum()
+    }
+
+    /// The parts' dataset ids, joined by `+`.
+    pub fn dataset_id(&self) -> String {
+        self.parts.iter().map(|p| p.manifest.dataset_id.as_str()).collect::<Vec<_>>().join("+")
+    }
+
+    /// The manifest of part `part`.
+    pub fn manifest(&self, part: usize) -> &Manifest {
+        &self.parts[part].manifest
+    }
+
+    /// SHA-256 of the manifest (of the parts' manifest digests for several): names exactly this
+    /// dataset (shards, sizes, hashes, config).
     pub fn digest(&self) -> &str {
         &self.digest
     }
 
     pub fn location(&self) -> String {
-        self.store.locate("manifest.json")
+        let first = self.parts[0].store.locate("manifest.json");
+        if self.parts.len() == 1 { first } else { format!("{first} (+{} parts)", self.parts.len() - 1) }
     }
 
-    pub fn maps_per_shard(&self) -> u32 {
-        self.maps_per_shard
+    pub fn maps_per_shard(&self, part: usize) -> u32 {
+        self.parts[part].maps_per_shard
     }
 
-    /// Reads one shard and checks it against its manifest entry: size, SHA-256, sample count.
-    pub fn read_shard(&self, entry: &ManifestShard) -> Result<ShardReader, LoaderError> {
-        let location = self.store.locate(&entry.file);
-        let bytes = self
-            .store
+    /// Reads shard `i` and checks it against its manifest entry: size, SHA-256, sample count.
+    pub fn read_shard(&self, i: usize) -> Result<ShardReader, LoaderError> {
+        let ShardRef { part, entry } = &self.shards[i];
+        let store = &self.parts[*part].store;
+        let location = store.locate(&entry.file);
+        let bytes = store
             .read(&entry.file)
             .map_err(|source| LoaderError::Io { location: location.clone(), source })?
             .ok_or_else(|| LoaderError::Corrupt { location: location.clone(), message: "missing".into() })?;
@@ -131,8 +185,8 @@ impl Dataset {
     }
 
     /// Every sample of a shard, in ordinal order, chunks decoded in parallel (CRC-checked).
-    pub fn read_samples(&self, entry: &ManifestShard) -> Result<Vec<Sample>, LoaderError> {
-        let reader = self.read_shard(entry)?;
+    pub fn read_samples(&self, i: usize) -> Result<Vec<Sample>, LoaderError> {
+        let reader = self.read_shard(i)?;
         let chunks: Vec<Vec<Sample>> =
             (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
         let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
@@ -156,62 +210,65 @@ impl Dataset {
 pub struct Split {
     seed: u64,
     threshold: u64,
-    forced_in: Option<(u32, u32)>,
-    forced_out: Option<(u32, u32)>,
+    forced_in: Option<(usize, u32, u32)>,
+    forced_out: Option<(usize, u32, u32)>,
 }
 
 impl Split {
     pub fn new(dataset: &Dataset, fraction: f64, seed: u64) -> Self {
         let threshold = (fraction.clamp(0.0, 1.0) * u64::MAX as f64) as u64;
         let mut split = Self { seed, threshold, forced_in: None, forced_out: None };
-        let maps: Vec<(u32, u32)> = dataset
-            .manifest
+        let maps: Vec<(usize, u32, u32)> = dataset
             .shards
             .iter()
-            .flat_map(|s| (0..dataset.maps_per_shard).map(move |m| (s.index, m)))
+            .flat_map(|s| (0..dataset.maps_per_shard(s.part)).map(move |m| (s.part, s.entry.index, m)))
             .collect();
-        let held = maps.iter().filter(|&&(s, m)| split.hash(s, m) < threshold).count();
+        let held = maps.iter().filter(|&&(p, s, m)| split.hash(p, s, m) < threshold).count();
         if held == 0 {
-            split.forced_in = maps.iter().copied().min_by_key(|&(s, m)| split.hash(s, m));
+            split.forced_in = maps.iter().copied().min_by_key(|&(p, s, m)| split.hash(p, s, m));
         } else if held == maps.len() && maps.len() > 1 {
-            split.forced_out = maps.iter().copied().max_by_key(|&(s, m)| split.hash(s, m));
+            split.forced_out = maps.iter().copied().max_by_key(|&(p, s, m)| split.hash(p, s, m));
         }
         split
     }
 
-    fn hash(&self, shard: u32, map: u32) -> u64 {
-        mix64(mix64(self.seed ^ 0x0073_706c_6974) ^ ((shard as u64) << 32 | map as u64))
+    fn hash(&self, part: usize, shard: u32, map: u32) -> u64 {
+        let h = mix64(mix64(self.seed ^ 0x0073_706c_6974) ^ ((shard as u64) << 32 | map as u64));
+        if part == 0 { h } else { mix64(h ^ mix64(part as u64)) }
     }
 
-    pub fn is_validation(&self, shard: u32, map: u32) -> bool {
-        if self.forced_in == Some((shard, map)) {
+    /// Whether map `map` of shard `shard` (its index in its part's manifest) of part `part` is
+    /// held out.
+    pub fn is_validation(&self, part: usize, shard: u32, map: u32) -> bool {
+        if self.forced_in == Some((part, shard, map)) {
             return true;
         }
-        if self.forced_out == Some((shard, map)) {
+        if self.forced_out == Some((part, shard, map)) {
             return false;
         }
-        self.hash(shard, map) < self.threshold
+        self.hash(part, shard, map) < self.threshold
     }
 }
 
-/// One window of an epoch's plan: the shards (manifest positions) it reads and its samples
-/// (manifest position, ordinal) in shuffled order.
+/// One window of an epoch's plan: the shards (positions in [`Dataset::shards`]) it reads and
+/// its samples (shard position, ordinal) in shuffled order.
 #[derive(Debug, Clone)]
 pub struct Window {
     pub shards: Vec<usize>,
     pub items: Vec<(usize, u64)>,
 }
 
-/// The order of epoch `epoch`: a function of (seed, epoch) and the manifest only.
-pub fn epoch_plan(manifest: &Manifest, seed: u64, epoch: u64, window: u32) -> Vec<Window> {
-    let mut shards: Vec<usize> = (0..manifest.shards.len()).collect();
+/// The order of epoch `epoch`: a function of (seed, epoch) and the manifests only.
+pub fn epoch_plan(dataset: &Dataset, seed: u64, epoch: u64, window: u32) -> Vec<Window> {
+    let all = dataset.shards();
+    let mut shards: Vec<usize> = (0..all.len()).collect();
     shards.shuffle(&mut stream(seed, &[0x0053_4841_5244, epoch]));
     shards
         .chunks(window.max(1) as usize)
         .enumerate()
         .map(|(w, chunk)| {
             let mut items: Vec<(usize, u64)> =
-                chunk.iter().flat_map(|&s| (0..manifest.shards[s].samples).map(move |o| (s, o))).collect();
+                chunk.iter().flat_map(|&s| (0..all[s].entry.samples).map(move |o| (s, o))).collect();
             items.shuffle(&mut stream(seed, &[0x5341_4d50_4c45, epoch, w as u64]));
             Window { shards: chunk.to_vec(), items }
         })
@@ -288,17 +345,24 @@ pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -
 }
 
 /// Map images of a set of samples, one per distinct map, computed in parallel.
-fn map_images<'a>(samples: impl Iterator<Item = &'a Sample>) -> HashMap<(u32, u32), Arc<ModelImage>> {
-    let mut firsts: Vec<&Sample> = Vec::new();
+/// A map's identity in a dataset: (part, shard index, map index).
+type MapKey = (usize, u32, u32);
+
+fn key(part: usize, s: &Sample) -> MapKey {
+    (part, s.shard_index, s.map_index)
+}
+
+fn map_images<'a>(samples: impl Iterator<Item = (usize, &'a Sample)>) -> HashMap<MapKey, Arc<ModelImage>> {
+    let mut firsts: Vec<(usize, &Sample)> = Vec::new();
     let mut seen = std::collections::HashSet::new();
-    for s in samples {
-        if seen.insert((s.shard_index, s.map_index)) {
-            firsts.push(s);
+    for (part, s) in samples {
+        if seen.insert(key(part, s)) {
+            firsts.push((part, s));
         }
     }
     firsts
         .par_iter()
-        .map(|s| ((s.shard_index, s.map_index), Arc::new(map_image(&s.grid, MODEL_SIZE))))
+        .map(|&(part, s)| (key(part, s), Arc::new(map_image(&s.grid, MODEL_SIZE))))
         .collect::<Vec<_>>()
         .into_iter()
         .collect()
@@ -379,11 +443,10 @@ fn produce(
     from: Position,
     tx: &SyncSender<Result<Batch, LoaderError>>,
 ) -> Result<(), LoaderError> {
-    let manifest = dataset.manifest();
     let mut pos = from;
     let mut pending: Vec<Item> = Vec::with_capacity(options.batch_size);
     loop {
-        let plan = epoch_plan(manifest, options.seed, pos.epoch, options.shuffle_window);
+        let plan = epoch_plan(dataset, options.seed, pos.epoch, options.shuffle_window);
         let mut offset = 0u64;
         let mut trained_any = false;
         for window in plan {
@@ -392,24 +455,24 @@ fn produce(
                 offset += len;
                 continue;
             }
-            let decoded: Vec<(usize, Vec<Sample>)> = window
-                .shards
-                .par_iter()
-                .map(|&s| dataset.read_samples(&manifest.shards[s]).map(|v| (s, v)))
-                .collect::<Result<_, _>>()?;
+            let decoded: Vec<(usize, Vec<Sample>)> =
+                window.shards.par_iter().map(|&s| dataset.read_samples(s).map(|v| (s, v))).collect::<Result<_, _>>()?;
+            let part_of = |s: usize| dataset.shards()[s].part;
+            let held = |s: usize, x: &Sample| split.is_validation(part_of(s), x.shard_index, x.map_index);
+            let images = map_images(
+                decoded.iter().flat_map(|(s, v)| v.iter().filter(|x| !held(*s, x)).map(|x| (part_of(*s), x))),
+            );
             let by_shard: HashMap<usize, Vec<Sample>> = decoded.into_iter().collect();
-            let images =
-                map_images(by_shard.values().flatten().filter(|s| !split.is_validation(s.shard_index, s.map_index)));
             for k in (pos.cursor - offset)..len {
                 let (s, o) = window.items[k as usize];
                 let sample = &by_shard[&s][o as usize];
-                if split.is_validation(sample.shard_index, sample.map_index) {
+                if held(s, sample) {
                     continue;
                 }
                 trained_any = true;
                 let cursor = offset + k;
                 pending.push(Item {
-                    map_image: images[&(sample.shard_index, sample.map_index)].clone(),
+                    map_image: images[&key(part_of(s), sample)].clone(),
                     start: sample.start,
                     goal: sample.goal,
                     map_size: (sample.grid.width(), sample.grid.height()),
@@ -438,24 +501,25 @@ fn produce(
 
 /// The held-out samples (in shard, then ordinal order, at most `limit`), with fixed noise.
 pub fn validation_items(dataset: &Dataset, split: &Split, limit: usize, seed: u64) -> Result<Vec<Item>, LoaderError> {
-    let manifest = dataset.manifest();
     let mut out = Vec::new();
-    for entry in &manifest.shards {
+    for (i, shard) in dataset.shards().iter().enumerate() {
         if out.len() >= limit {
             break;
         }
-        if !(0..dataset.maps_per_shard()).any(|m| split.is_validation(entry.index, m)) {
+        let part = shard.part;
+        if !(0..dataset.maps_per_shard(part)).any(|m| split.is_validation(part, shard.entry.index, m)) {
             continue;
         }
-        let samples = dataset.read_samples(entry)?;
-        let held: Vec<&Sample> = samples.iter().filter(|s| split.is_validation(s.shard_index, s.map_index)).collect();
-        let images = map_images(held.iter().copied());
+        let samples = dataset.read_samples(i)?;
+        let held: Vec<&Sample> =
+            samples.iter().filter(|s| split.is_validation(part, s.shard_index, s.map_index)).collect();
+        let images = map_images(held.iter().map(|s| (part, *s)));
         for s in held {
             if out.len() >= limit {
                 break;
             }
             out.push(Item {
-                map_image: images[&(s.shard_index, s.map_index)].clone(),
+                map_image: images[&key(part, s)].clone(),
                 start: s.start,
                 goal: s.goal,
                 map_size: (s.grid.width(), s.grid.height()),

@@ -98,6 +98,10 @@ pub struct TrainOptions {
     pub config_hash: String,
     /// Draw a progress bar (on a terminal).
     pub progress: bool,
+    /// Warm start: continue from this checkpoint (weights, optimiser, step) on this dataset,
+    /// from the start of its first epoch. For a dataset that grew (the retrain cycle); the
+    /// model config must match. Later checkpoints of the run are replaced as training reaches them.
+    pub init_from: Option<PathBuf>,
 }
 
 /// The outcome of a run.
@@ -222,7 +226,20 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
     let mut position = Position::default();
     let mut step = 0u64;
     let latest = run.latest()?;
-    match (&latest, opts.resume) {
+    if let Some(dir) = &opts.init_from {
+        let meta = CheckpointMeta::load(dir)?;
+        let (was, now) =
+            (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
+        if let Some((field, found, expected)) = diff("model", &was, &now) {
+            return Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected });
+        }
+        gan.load(dir)?;
+        optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
+        step = meta.step;
+        tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
+    }
+    match (&latest, opts.resume && opts.init_from.is_none()) {
+        (Some(_), false) if opts.init_from.is_some() => {}
         (Some(dir), false) => {
             return Err(TrainError::Exists {
                 run: run.root().to_owned(),
@@ -438,9 +455,9 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
 
 fn dataset_ref(dataset: &Dataset) -> DatasetRef {
     DatasetRef {
-        id: dataset.manifest().dataset_id.clone(),
+        id: dataset.dataset_id(),
         manifest_digest: dataset.digest().to_owned(),
-        total_samples: dataset.manifest().total_samples,
+        total_samples: dataset.total_samples(),
     }
 }
 

@@ -11,30 +11,30 @@ use std::path::PathBuf;
 pub struct GenerateArgs {
     /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
     /// Dataset folder or object-store URL (s3://bucket/prefix, gs://…, az://…); credentials
     /// come from the environment.
     #[arg(long)]
-    out: String,
+    pub out: String,
     /// Generate only this shard (a worker). `auto` reads SLURM_ARRAY_TASK_ID or
     /// JOB_COMPLETION_INDEX, and is the default when either is set.
     #[arg(long)]
-    shard_index: Option<String>,
+    pub shard_index: Option<String>,
     /// Override the config's dataset.num_shards (every worker of a dataset must agree).
     #[arg(long)]
-    num_shards: Option<u32>,
+    pub num_shards: Option<u32>,
     /// Override the config's dataset.seed.
     #[arg(long)]
-    seed: Option<u64>,
+    pub seed: Option<u64>,
     /// Local engine: worker processes at a time (default: the number of cores).
     #[arg(long)]
-    jobs: Option<usize>,
+    pub jobs: Option<usize>,
     /// Local engine: attempts after the first for a failing shard.
     #[arg(long, default_value_t = 2)]
-    retries: u32,
+    pub retries: u32,
     /// Worker: report progress as `progress N` lines on stdout (the local engine reads them).
     #[arg(long, hide = true)]
-    worker_progress: bool,
+    pub worker_progress: bool,
 }
 
 fn engine_index() -> Option<(String, &'static str)> {

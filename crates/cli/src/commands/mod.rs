@@ -1,11 +1,13 @@
 //! Subcommands, one file each.
 
 pub(crate) mod eval;
-mod generate;
+pub(crate) mod generate;
 mod leaderboard;
 mod maps;
 mod model;
 mod plan;
+mod retrain;
+mod run;
 mod shards;
 pub(crate) mod train;
 
@@ -30,6 +32,11 @@ pub struct Global {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The whole pipeline on this machine: generate, train, evaluate, summarise (resumes).
+    Run(run::RunArgs),
+    /// One scheduled retraining cycle: new shards, train from the promoted checkpoint,
+    /// evaluate, promote if better.
+    Retrain(retrain::RetrainArgs),
     /// Generate a dataset: one shard (a worker) or all of them with the local engine.
     Generate(generate::GenerateArgs),
     /// Plan a path on a map from a start to a goal.
@@ -59,6 +66,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model(cmd) => model::run(cmd),
         Command::Shards(cmd) => shards::run(cmd),
         Command::Train(args) => train::run(args),
+        Command::Run(args) => run::run(args),
+        Command::Retrain(args) => retrain::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Leaderboard(args) => leaderboard::run(args),
     }

@@ -14,9 +14,10 @@ pub struct TrainArgs {
     /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Dataset folder or object-store URL holding `manifest.json` and the shards.
-    #[arg(long)]
-    pub data: String,
+    /// Dataset folder or object-store URL holding `manifest.json` and the shards; repeat it to
+    /// train on several datasets (parts) as one.
+    #[arg(long, required = true)]
+    pub data: Vec<String>,
     /// Run name: checkpoints go to CHECKPOINTS/RUN.
     #[arg(long, default_value = "default")]
     pub run: String,
@@ -64,22 +65,7 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let config = effective_config(&args)?;
-    let device = parse_device(&args.device).map_err(bad_input)?;
-    let store = Dest::parse(&args.data).map_err(|e| bad_input(e.to_string()))?.into_shared();
-    let dataset = Arc::new(Dataset::open(store).map_err(classify_loader)?);
-    let opts = TrainOptions {
-        run: args.run.clone(),
-        checkpoints: args.checkpoints.clone(),
-        model: config.model.clone(),
-        training: config.training.clone(),
-        resume: args.resume,
-        device,
-        config: serde_json::to_value(&config).expect("config serialises"),
-        config_hash: config.hash(),
-        progress: std::io::stderr().is_terminal(),
-    };
-    let summary = train(dataset, &opts).map_err(classify)?;
+    let summary = train_run(&args)?;
     let iou = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
     println!("run        {}", summary.run_dir.display());
     println!("checkpoint {}", summary.latest.display());
@@ -91,6 +77,31 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     );
     println!("val IoU    {} → {}", iou(summary.initial_val_iou), iou(summary.final_val_iou));
     Ok(())
+}
+
+/// Trains as the arguments say and returns the summary.
+pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSummary> {
+    let config = effective_config(args)?;
+    let device = parse_device(&args.device).map_err(bad_input)?;
+    let stores = args
+        .data
+        .iter()
+        .map(|d| Dest::parse(d).map(Dest::into_shared).map_err(|e| bad_input(e.to_string())))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let dataset = Arc::new(Dataset::open_parts(stores).map_err(classify_loader)?);
+    let opts = TrainOptions {
+        run: args.run.clone(),
+        checkpoints: args.checkpoints.clone(),
+        model: config.model.clone(),
+        training: config.training.clone(),
+        resume: args.resume,
+        device,
+        config: serde_json::to_value(&config).expect("config serialises"),
+        config_hash: config.hash(),
+        progress: std::io::stderr().is_terminal(),
+        init_from: None,
+    };
+    train(dataset, &opts).map_err(classify)
 }
 
 fn classify_loader(e: LoaderError) -> anyhow::Error {

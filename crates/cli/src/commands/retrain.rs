@@ -1,0 +1,45 @@
+//! `lodestar retrain`: one retraining cycle (for a scheduler to run).
+
+use crate::exit::bad_input;
+use clap::Args;
+use lodestar_pipeline::{Config, RetrainOptions, retrain_cycle};
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct RetrainArgs {
+    /// Pipeline config with a `[retrain]` section (e.g. pipeline/retrain.toml); without it, the
+    /// embedded default.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Where shards/ and checkpoints/ are.
+    #[arg(long, default_value = ".")]
+    pub workdir: PathBuf,
+    /// Worker processes for generation (default: the cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
+    let config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let opts = RetrainOptions {
+        config,
+        config_path: a.config.clone(),
+        workdir: a.workdir.clone(),
+        exe: std::env::current_exe()?,
+        jobs,
+    };
+    let o = retrain_cycle(&opts)?;
+    let best = o.previous_best.map_or("none".to_owned(), |b| format!("{b:.4}"));
+    println!(
+        "cycle {}: {} parts, {} samples; candidate {} has {} {:.4} (promoted: {best}) → {}",
+        o.cycle,
+        o.parts,
+        o.samples,
+        o.candidate.display(),
+        o.metric_name,
+        o.metric,
+        if o.promoted { "promoted" } else { "not promoted" }
+    );
+    Ok(())
+}

@@ -1,0 +1,305 @@
+//! One retraining cycle, made to be run by a scheduler (cron, a systemd timer, a Kubernetes
+//! CronJob, a Slurm chain): generate the next part of the growing dataset, train from the
+//! promoted checkpoint on every part so far, evaluate the candidate on the fixed evaluation set,
+//! and promote it (`checkpoints/<run>/best`) only if it beats the promoted one on the configured
+//! metric. The cycle's state (`retrain.json`) is written last and atomically, every stage skips
+//! what is done, and training is deterministic, so a cycle interrupted anywhere and run again
+//! ends in the same state. A lock file keeps a second cycle out.
+
+use crate::config::Config;
+use crate::pool::{PoolOptions, run_local};
+use crate::store::Dest;
+use lodestar_evaluator::{EvalOptions, LeaderboardEntry, evaluate, from_dataset};
+use lodestar_shards::{LocalDir, Manifest};
+use lodestar_trainer::{Dataset, RunDir, SharedStore, TrainOptions, train};
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// `[retrain]`: the cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RetrainConfig {
+    /// The run whose `best` is promoted (checkpoints/RUN).
+    pub run: String,
+    /// Shards generated per cycle (each cycle is a new part, `shards/NAME/cycle-NNN`, with seed
+    /// dataset.seed + 1000·cycle).
+    pub shards_per_cycle: u32,
+    /// Generator steps trained per cycle, from the promoted checkpoint.
+    pub steps_per_cycle: u64,
+    /// The leaderboard metric that decides promotion (higher is better).
+    pub metric: String,
+    /// A candidate is promoted when its metric exceeds the promoted one's by more than this.
+    pub min_improvement: f64,
+}
+
+impl Default for RetrainConfig {
+    fn default() -> Self {
+        Self {
+            run: "retrain".into(),
+            shards_per_cycle: 2,
+            steps_per_cycle: 20,
+            metric: "connectivity_strict".into(),
+            min_improvement: 0.0,
+        }
+    }
+}
+
+pub const METRICS: [&str; 6] =
+    ["connectivity_strict", "connectivity_paper", "iou", "dice", "speedup", "unseen_connectivity_strict"];
+
+impl RetrainConfig {
+    pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
+        if self.run.is_empty() || !self.run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+            return Err(("retrain.run", format!("{:?}", self.run), "a run name of letters, digits, - _ ."));
+        }
+        if !(1..=10_000).contains(&self.shards_per_cycle) {
+            return Err(("retrain.shards_per_cycle", self.shards_per_cycle.to_string(), "1..=10000"));
+        }
+        if self.steps_per_cycle == 0 {
+            return Err(("retrain.steps_per_cycle", "0".into(), "at least 1"));
+        }
+        if !METRICS.contains(&self.metric.as_str()) {
+            return Err((
+                "retrain.metric",
+                format!("{:?}", self.metric),
+                "connectivity_strict, connectivity_paper, iou, dice, speedup or unseen_connectivity_strict",
+            ));
+        }
+        if !self.min_improvement.is_finite() {
+            return Err(("retrain.min_improvement", self.min_improvement.to_string(), "a finite number"));
+        }
+        Ok(())
+    }
+}
+
+/// Seed offset of the fixed evaluation set (as `lodestar run`).
+pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RetrainError {
+    #[error("{lock}: another retrain cycle of this run is in progress; this one did nothing (run it again later)")]
+    Locked { lock: PathBuf },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    State { path: PathBuf, message: String },
+    #[error("generation: {0}")]
+    Generate(String),
+    // Boxed: these errors are large, and this one travels by value through every stage.
+    #[error(transparent)]
+    Train(Box<lodestar_trainer::TrainError>),
+    #[error(transparent)]
+    Loader(Box<lodestar_trainer::LoaderError>),
+    #[error(transparent)]
+    RunDir(Box<lodestar_trainer::RunDirError>),
+    #[error(transparent)]
+    Eval(Box<lodestar_evaluator::EvalError>),
+}
+
+macro_rules! boxed_from {
+    ($($variant:ident: $t:ty),*) => {$(
+        impl From<$t> for RetrainError {
+            fn from(e: $t) -> Self {
+                Self::$variant(Box::new(e))
+            }
+        }
+    )*};
+}
+boxed_from!(Train: lodestar_trainer::TrainError, Loader: lodestar_trainer::LoaderError,
+    RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError);
+
+/// `checkpoints/<run>/retrain.json`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RetrainState {
+    pub completed_cycles: u64,
+    /// The promoted checkpoint (a folder name of the run) and its metric.
+    pub best: Option<String>,
+    pub best_metric: Option<f64>,
+    /// A cycle's trained, not yet judged candidate.
+    pub pending: Option<(u64, String)>,
+    pub history: Vec<CycleRecord>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CycleRecord {
+    pub cycle: u64,
+    pub candidate: String,
+    pub metric: f64,
+    pub promoted: bool,
+}
+
+/// What one cycle did.
+#[derive(Debug, Clone)]
+pub struct CycleOutcome {
+    pub cycle: u64,
+    pub parts: usize,
+    pub samples: u64,
+    pub candidate: PathBuf,
+    pub metric_name: String,
+    pub metric: f64,
+    pub previous_best: Option<f64>,
+    pub promoted: bool,
+}
+
+/// Where the cycle runs and with what.
+#[derive(Debug, Clone)]
+pub struct RetrainOptions {
+    pub config: Config,
+    /// The config file workers read (`None`: the embedded default).
+    pub config_path: Option<PathBuf>,
+    pub workdir: PathBuf,
+    /// The `lodestar` binary (generation workers).
+    pub exe: PathBuf,
+    pub jobs: usize,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RetrainError + '_ {
+    move |source| RetrainError::Io { path: path.to_owned(), source }
+}
+
+/// Generates a complete dataset into `out` (skipping committed shards) and writes its manifest.
+pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u32) -> Result<Manifest, RetrainError> {
+    let mut config = opts.config.clone();
+    config.dataset.seed = seed;
+    config.dataset.num_shards = shards;
+    let pool = PoolOptions {
+        exe: opts.exe.clone(),
+        config_path: opts.config_path.clone(),
+        worker_args: vec!["--seed".into(), seed.to_string(), "--num-shards".into(), shards.to_string()],
+        out: out.display().to_string(),
+        jobs: opts.jobs,
+        retries: 2,
+        progress_bar: false,
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| RetrainError::Generate(e.to_string()))?;
+    runtime.block_on(run_local(&config, pool)).map_err(|e| RetrainError::Generate(e.to_string()))?;
+    drop(runtime);
+    let dest = Dest::Local(LocalDir::new(out));
+    let manifest = Manifest::build_in(dest.store()).map_err(|e| RetrainError::Generate(e.to_string()))?;
+    manifest.write_to(dest.store()).map_err(|e| RetrainError::Generate(e.to_string()))?;
+    Ok(manifest)
+}
+
+fn load_state(path: &Path) -> Result<RetrainState, RetrainError> {
+    match std::fs::read(path) {
+        Ok(b) => serde_json::from_slice(&b)
+            .map_err(|e| RetrainError::State { path: path.to_owned(), message: e.to_string() }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(RetrainState::default()),
+        Err(e) => Err(RetrainError::Io { path: path.to_owned(), source: e }),
+    }
+}
+
+fn save_state(path: &Path, state: &RetrainState) -> Result<(), RetrainError> {
+    let json = serde_json::to_vec_pretty(state).expect("state serialises");
+    lodestar_world::atomic_write(path, &json).map_err(io(path))
+}
+
+/// Runs one cycle.
+pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError> {
+    let c = &opts.config;
+    let r = &c.retrain;
+    let checkpoints = opts.workdir.join("checkpoints");
+    let run_root = checkpoints.join(&r.run);
+    std::fs::create_dir_all(&run_root).map_err(io(&run_root))?;
+    let lock_path = run_root.join("retrain.lock");
+    let lock = File::options().create(true).truncate(false).write(true).open(&lock_path).map_err(io(&lock_path))?;
+    match lock.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Err(RetrainError::Locked { lock: lock_path }),
+        Err(std::fs::TryLockError::Error(e)) => return Err(RetrainError::Io { path: lock_path, source: e }),
+    }
+    let state_path = run_root.join("retrain.json");
+    let mut state = load_state(&state_path)?;
+    let cycle = state.completed_cycles;
+    let data_root = opts.workdir.join("shards").join(&c.dataset.name);
+    // Every part so far (regenerating is a no-op for committed shards), then the eval set.
+    let mut parts = Vec::new();
+    for k in 0..=cycle {
+        let dir = data_root.join(format!("cycle-{k:03}"));
+        generate_dataset(opts, &dir, c.dataset.seed + 1000 * k, r.shards_per_cycle)?;
+        parts.push(dir);
+    }
+    let eval_dir = opts.workdir.join("shards").join(format!("{}-eval", c.dataset.name));
+    generate_dataset(opts, &eval_dir, c.dataset.seed + EVAL_SEED_OFFSET, c.evaluation.eval_shards)?;
+    let stores: Vec<SharedStore> = parts.iter().map(|p| Arc::new(LocalDir::new(p)) as SharedStore).collect();
+    let dataset = Arc::new(Dataset::open_parts(stores)?);
+    let best_dir = state.best.as_ref().map(|b| run_root.join(b));
+    let candidate = match &state.pending {
+        Some((k, name)) if *k == cycle && run_root.join(name).join("meta.json").is_file() => run_root.join(name),
+        _ => {
+            let start = match &best_dir {
+                Some(d) => lodestar_trainer::CheckpointMeta::load(d)?.step,
+                None => 0,
+            };
+            let mut training = c.training.clone();
+            training.steps = start + r.steps_per_cycle;
+            training.checkpoint_every = training.checkpoint_every.min(r.steps_per_cycle);
+            let summary = train(
+                dataset.clone(),
+                &TrainOptions {
+                    run: r.run.clone(),
+                    checkpoints: checkpoints.clone(),
+                    model: c.model.clone(),
+                    training,
+                    // The first cycle resumes a killed attempt; later ones start from `best`.
+                    resume: best_dir.is_none(),
+                    device: candle_core::Device::Cpu,
+                    config: serde_json::to_value(c).expect("config serialises"),
+                    config_hash: c.hash(),
+                    progress: false,
+                    init_from: best_dir.clone(),
+                },
+            )?;
+            let name = summary.latest.file_name().unwrap_or_default().to_string_lossy().into_owned();
+            state.pending = Some((cycle, name));
+            save_state(&state_path, &state)?;
+            summary.latest
+        }
+    };
+    let eval_store: SharedStore = Arc::new(LocalDir::new(&eval_dir));
+    let set = from_dataset("test", eval_store, c.evaluation.max_tasks, c.evaluation.seed)?;
+    let sets = [set];
+    let out = candidate.join("eval");
+    let digest = lodestar_evaluator::evaluate::digest_of(&sets, &c.evaluation);
+    let report = match lodestar_evaluator::evaluate::load_report(&out).filter(|x| x.eval_set_digest == digest) {
+        Some(x) => x,
+        None => evaluate(
+            &sets,
+            &EvalOptions {
+                checkpoint: candidate.clone(),
+                out: out.clone(),
+                config: c.evaluation.clone(),
+                leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
+            },
+        )?,
+    };
+    let metric = LeaderboardEntry::of(&report, &out).metric(&r.metric).unwrap_or(f64::NEG_INFINITY);
+    let previous_best = state.best_metric;
+    let promoted = previous_best.is_none_or(|b| metric > b + r.min_improvement);
+    let name = candidate.file_name().unwrap_or_default().to_string_lossy().into_owned();
+    if promoted {
+        RunDir::open(&checkpoints, &r.run)?.set_best(&candidate)?;
+        state.best = Some(name.clone());
+        state.best_metric = Some(metric);
+    }
+    state.history.push(CycleRecord { cycle, candidate: name, metric, promoted });
+    state.pending = None;
+    state.completed_cycles = cycle + 1;
+    save_state(&state_path, &state)?;
+    Ok(CycleOutcome {
+        cycle,
+        parts: parts.len(),
+        samples: dataset.total_samples(),
+        candidate,
+        metric_name: r.metric.clone(),
+        metric,
+        previous_best,
+        promoted,
+    })
+}
