@@ -1,0 +1,76 @@
+//! A learning test (with a margin, not a timing): on a small generated dataset, 20 steps of the
+//! `tiny` preset lift validation IoU on held-out maps clearly above the untrained generator's.
+//! The schedule is the one that learns fastest on a CPU that we found: PathGAN-style pixel loss
+//! (L1 × 100, as pix2pix), a generator learning rate of 2e-3, one discriminator step per
+//! generator step, start and goal discs of radius 2.
+
+use std::process::Command;
+
+const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
+
+fn config() -> String {
+    let mut text = std::fs::read_to_string(TINY).unwrap();
+    for (from, to) in [
+        ("num_shards = 3", "num_shards = 10"),
+        ("maps_per_shard = 2", "maps_per_shard = 4"),
+        ("min_tasks = 3", "min_tasks = 8"),
+        ("max_tasks = 5", "max_tasks = 12"),
+        ("runs = 10", "runs = 20"),
+        (
+            "families = [\"rectangles\", \"disks\", \"corridors\", \"rooms\", \"clutter\"]",
+            "families = [\"disks\", \"rectangles\"]",
+        ),
+        ("point_radius = 1", "point_radius = 2"),
+        ("seed = 3", "seed = 1"),
+        ("steps = 3", "steps = 20"),
+        ("batch_size = 2", "batch_size = 8"),
+        ("n_critic = 2", "n_critic = 1"),
+        ("lr_generator = 0.001", "lr_generator = 0.002"),
+        ("pixel_loss = \"mse\"", "pixel_loss = \"l1\""),
+        ("pixel_weight = 20.0", "pixel_weight = 100.0"),
+        ("shuffle_window = 2", "shuffle_window = 4"),
+        ("validation_samples = 8", "validation_samples = 64"),
+        ("log_every = 1", "log_every = 10"),
+        ("validate_every = 100", "validate_every = 10"),
+        ("checkpoint_every = 1", "checkpoint_every = 20"),
+    ] {
+        assert!(text.contains(from), "tiny.toml no longer has `{from}`");
+        text = text.replacen(from, to, 1);
+    }
+    text
+}
+
+#[test]
+fn a_short_training_run_lifts_validation_iou_clearly_above_the_untrained_generator() {
+    let t = tempfile::tempdir().unwrap();
+    let cfg = t.path().join("learn.toml");
+    std::fs::write(&cfg, config()).unwrap();
+    let run = |args: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_lodestar")).args(args).env("LODESTAR_LOG", "warn").output().unwrap();
+        assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    };
+    let data = t.path().join("data");
+    let ck = t.path().join("ck");
+    run(&["generate", "--config", cfg.to_str().unwrap(), "--out", data.to_str().unwrap()]);
+    run(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        "learn",
+    ]);
+    let metrics = std::fs::read_to_string(ck.join("learn/metrics.jsonl")).unwrap();
+    let val: Vec<(u64, f64)> = metrics
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["kind"] == "val")
+        .map(|v| (v["step"].as_u64().unwrap(), v["iou"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(val.iter().map(|v| v.0).collect::<Vec<_>>(), vec![0, 10, 20], "{val:?}");
+    let (untrained, trained) = (val[0].1, val[2].1);
+    assert!(trained > untrained + 0.05, "validation IoU went from {untrained:.3} to {trained:.3} in 20 steps: {val:?}");
+}
