@@ -134,7 +134,7 @@ pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
             Some(predicted.mask)
         }
         (None, None, PlannerKind::HeuristicRrtStar) => {
-            return Err(bad_input("--planner heuristic-rrt-star needs --checkpoint DIR or --region FILE"));
+            return Err(bad_input("--planner heuristic-rrt-star needs --region FILE or --checkpoint DIR"));
         }
         (None, None, _) => None,
     };
