@@ -266,9 +266,8 @@ fn method_stats(runs: &[TaskRuns], m: Method, c: &EvaluationConfig) -> MethodSta
 pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     let c = &opts.config;
     let started = Instant::now();
-    let predictor = RegionPredictor::load(&opts.checkpoint)?;
+    let mut predictor = RegionPredictor::load(&opts.checkpoint)?;
     let meta = lodestar_trainer::CheckpointMeta::load(&opts.checkpoint).ok();
-    let mut predictor = predictor;
     if let Some(m) = &meta {
         predictor.threshold = m.model.threshold;
         predictor.point_radius = m.model.point_radius;
@@ -322,6 +321,16 @@ pub fn digest_of(sets: &[EvalSet], c: &EvaluationConfig) -> String {
         serde_json::to_string(c).expect("config serialises")
     );
     lodestar_shards::sha256_hex(input.as_bytes())
+}
+
+/// [`evaluate`], unless `opts.out` already holds an evaluation of these sets under this config:
+/// returns the report and whether it was computed now.
+pub fn evaluate_unless_done(sets: &[EvalSet], opts: &EvalOptions) -> Result<(EvalReport, bool), EvalError> {
+    let digest = digest_of(sets, &opts.config);
+    match load_report(&opts.out).filter(|r| r.eval_set_digest == digest) {
+        Some(done) => Ok((done, false)),
+        None => Ok((evaluate(sets, opts)?, true)),
+    }
 }
 
 /// `eval.json` of a folder, if one is there.

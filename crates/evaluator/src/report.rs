@@ -264,6 +264,10 @@ impl LeaderboardEntry {
         }
     }
 
+    /// The metrics [`LeaderboardEntry::metric`] knows; higher is better for each.
+    pub const METRICS: [&'static str; 6] =
+        ["connectivity_strict", "connectivity_paper", "iou", "dice", "speedup", "unseen_connectivity_strict"];
+
     /// A metric by name, for ranking.
     pub fn metric(&self, name: &str) -> Option<f64> {
         match name {

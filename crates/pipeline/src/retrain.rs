@@ -9,7 +9,7 @@
 use crate::config::Config;
 use crate::pool::{PoolOptions, run_local};
 use crate::store::Dest;
-use lodestar_evaluator::{EvalOptions, LeaderboardEntry, evaluate, from_dataset};
+use lodestar_evaluator::{EvalOptions, LeaderboardEntry, evaluate_unless_done, from_dataset};
 use lodestar_shards::{LocalDir, Manifest};
 use lodestar_trainer::{Dataset, RunDir, SharedStore, TrainOptions, train};
 use serde::{Deserialize, Serialize};
@@ -46,9 +46,6 @@ impl Default for RetrainConfig {
     }
 }
 
-pub const METRICS: [&str; 6] =
-    ["connectivity_strict", "connectivity_paper", "iou", "dice", "speedup", "unseen_connectivity_strict"];
-
 impl RetrainConfig {
     pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
         if self.run.is_empty() || !self.run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
@@ -60,7 +57,7 @@ impl RetrainConfig {
         if self.steps_per_cycle == 0 {
             return Err(("retrain.steps_per_cycle", "0".into(), "at least 1"));
         }
-        if !METRICS.contains(&self.metric.as_str()) {
+        if !LeaderboardEntry::METRICS.contains(&self.metric.as_str()) {
             return Err((
                 "retrain.metric",
                 format!("{:?}", self.metric),
@@ -266,19 +263,15 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
     let set = from_dataset("test", eval_store, c.evaluation.max_tasks, c.evaluation.seed)?;
     let sets = [set];
     let out = candidate.join("eval");
-    let digest = lodestar_evaluator::evaluate::digest_of(&sets, &c.evaluation);
-    let report = match lodestar_evaluator::evaluate::load_report(&out).filter(|x| x.eval_set_digest == digest) {
-        Some(x) => x,
-        None => evaluate(
-            &sets,
-            &EvalOptions {
-                checkpoint: candidate.clone(),
-                out: out.clone(),
-                config: c.evaluation.clone(),
-                leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
-            },
-        )?,
-    };
+    let (report, _) = evaluate_unless_done(
+        &sets,
+        &EvalOptions {
+            checkpoint: candidate.clone(),
+            out: out.clone(),
+            config: c.evaluation.clone(),
+            leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
+        },
+    )?;
     let metric = LeaderboardEntry::of(&report, &out).metric(&r.metric).unwrap_or(f64::NEG_INFINITY);
     let previous_best = state.best_metric;
     let promoted = previous_best.is_none_or(|b| metric > b + r.min_improvement);

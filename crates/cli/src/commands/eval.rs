@@ -3,7 +3,7 @@
 
 use crate::exit::{BadInput, VerifyFailed, bad_input};
 use clap::Args;
-use lodestar_evaluator::{EvalError, EvalOptions, EvalSet, evaluate, from_dataset, from_maps};
+use lodestar_evaluator::{EvalError, EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
 use lodestar_pipeline::store::is_url;
 use lodestar_pipeline::{Config, Dest};
 use std::path::{Path, PathBuf};
@@ -113,19 +113,22 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let sets = eval_sets(&a.data, &a.data_unseen, &config)?;
     for ck in checkpoints {
         let out = a.out.clone().unwrap_or_else(|| ck.join("eval"));
-        let digest = lodestar_evaluator::evaluate::digest_of(&sets, &config);
-        if !a.force && lodestar_evaluator::evaluate::load_report(&out).is_some_and(|r| r.eval_set_digest == digest) {
-            println!("{}: already evaluated on this set ({}); skipped", ck.display(), &digest[..12]);
-            continue;
-        }
         let opts = EvalOptions {
             checkpoint: ck.clone(),
             out: out.clone(),
             config: config.clone(),
             leaderboard: Some(a.leaderboard.clone().unwrap_or_else(|| default_leaderboard(&ck))),
         };
-        let report = evaluate(&sets, &opts).map_err(classify)?;
-        print_summary(&report, &out);
+        let (report, computed) = if a.force {
+            (evaluate(&sets, &opts).map_err(classify)?, true)
+        } else {
+            evaluate_unless_done(&sets, &opts).map_err(classify)?
+        };
+        if computed {
+            print_summary(&report, &out);
+        } else {
+            println!("{}: already evaluated on this set ({}); skipped", ck.display(), &report.eval_set_digest[..12]);
+        }
     }
     Ok(())
 }

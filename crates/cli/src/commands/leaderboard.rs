@@ -2,7 +2,7 @@
 
 use crate::exit::bad_input;
 use clap::Args;
-use lodestar_evaluator::read_leaderboard;
+use lodestar_evaluator::{LeaderboardEntry, read_leaderboard};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -18,12 +18,10 @@ pub struct LeaderboardArgs {
 }
 
 pub fn run(a: LeaderboardArgs) -> anyhow::Result<()> {
-    let mut entries = read_leaderboard(&a.file).map_err(|e| bad_input(e.to_string()))?;
-    if entries.first().is_some_and(|e| {
-        e.metric(&a.by).is_none() && !matches!(a.by.as_str(), "iou" | "dice" | "speedup" | "unseen_connectivity_strict")
-    }) {
-        return Err(bad_input(format!("--by {:?}: not a leaderboard metric", a.by)));
+    if !LeaderboardEntry::METRICS.contains(&a.by.as_str()) {
+        return Err(bad_input(format!("--by {:?}: expected one of {}", a.by, LeaderboardEntry::METRICS.join(", "))));
     }
+    let mut entries = read_leaderboard(&a.file).map_err(|e| bad_input(e.to_string()))?;
     // The newest line per (checkpoint, eval set) wins.
     let mut seen = std::collections::HashSet::new();
     entries.reverse();

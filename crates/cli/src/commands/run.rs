@@ -9,11 +9,9 @@ use crate::exit::bad_input;
 use clap::Args;
 use lodestar_evaluator::EvalOptions;
 use lodestar_pipeline::Config;
+use lodestar_pipeline::retrain::EVAL_SEED_OFFSET;
 use std::path::PathBuf;
 use std::time::Instant;
-
-/// Offset of the evaluation dataset's seed, so its maps are not the training maps.
-pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -70,23 +68,19 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     eprintln!("[4/4] evaluate {}", summary.latest.display());
     let sets = eval_sets(&eval_data.display().to_string(), &[], &config.evaluation)?;
     let out = summary.latest.join("eval");
-    let digest = lodestar_evaluator::evaluate::digest_of(&sets, &config.evaluation);
-    let report = match lodestar_evaluator::evaluate::load_report(&out).filter(|r| r.eval_set_digest == digest) {
-        Some(r) => {
-            eprintln!("      already evaluated on this set; kept {}", out.join("eval.json").display());
-            r
-        }
-        None => lodestar_evaluator::evaluate(
-            &sets,
-            &EvalOptions {
-                checkpoint: summary.latest.clone(),
-                out: out.clone(),
-                config: config.evaluation.clone(),
-                leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
-            },
-        )
-        .map_err(|e| anyhow::anyhow!(e))?,
-    };
+    let (report, computed) = lodestar_evaluator::evaluate_unless_done(
+        &sets,
+        &EvalOptions {
+            checkpoint: summary.latest.clone(),
+            out: out.clone(),
+            config: config.evaluation.clone(),
+            leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
+        },
+    )
+    .map_err(|e| anyhow::anyhow!(e))?;
+    if !computed {
+        eprintln!("      already evaluated on this set; kept {}", out.join("eval.json").display());
+    }
     let manifest = lodestar_shards::Manifest::load(&data)?;
     let head = report.headline().expect("one set");
     let c = head.connectivity.get("predicted");
