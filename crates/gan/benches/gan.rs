@@ -90,7 +90,12 @@ fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64)> {
     (v.len() == 2).then(|| (v[0], v[1]))
 }
 
+// Measured with the allocator the `lodestar` binary ships with.
+#[global_allocator]
+static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+
 fn main() {
+    lodestar_kernels::allocator::keep_freed_memory();
     if std::env::args().any(|a| a == "--list") {
         return;
     }

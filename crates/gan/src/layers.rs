@@ -1,7 +1,8 @@
 //! Building blocks: residual blocks, SAGAN self-attention, down and up stages.
 
+use candle_core::Var;
 use candle_core::{D, Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, Conv2dConfig, ConvTranspose2dConfig, PReLU, VarBuilder};
+use candle_nn::{Conv2dConfig, ConvTranspose2dConfig, PReLU, VarBuilder};
 
 /// A convolution or transposed convolution. Its variables are made by `candle_nn` (so the
 /// initialisation and checkpoint keys, `weight` and `bias`, are Candle's), and it runs on
@@ -53,8 +54,60 @@ pub fn convt4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv> {
     Ok(Conv { weight: layer.weight().clone(), bias: layer.bias().cloned(), stride: 2, padding: 1, transposed: true })
 }
 
+/// Batch normalisation with Candle's variables, keys and defaults (`weight`, `bias`,
+/// `running_mean`, `running_var`; eps 1e-5, momentum 0.1), run on `lodestar-kernels`' fused
+/// kernels. Training normalises with the batch statistics and moves the running averages
+/// (the variance unbiased, as Candle and PyTorch do); inference uses the running averages.
+#[derive(Debug, Clone)]
+pub struct BatchNorm {
+    weight: Tensor,
+    bias: Tensor,
+    running_mean: Var,
+    running_var: Var,
+    eps: f64,
+    momentum: f64,
+}
+
 pub fn bn(c: usize, vb: VarBuilder) -> Result<BatchNorm> {
-    candle_nn::batch_norm(c, candle_nn::BatchNormConfig::default(), vb)
+    let config = candle_nn::BatchNormConfig::default();
+    let layer = candle_nn::batch_norm(c, config, vb)?;
+    let Some((weight, bias)) = layer.weight_and_bias() else {
+        candle_core::bail!("batch norm: the default configuration is affine");
+    };
+    Ok(BatchNorm {
+        weight: weight.clone(),
+        bias: bias.clone(),
+        // The variables of the VarMap itself (from_tensor on a variable shares its storage), so
+        // updates land in checkpoints.
+        running_mean: Var::from_tensor(layer.running_mean())?,
+        running_var: Var::from_tensor(layer.running_var())?,
+        eps: config.eps,
+        momentum: layer.momentum(),
+    })
+}
+
+impl ModuleT for BatchNorm {
+    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        if train {
+            let (y, stats) = lodestar_kernels::batch_norm_train(x, &self.weight, &self.bias, self.eps)?;
+            let n = stats.count as f64;
+            let m = self.momentum;
+            let (dev, dtype) = (x.device(), self.running_mean.dtype());
+            let update = |var: &Var, batch: Vec<f64>, correction: f64| -> Result<()> {
+                let batch = Tensor::from_vec(batch, var.dims(), dev)?.to_dtype(dtype)?;
+                var.set(&((var.as_tensor() * (1.0 - m))? + (batch * (m * correction))?)?)
+            };
+            update(&self.running_mean, stats.mean, 1.0)?;
+            update(&self.running_var, stats.var, if n > 1.0 { n / (n - 1.0) } else { 1.0 })?;
+            Ok(y)
+        } else {
+            let mean = self.running_mean.as_detached_tensor();
+            let var = self.running_var.as_detached_tensor();
+            let scale = self.weight.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+            let shift = (&self.bias - (mean * &scale)?)?;
+            lodestar_kernels::channel_affine(x, &scale, &shift)
+        }
+    }
 }
 
 /// Conv3×3 → BN → PReLU → Conv3×3 → BN, plus the input. (PathGAN adds the input a second time
@@ -122,12 +175,8 @@ impl Module for SelfAttention {
         let q = self.query.forward(x)?.reshape((b, (), n))?; // B×C'×N
         let k = self.key.forward(x)?.reshape((b, (), n))?; // B×C'×N
         let v = self.value.forward(x)?.reshape((b, c, n))?; // B×C×N
-        let energy = q.transpose(1, 2)?.contiguous()?.matmul(&k)?; // B×N×N
-        // Candle's fused `softmax_last_dim` has no backward pass (it would silently leave query
-        // and key untrained); this one has, and is fused both ways.
-        let attn = lodestar_kernels::softmax_last_dim(&energy)?;
-        // The transposed view goes straight to the GEMM: no N×N copy.
-        let out = v.matmul(&attn.transpose(1, 2)?)?.reshape((b, c, h, w))?;
+        // One fused node: the N×N energies and attention never enter the graph.
+        let out = lodestar_kernels::attention(&q, &k, &v)?.reshape((b, c, h, w))?;
         out.broadcast_mul(&self.gamma)? + x
     }
 }

@@ -1,9 +1,9 @@
 //! The generator and the two discriminators of PathGAN tag 2.0 (the paper's architecture), at a
 //! configurable width `h` (64 in the paper; every channel count scales by h/64).
 
-use crate::layers::{Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
+use crate::layers::{BatchNorm, Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
 use candle_core::{Module, ModuleT, Result, Tensor};
-use candle_nn::{BatchNorm, VarBuilder};
+use candle_nn::VarBuilder;
 
 fn scaled(c: usize, width: usize) -> usize {
     (c * width / 64).max(1)

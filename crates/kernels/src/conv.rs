@@ -1,12 +1,22 @@
-//! 2-D convolution and transposed convolution as im2col/col2im plus one GEMM, with backward
-//! passes that are GEMMs too. `Im2Col` and `Col2Im` are each other's adjoint, so each is the
-//! other's backward, and Candle's autograd does the rest through `matmul`. Candle's own CPU
-//! backward runs a direct transposed-convolution loop, and its input gradient is computed even
-//! for plain data; here a gradient is only computed where the graph asks for one.
+//! 2-D convolution and transposed convolution, each one graph node, on im2col/col2im plus the
+//! GEMM. Per image, with `W` the weight as an `M × K` matrix and `cols(x)` the `K × L` patch
+//! matrix of an image (`K` = channels·k², `L` = kernel positions):
+//!
+//! * forward:     `y = W · cols(x) + bias`                 (a convolution, NCHW out directly)
+//! * adjoint:     `x = col2im(Wᵀ · y) + bias`               (a transposed convolution)
+//! * weight grad: `∂W = Σ_images ∂y · cols(x)ᵀ`
+//!
+//! A convolution's input gradient is the adjoint of its output gradient and vice versa, so two
+//! ops and one weight-gradient op cover both layers, forward and backward. A gradient is only
+//! computed for an argument the graph tracks (never for plain input data), the patch matrix is
+//! rebuilt in the backward pass rather than kept alive between passes, and the bias is added in
+//! the op, so no broadcast, permute or copy node appears in the graph. Candle's own CPU backward
+//! runs a direct transposed-convolution loop and computes every input gradient.
 
+use crate::element::{Float, contiguous};
+use crate::gemm::{Mat, gemm, per_image};
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, bail};
-use rayon::prelude::*;
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
 
 /// The geometry of a square-kernel convolution over an image: `channels × height × width` in,
 /// a `grid_h × grid_w` grid of kernel positions out.
@@ -26,7 +36,7 @@ impl Geometry {
     fn new(channels: usize, height: usize, width: usize, kernel: usize, stride: usize, padding: usize) -> Result<Self> {
         let span = |n: usize| (n + 2 * padding).checked_sub(kernel).map(|d| d / stride + 1);
         match (span(height), span(width)) {
-            (Some(grid_h), Some(grid_w)) if stride > 0 => {
+            (Some(grid_h), Some(grid_w)) if stride > 0 && kernel > 0 => {
                 Ok(Self { channels, height, width, kernel, stride, padding, grid_h, grid_w })
             }
             _ => bail!(
@@ -35,11 +45,12 @@ impl Geometry {
         }
     }
 
-    /// Columns per row: `channels · kernel²`.
+    /// Rows of the patch matrix: `channels · kernel²`.
     fn k(&self) -> usize {
         self.channels * self.kernel * self.kernel
     }
 
+    /// Columns of the patch matrix: kernel positions.
     fn positions(&self) -> usize {
         self.grid_h * self.grid_w
     }
@@ -48,140 +59,366 @@ impl Geometry {
         self.channels * self.height * self.width
     }
 
+    /// A 1×1, stride-1, unpadded kernel: the image is its own patch matrix.
+    fn is_pointwise(&self) -> bool {
+        self.kernel == 1 && self.stride == 1 && self.padding == 0
+    }
+
+    /// Scratch elements for one image's patch matrix (none for a pointwise kernel).
+    fn scratch(&self) -> usize {
+        if self.is_pointwise() { 0 } else { self.k() * self.positions() }
+    }
+
     /// The image coordinate a kernel tap reads, if inside the image.
     #[inline]
     fn source(&self, grid: usize, tap: usize, extent: usize) -> Option<usize> {
         (grid * self.stride + tap).checked_sub(self.padding).filter(|&v| v < extent)
     }
-}
 
-/// (B, C, H, W) → (B, positions, C·k²): one row of patch values per kernel position.
-struct Im2Col(Geometry);
-/// The adjoint: (B, positions, C·k²) → (B, C, H, W), overlapping taps summed.
-struct Col2Im(Geometry);
-
-fn data<'a, T>(v: &'a [T], layout: &Layout, name: &str) -> Result<&'a [T]> {
-    match layout.contiguous_offsets() {
-        Some((a, b)) => Ok(&v[a..b]),
-        None => bail!("{name}: the input must be contiguous"),
+    /// The grid columns `lo..hi` whose tap `kx` lands inside the image (stride 1 only).
+    #[inline]
+    fn inside(&self, kx: usize) -> (usize, usize) {
+        let lo = self.padding.saturating_sub(kx).min(self.grid_w);
+        let hi = (self.width + self.padding).saturating_sub(kx).min(self.grid_w).max(lo);
+        (lo, hi)
     }
-}
 
-fn im2col<T: Copy + Default + Send + Sync>(src: &[T], g: &Geometry, batch: usize) -> Vec<T> {
-    let (k, kk) = (g.kernel, g.k());
-    let mut out = vec![T::default(); batch * g.positions() * kk];
-    out.par_chunks_mut(g.grid_w * kk).enumerate().for_each(|(row, chunk)| {
-        let (b, gy) = (row / g.grid_h, row % g.grid_h);
-        let image = &src[b * g.image()..(b + 1) * g.image()];
-        for gx in 0..g.grid_w {
-            let dst = &mut chunk[gx * kk..(gx + 1) * kk];
-            for c in 0..g.channels {
-                let plane = &image[c * g.height * g.width..(c + 1) * g.height * g.width];
-                for ky in 0..k {
-                    let Some(iy) = g.source(gy, ky, g.height) else { continue };
-                    let line = &plane[iy * g.width..(iy + 1) * g.width];
-                    let base = (c * k + ky) * k;
-                    for kx in 0..k {
-                        if let Some(ix) = g.source(gx, kx, g.width) {
-                            dst[base + kx] = line[ix];
-                        }
-                    }
-                }
-            }
-        }
-    });
-    out
-}
-
-fn col2im<T: Copy + Default + Send + Sync + std::ops::AddAssign>(cols: &[T], g: &Geometry, batch: usize) -> Vec<T> {
-    let (k, kk, plane) = (g.kernel, g.k(), g.height * g.width);
-    let mut out = vec![T::default(); batch * g.image()];
-    // One task per (image, channel) plane: planes never overlap, so no two tasks write a cell.
-    out.par_chunks_mut(plane).enumerate().for_each(|(p, dst)| {
-        let (b, c) = (p / g.channels, p % g.channels);
-        let rows = &cols[b * g.positions() * kk..(b + 1) * g.positions() * kk];
-        for gy in 0..g.grid_h {
+    /// Calls `f(row, c, kx, gy, iy)` for every patch-matrix row `row` = (c, ky, kx) and grid row
+    /// `gy` whose tap reads image row `iy`; grid rows reading padding are skipped.
+    #[inline]
+    fn for_each_line(&self, mut f: impl FnMut(usize, usize, usize, usize, usize)) {
+        let k = self.kernel;
+        for c in 0..self.channels {
             for ky in 0..k {
-                let Some(iy) = g.source(gy, ky, g.height) else { continue };
-                for gx in 0..g.grid_w {
-                    let src = &rows[(gy * g.grid_w + gx) * kk + (c * k + ky) * k..][..k];
-                    for (kx, &v) in src.iter().enumerate() {
-                        if let Some(ix) = g.source(gx, kx, g.width) {
-                            dst[iy * g.width + ix] += v;
+                for kx in 0..k {
+                    let row = (c * k + ky) * k + kx;
+                    for gy in 0..self.grid_h {
+                        if let Some(iy) = self.source(gy, ky, self.height) {
+                            f(row, c, kx, gy, iy);
                         }
                     }
                 }
             }
         }
+    }
+}
+
+/// One image (C × H × W) → its `K × L` patch matrix in `cols`.
+fn im2col<T: Float>(image: &[T], g: &Geometry, cols: &mut [T]) {
+    let (l, plane) = (g.positions(), g.height * g.width);
+    cols.fill(T::ZERO);
+    g.for_each_line(|row, c, kx, gy, iy| {
+        let line = &image[c * plane + iy * g.width..][..g.width];
+        let dst = &mut cols[row * l + gy * g.grid_w..][..g.grid_w];
+        if g.stride == 1 {
+            let (lo, hi) = g.inside(kx);
+            dst[lo..hi].copy_from_slice(&line[lo + kx - g.padding..hi + kx - g.padding]);
+        } else {
+            for (gx, d) in dst.iter_mut().enumerate() {
+                if let Some(ix) = g.source(gx, kx, g.width) {
+                    *d = line[ix];
+                }
+            }
+        }
+    });
+}
+
+/// The patch matrix of one image: the image itself for a pointwise kernel, else built in `cols`.
+fn patches<'a, T: Float>(image: &'a [T], g: &Geometry, cols: &'a mut [T]) -> &'a [T] {
+    if g.is_pointwise() {
+        image
+    } else {
+        im2col(image, g, cols);
+        cols
+    }
+}
+
+/// The adjoint of `im2col`: a `K × L` patch matrix summed back into one image (C × H × W).
+fn col2im<T: Float>(cols: &[T], g: &Geometry, image: &mut [T]) {
+    let (l, plane) = (g.positions(), g.height * g.width);
+    image.fill(T::ZERO);
+    g.for_each_line(|row, c, kx, gy, iy| {
+        let line = &mut image[c * plane + iy * g.width..][..g.width];
+        let src = &cols[row * l + gy * g.grid_w..][..g.grid_w];
+        if g.stride == 1 {
+            let (lo, hi) = g.inside(kx);
+            for (d, &s) in line[lo + kx - g.padding..hi + kx - g.padding].iter_mut().zip(&src[lo..hi]) {
+                *d += s;
+            }
+        } else {
+            for (gx, &s) in src.iter().enumerate() {
+                if let Some(ix) = g.source(gx, kx, g.width) {
+                    line[ix] += s;
+                }
+            }
+        }
+    });
+}
+
+fn add_bias<T: Float>(out: &mut [T], bias: Option<&[T]>, plane: usize) {
+    if let Some(bias) = bias {
+        for (row, &b) in out.chunks_mut(plane).zip(bias) {
+            row.iter_mut().for_each(|v| *v += b);
+        }
+    }
+}
+
+/// `y_b = W · cols(x_b) + bias` for every image: (B, C, H, W) → (B, M, grid_h, grid_w).
+fn forward<T: Float>(x: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usize) -> Vec<T> {
+    let (k, l) = (g.k(), g.positions());
+    let batch = x.len() / g.image();
+    let mut out = vec![T::ZERO; batch * m * l];
+    let scratch = g.scratch();
+    per_image(&mut out, m * l, scratch, |i, y, cols, threads| {
+        let patches = patches(&x[i * g.image()..][..g.image()], g, cols);
+        gemm(m, l, k, Mat::rows(w, k), Mat::rows(patches, l), y, false, threads);
+        add_bias(y, bias, l);
     });
     out
 }
 
-impl CustomOp1 for Im2Col {
-    fn name(&self) -> &'static str {
-        "lodestar-im2col"
+/// `x_b = col2im(Wᵀ · y_b) + bias` for every image: (B, M, grid_h, grid_w) → (B, C, H, W).
+fn adjoint<T: Float>(y: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usize) -> Vec<T> {
+    let (k, l) = (g.k(), g.positions());
+    let batch = y.len() / (m * l);
+    let mut out = vec![T::ZERO; batch * g.image()];
+    let scratch = g.scratch();
+    per_image(&mut out, g.image(), scratch, |i, x, cols, threads| {
+        let rows = &y[i * m * l..][..m * l];
+        if g.is_pointwise() {
+            gemm(k, l, m, Mat::transposed(w, k), Mat::rows(rows, l), x, false, threads);
+        } else {
+            gemm(k, l, m, Mat::transposed(w, k), Mat::rows(rows, l), cols, false, threads);
+            col2im(cols, g, x);
+        }
+        add_bias(x, bias, g.height * g.width);
+    });
+    out
+}
+
+/// `∂W = Σ_b dy_b · cols(x_b)ᵀ`, an `M × K` matrix. Each image's product is its own, and they
+/// are summed in image order, so the result does not depend on the number of threads.
+fn weight_grad<T: Float>(dy: &[T], x: &[T], g: &Geometry, m: usize) -> Vec<T> {
+    let (k, l) = (g.k(), g.positions());
+    let batch = x.len() / g.image();
+    let mut partial = vec![T::ZERO; batch * m * k];
+    let scratch = g.scratch();
+    per_image(&mut partial, m * k, scratch, |i, dw, cols, threads| {
+        let patches = patches(&x[i * g.image()..][..g.image()], g, cols);
+        gemm(m, k, l, Mat::rows(&dy[i * m * l..][..m * l], l), Mat::transposed(patches, l), dw, false, threads);
+    });
+    let (first, rest) = partial.split_at_mut(m * k);
+    for other in rest.chunks(m * k) {
+        first.iter_mut().zip(other).for_each(|(a, &b)| *a += b);
+    }
+    partial.truncate(m * k);
+    partial
+}
+
+/// Which of the two products an op computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Direction {
+    /// A convolution: image → grid.
+    Forward,
+    /// A transposed convolution: grid → image.
+    Adjoint,
+}
+
+/// `Forward` or `Adjoint` over (input, weight as `M × K`), with a bias as a third argument.
+#[derive(Debug, Clone, Copy)]
+struct ConvOp {
+    geometry: Geometry,
+    /// Rows of the weight matrix (output channels of a convolution, input channels of a
+    /// transposed one).
+    m: usize,
+    direction: Direction,
+}
+
+/// The weight gradient of a `ConvOp`, shaped like its weight.
+#[derive(Debug, Clone)]
+struct WeightGradOp {
+    geometry: Geometry,
+    m: usize,
+    weight_shape: Shape,
+}
+
+impl ConvOp {
+    fn out_shape(&self, batch: usize) -> Shape {
+        let g = &self.geometry;
+        match self.direction {
+            Direction::Forward => Shape::from((batch, self.m, g.grid_h, g.grid_w)),
+            Direction::Adjoint => Shape::from((batch, g.channels, g.height, g.width)),
+        }
     }
 
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = &self.0;
-        let b = l.dims()[0];
-        let out = match s {
-            CpuStorage::F32(v) => CpuStorage::F32(im2col(data(v, l, self.name())?, g, b)),
-            CpuStorage::F64(v) => CpuStorage::F64(im2col(data(v, l, self.name())?, g, b)),
-            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
+    fn run<T: Float>(&self, input: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
+        match self.direction {
+            Direction::Forward => forward(input, w, bias, &self.geometry, self.m),
+            Direction::Adjoint => adjoint(input, w, bias, &self.geometry, self.m),
+        }
+    }
+
+    fn cpu(
+        &self,
+        name: &str,
+        (s1, l1): (&CpuStorage, &Layout),
+        (s2, l2): (&CpuStorage, &Layout),
+        bias: Option<(&CpuStorage, &Layout)>,
+    ) -> Result<(CpuStorage, Shape)> {
+        let batch = l1.dims()[0];
+        let out = match (s1, s2) {
+            (CpuStorage::F32(x), CpuStorage::F32(w)) => {
+                let b = match bias {
+                    Some((CpuStorage::F32(b), lb)) => Some(contiguous(b, lb, name)?),
+                    Some((s, _)) => bail!("{name}: bias dtype {:?} differs from f32", s.dtype()),
+                    None => None,
+                };
+                CpuStorage::F32(self.run(contiguous(x, l1, name)?, contiguous(w, l2, name)?, b))
+            }
+            (CpuStorage::F64(x), CpuStorage::F64(w)) => {
+                let b = match bias {
+                    Some((CpuStorage::F64(b), lb)) => Some(contiguous(b, lb, name)?),
+                    Some((s, _)) => bail!("{name}: bias dtype {:?} differs from f64", s.dtype()),
+                    None => None,
+                };
+                CpuStorage::F64(self.run(contiguous(x, l1, name)?, contiguous(w, l2, name)?, b))
+            }
+            _ => bail!("{name}: unsupported dtypes {:?}, {:?}", s1.dtype(), s2.dtype()),
         };
-        Ok((out, Shape::from((b, g.positions(), g.k()))))
+        Ok((out, self.out_shape(batch)))
     }
 
-    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(grad.contiguous()?.apply_op1(Col2Im(self.0))?))
+    /// Gradients of (input, weight) for an output gradient, each only if the graph tracks it.
+    fn grads(&self, input: &Tensor, w: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let dual = ConvOp {
+            direction: match self.direction {
+                Direction::Forward => Direction::Adjoint,
+                Direction::Adjoint => Direction::Forward,
+            },
+            ..*self
+        };
+        let d_input = match input.track_op() {
+            true => Some(grad.apply_op2_no_bwd(w, &dual)?),
+            false => None,
+        };
+        let d_weight = match w.track_op() {
+            true => {
+                let wg = WeightGradOp { geometry: self.geometry, m: self.m, weight_shape: w.shape().clone() };
+                Some(match self.direction {
+                    // ∂W = ∂y · cols(x)ᵀ
+                    Direction::Forward => grad.apply_op2_no_bwd(input, &wg)?,
+                    // x_out = col2im(Wᵀ·y): ∂W = y · cols(∂x_out)ᵀ
+                    Direction::Adjoint => input.apply_op2_no_bwd(&grad, &wg)?,
+                })
+            }
+            false => None,
+        };
+        Ok((d_input, d_weight))
+    }
+
+    /// The bias gradient: the output gradient summed over images and positions.
+    fn bias_grad(grad: &Tensor) -> Result<Tensor> {
+        grad.sum((0, 2, 3))
     }
 }
 
-impl CustomOp1 for Col2Im {
+impl CustomOp2 for ConvOp {
     fn name(&self) -> &'static str {
-        "lodestar-col2im"
+        match self.direction {
+            Direction::Forward => "lodestar-conv2d",
+            Direction::Adjoint => "lodestar-conv-transpose2d",
+        }
     }
 
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = &self.0;
-        let b = l.dims()[0];
-        let out = match s {
-            CpuStorage::F32(v) => CpuStorage::F32(col2im(data(v, l, self.name())?, g, b)),
-            CpuStorage::F64(v) => CpuStorage::F64(col2im(data(v, l, self.name())?, g, b)),
-            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        self.cpu(CustomOp2::name(self), (s1, l1), (s2, l2), None)
+    }
+
+    fn bwd(&self, a: &Tensor, w: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        self.grads(a, w, grad)
+    }
+}
+
+impl CustomOp3 for ConvOp {
+    fn name(&self) -> &'static str {
+        CustomOp2::name(self)
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        self.cpu(CustomOp2::name(self), (s1, l1), (s2, l2), Some((s3, l3)))
+    }
+
+    fn bwd(
+        &self,
+        a: &Tensor,
+        w: &Tensor,
+        bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (d_input, d_weight) = self.grads(a, w, grad)?;
+        let d_bias = if bias.track_op() { Some(Self::bias_grad(grad)?) } else { None };
+        Ok((d_input, d_weight, d_bias))
+    }
+}
+
+impl CustomOp2 for WeightGradOp {
+    fn name(&self) -> &'static str {
+        "lodestar-conv-weight-grad"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, g) = (self.name(), &self.geometry);
+        let out = match (s1, s2) {
+            (CpuStorage::F32(dy), CpuStorage::F32(x)) => {
+                CpuStorage::F32(weight_grad(contiguous(dy, l1, n)?, contiguous(x, l2, n)?, g, self.m))
+            }
+            (CpuStorage::F64(dy), CpuStorage::F64(x)) => {
+                CpuStorage::F64(weight_grad(contiguous(dy, l1, n)?, contiguous(x, l2, n)?, g, self.m))
+            }
+            _ => bail!("{n}: unsupported dtypes {:?}, {:?}", s1.dtype(), s2.dtype()),
         };
-        Ok((out, Shape::from((b, g.channels, g.height, g.width))))
-    }
-
-    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
+        Ok((out, self.weight_shape.clone()))
     }
 }
 
 fn use_fallback(x: &Tensor) -> bool {
-    !x.device().is_cpu() || !matches!(x.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
+    !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64)
+}
+
+fn apply(op: ConvOp, x: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+    let (x, w) = (x.contiguous()?, w.contiguous()?);
+    match bias {
+        Some(b) => x.apply_op3(&w, &b.contiguous()?, op),
+        None => x.apply_op2(&w, op),
+    }
 }
 
 /// `conv2d(x, w) + bias` for x (B, Cin, H, W), w (Cout, Cin, k, k), square kernel, dilation 1.
 pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
     let (cout, cin, k, k2) = w.dims4()?;
-    let (b, c, h, wd) = x.dims4()?;
+    let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
         bail!("conv2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
-    let y = if use_fallback(x) {
-        x.conv2d(w, padding, stride, 1, 1)?
-    } else {
-        let g = Geometry::new(c, h, wd, k, stride, padding)?;
-        let cols = x.contiguous()?.apply_op1(Im2Col(g))?; // B × L × K
-        let out = cols.reshape((b * g.positions(), g.k()))?.matmul(&w.reshape((cout, g.k()))?.t()?)?; // BL × Cout
-        out.reshape((b, g.grid_h, g.grid_w, cout))?.permute((0, 3, 1, 2))?.contiguous()?
-    };
-    match bias {
-        Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
-        None => Ok(y),
+    if use_fallback(x) {
+        let y = x.conv2d(w, padding, stride, 1, 1)?;
+        return match bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
+            None => Ok(y),
+        };
     }
+    let geometry = Geometry::new(c, h, wd, k, stride, padding)?;
+    apply(ConvOp { geometry, m: cout, direction: Direction::Forward }, x, w, bias)
 }
 
 /// `conv_transpose2d(x, w) + bias` for x (B, Cin, H, W), w (Cin, Cout, k, k), no output padding.
@@ -193,25 +430,25 @@ pub fn conv_transpose2d(
     padding: usize,
 ) -> Result<Tensor> {
     let (cin, cout, k, k2) = w.dims4()?;
-    let (b, c, h, wd) = x.dims4()?;
+    let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
         bail!("conv_transpose2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
-    let y = if use_fallback(x) {
-        x.conv_transpose2d(w, padding, 0, stride, 1)?
-    } else {
-        let out_h = (h - 1) * stride + k - 2 * padding;
-        let out_w = (wd - 1) * stride + k - 2 * padding;
-        let g = Geometry::new(cout, out_h, out_w, k, stride, padding)?;
-        if (g.grid_h, g.grid_w) != (h, wd) {
-            bail!("conv_transpose2d: stride {stride} padding {padding} kernel {k} gives no exact adjoint for {h}×{wd}");
-        }
-        let rows = x.permute((0, 2, 3, 1))?.contiguous()?.reshape((b * h * wd, cin))?; // BHW × Cin
-        let cols = rows.matmul(&w.reshape((cin, g.k()))?)?; // BHW × Cout·k²
-        cols.reshape((b, h * wd, g.k()))?.apply_op1(Col2Im(g))?
-    };
-    match bias {
-        Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
-        None => Ok(y),
+    if use_fallback(x) {
+        let y = x.conv_transpose2d(w, padding, 0, stride, 1)?;
+        return match bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
+            None => Ok(y),
+        };
     }
+    let out_h = ((h - 1) * stride + k).checked_sub(2 * padding);
+    let out_w = ((wd - 1) * stride + k).checked_sub(2 * padding);
+    let (Some(out_h), Some(out_w)) = (out_h, out_w) else {
+        bail!("conv_transpose2d: padding {padding} exceeds the output of a {h}×{wd} input");
+    };
+    let geometry = Geometry::new(cout, out_h, out_w, k, stride, padding)?;
+    if (geometry.grid_h, geometry.grid_w) != (h, wd) {
+        bail!("conv_transpose2d: stride {stride} padding {padding} kernel {k} gives no exact adjoint for {h}×{wd}");
+    }
+    apply(ConvOp { geometry, m: cin, direction: Direction::Adjoint }, x, w, bias)
 }

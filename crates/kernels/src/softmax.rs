@@ -3,6 +3,7 @@
 //! `softmax_last_dim` has no backward, and the composed softmax costs five broadcast passes
 //! forward and more backward.
 
+use crate::element::{Float, contiguous};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -21,41 +22,6 @@ pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
 struct Softmax;
 struct SoftmaxBackward;
 
-fn contiguous<'a, T>(data: &'a [T], layout: &Layout, what: &str) -> Result<&'a [T]> {
-    match layout.contiguous_offsets() {
-        Some((start, end)) => Ok(&data[start..end]),
-        None => bail!("{what}: the input must be contiguous"),
-    }
-}
-
-trait Float: Copy + Send + Sync + PartialOrd + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self> {
-    const ZERO: Self;
-    const NEG_INF: Self;
-    fn exp(self) -> Self;
-    fn div(self, o: Self) -> Self;
-    fn add(self, o: Self) -> Self;
-}
-
-macro_rules! float {
-    ($t:ty) => {
-        impl Float for $t {
-            const ZERO: Self = 0.0;
-            const NEG_INF: Self = <$t>::NEG_INFINITY;
-            fn exp(self) -> Self {
-                <$t>::exp(self)
-            }
-            fn div(self, o: Self) -> Self {
-                self / o
-            }
-            fn add(self, o: Self) -> Self {
-                self + o
-            }
-        }
-    };
-}
-float!(f32);
-float!(f64);
-
 fn rows_mut<T: Send>(out: &mut [T], dim: usize, f: impl Fn(usize, &mut [T]) + Sync) {
     if out.len() < MIN_PARALLEL_ELEMENTS {
         out.chunks_mut(dim).enumerate().for_each(|(i, r)| f(i, r));
@@ -69,40 +35,45 @@ fn rows_mut<T: Send>(out: &mut [T], dim: usize, f: impl Fn(usize, &mut [T]) + Sy
     }
 }
 
+/// One row in place: `row ← e^(row − max) / Σ e^(row − max)`.
+pub(crate) fn softmax_row<T: Float>(row: &mut [T]) {
+    let mut max = T::NEG_INF;
+    for &v in row.iter() {
+        if v > max {
+            max = v;
+        }
+    }
+    let mut sum = T::ZERO;
+    for o in row.iter_mut() {
+        *o = (*o - max).exp();
+        sum += *o;
+    }
+    let inv = T::ONE / sum;
+    for o in row.iter_mut() {
+        *o = *o * inv;
+    }
+}
+
+/// One row's backward in place: `g ← y ⊙ (g − Σ g⊙y)` for the softmax output `y`.
+pub(crate) fn softmax_backward_row<T: Float>(y: &[T], g: &mut [T]) {
+    let mut dot = T::ZERO;
+    for (&a, &b) in y.iter().zip(g.iter()) {
+        dot += a * b;
+    }
+    for (o, &a) in g.iter_mut().zip(y) {
+        *o = a * (*o - dot);
+    }
+}
+
 fn forward<T: Float>(x: &[T], dim: usize) -> Vec<T> {
-    let mut out = vec![T::ZERO; x.len()];
-    rows_mut(&mut out, dim, |i, row| {
-        let src = &x[i * dim..(i + 1) * dim];
-        let mut max = T::NEG_INF;
-        for &v in src {
-            if v > max {
-                max = v;
-            }
-        }
-        let mut sum = T::ZERO;
-        for (o, &v) in row.iter_mut().zip(src) {
-            *o = (v - max).exp();
-            sum = sum.add(*o);
-        }
-        for o in row.iter_mut() {
-            *o = o.div(sum);
-        }
-    });
+    let mut out = x.to_vec();
+    rows_mut(&mut out, dim, |_, row| softmax_row(row));
     out
 }
 
 fn backward<T: Float>(y: &[T], g: &[T], dim: usize) -> Vec<T> {
-    let mut out = vec![T::ZERO; y.len()];
-    rows_mut(&mut out, dim, |i, row| {
-        let (ys, gs) = (&y[i * dim..(i + 1) * dim], &g[i * dim..(i + 1) * dim]);
-        let mut dot = T::ZERO;
-        for (&a, &b) in ys.iter().zip(gs) {
-            dot = dot.add(a * b);
-        }
-        for ((o, &a), &b) in row.iter_mut().zip(ys).zip(gs) {
-            *o = a * (b - dot);
-        }
-    });
+    let mut out = g.to_vec();
+    rows_mut(&mut out, dim, |i, row| softmax_backward_row(&y[i * dim..(i + 1) * dim], row));
     out
 }
 

@@ -4,20 +4,8 @@
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
-fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_dtype(DType::F64)
-        .unwrap()
-        .to_scalar::<f64>()
-        .unwrap()
-}
+mod common;
+use common::{assert_same_gradients, max_diff, twin_vars};
 
 fn rand(shape: &[usize], dtype: DType) -> Tensor {
     Tensor::rand(-1f32, 1.0, shape, &Device::Cpu).unwrap().to_dtype(dtype).unwrap()
@@ -40,8 +28,7 @@ fn check(
     let wshape = if transpose { [cin, cout, k, k] } else { [cout, cin, k, k] };
     let wt = rand(&wshape, dtype);
     let bias = rand(&[cout], dtype);
-    let vars = |t: &Tensor| (Var::from_tensor(t).unwrap(), Var::from_tensor(t).unwrap());
-    let ((xa, xb), (wa, wb), (ba, bb)) = (vars(&x), vars(&wt), vars(&bias));
+    let ((xa, xb), (wa, wb), (ba, bb)) = (twin_vars(&x), twin_vars(&wt), twin_vars(&bias));
     let (ya, yb) = if transpose {
         let ya = lodestar_kernels::conv_transpose2d(xa.as_tensor(), wa.as_tensor(), Some(ba.as_tensor()), stride, pad)
             .unwrap();
@@ -56,12 +43,7 @@ fn check(
     let tol = if dtype == DType::F64 { 1e-10 } else { 1e-4 };
     assert!(max_diff(&ya, &yb) < tol, "values differ by {}", max_diff(&ya, &yb));
     let g = rand(ya.dims(), dtype);
-    let ga = (&ya * &g).unwrap().sum_all().unwrap().backward().unwrap();
-    let gb = (&yb * &g).unwrap().sum_all().unwrap().backward().unwrap();
-    for (name, a, b) in [("input", &xa, &xb), ("weight", &wa, &wb), ("bias", &ba, &bb)] {
-        let d = max_diff(ga.get(a.as_tensor()).unwrap(), gb.get(b.as_tensor()).unwrap());
-        assert!(d < tol * 10.0, "{name} gradients differ by {d}");
-    }
+    assert_same_gradients(&ya, &yb, &g, &[("input", &xa, &xb), ("weight", &wa, &wb), ("bias", &ba, &bb)], tol * 10.0);
 }
 
 proptest! {
@@ -88,4 +70,16 @@ fn the_model_shapes_in_f32() {
     check(false, 2, 8, 16, 64, 64, 3, 1, 1, DType::F32);
     check(false, 2, 8, 16, 64, 64, 4, 2, 1, DType::F32);
     check(true, 2, 16, 8, 16, 16, 4, 2, 1, DType::F32);
+}
+
+#[test]
+fn a_plain_input_gets_no_gradient() {
+    // The first layer of every network sees plain data: no input gradient is computed for it.
+    let x = rand(&[2, 3, 8, 8], DType::F32);
+    let w = Var::from_tensor(&rand(&[4, 3, 3, 3], DType::F32)).unwrap();
+    let b = Var::from_tensor(&rand(&[4], DType::F32)).unwrap();
+    let y = lodestar_kernels::conv2d(&x, w.as_tensor(), Some(b.as_tensor()), 1, 1).unwrap();
+    let grads = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+    assert!(grads.get(&x).is_none());
+    assert!(grads.get(w.as_tensor()).is_some() && grads.get(b.as_tensor()).is_some());
 }

@@ -3,6 +3,9 @@
 use candle_core::{D, DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
+mod common;
+use common::max_diff;
+
 fn check(shape: &[usize], seed: u64, dtype: DType, scale: f64) {
     let dev = Device::Cpu;
     let n: usize = shape.iter().product();
@@ -13,26 +16,12 @@ fn check(shape: &[usize], seed: u64, dtype: DType, scale: f64) {
     let (a, b) = (Var::from_tensor(&x).unwrap(), Var::from_tensor(&x).unwrap());
     let ya = lodestar_kernels::softmax_last_dim(a.as_tensor()).unwrap();
     let yb = candle_nn::ops::softmax(b.as_tensor(), D::Minus1).unwrap();
-    let diff = |p: &Tensor, q: &Tensor| {
-        (p - q)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_dtype(DType::F64)
-            .unwrap()
-            .to_scalar::<f64>()
-            .unwrap()
-    };
     let tol = if dtype == DType::F64 { 1e-12 } else { 1e-6 };
-    assert!(diff(&ya, &yb) < tol, "values differ by {}", diff(&ya, &yb));
+    assert!(max_diff(&ya, &yb) < tol, "values differ by {}", max_diff(&ya, &yb));
     let ga = (ya * &w).unwrap().sum_all().unwrap().backward().unwrap();
     let gb = (yb * &w).unwrap().sum_all().unwrap().backward().unwrap();
     let (ga, gb) = (ga.get(a.as_tensor()).unwrap(), gb.get(b.as_tensor()).unwrap());
-    assert!(diff(ga, gb) < tol, "gradients differ by {}", diff(ga, gb));
+    assert!(max_diff(ga, gb) < tol, "gradients differ by {}", max_diff(ga, gb));
 }
 
 proptest! {

@@ -9,7 +9,12 @@ use lodestar_trainer::{Dataset, Loader, LoaderOptions, Position, SharedStore, Sp
 use std::sync::Arc;
 use std::time::Instant;
 
+// Measured with the allocator the `lodestar` binary ships with.
+#[global_allocator]
+static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+
 fn main() {
+    lodestar_kernels::allocator::keep_freed_memory();
     if std::env::args().any(|a| a == "--list") {
         return;
     }

@@ -130,8 +130,14 @@ pub fn parse_device(name: &str) -> Result<Device, String> {
                     .ok_or_else(|| format!("--device {name:?}: expected cpu, cuda or cuda:N"))?,
                 None => return Err(format!("--device {name:?}: expected cpu, cuda or cuda:N")),
             };
-            Device::new_cuda(ordinal)
-                .map_err(|e| format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)"))
+            // cudarc panics, rather than failing, when the driver library is missing.
+            match std::panic::catch_unwind(|| Device::new_cuda(ordinal)) {
+                Ok(Ok(device)) => Ok(device),
+                Ok(Err(e)) => {
+                    Err(format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)"))
+                }
+                Err(_) => Err(format!("--device {name}: no CUDA device (the CUDA driver library could not be loaded)")),
+            }
         }
     }
 }
