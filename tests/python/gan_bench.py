@@ -1,5 +1,6 @@
 """PyTorch timing of the same model and step as lodestar's GAN benchmark.
-Usage: gan_bench.py WIDTH REPS; prints `torch INFER_S STEP_S` (medians)."""
+Usage: gan_bench.py WIDTH REPS; prints `torch INFER_S STEP_S PEAK_RSS_MB` (medians; the peak
+resident set of the whole process, the kernel's VmHWM)."""
 
 import statistics
 import sys
@@ -42,7 +43,10 @@ def main(width, reps, batch=16):
         loss.backward()
         og.step()
         step.append(time.perf_counter() - t)
-    print(f"torch {statistics.median(infer)} {statistics.median(step)}")
+    # VmHWM, not getrusage: ru_maxrss carries the parent's peak across fork + exec.
+    with open("/proc/self/status") as f:
+        peak_mb = next(int(l.split()[1]) for l in f if l.startswith("VmHWM:")) / 1024
+    print(f"torch {statistics.median(infer)} {statistics.median(step)} {peak_mb}")
 
 
 if __name__ == "__main__":

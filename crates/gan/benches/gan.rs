@@ -1,7 +1,8 @@
 //! Inference and one full training step (2 discriminator steps + 1 generator step) at batch 16
 //! on CPU, per preset, with PyTorch's time for the same model and step measured in the same run
-//! (tests/python/gan_bench.py). `LODESTAR_BENCH_PRESETS=tiny,small,paper` picks presets (paper
-//! takes minutes in Candle); prints samples/s and the Candle/PyTorch ratio.
+//! (tests/python/gan_bench.py). `LODESTAR_BENCH_PRESETS=tiny,small,paper` picks presets; prints
+//! samples/s, the Candle/PyTorch ratio, and each side's peak resident memory (Linux: the kernel's
+//! high-water mark, reset before each preset).
 
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
@@ -76,7 +77,19 @@ fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
     (median(infer), median(step))
 }
 
-fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64)> {
+/// Resets the process's peak-RSS mark (Linux `clear_refs` 5); false where unsupported.
+fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// The process's peak RSS in MB since the last reset (Linux `VmHWM`).
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
+}
+
+fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64, f64)> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/gan_bench.py");
     let out = std::process::Command::new("python3")
         .arg(script)
@@ -87,7 +100,7 @@ fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64)> {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().find(|l| l.starts_with("torch "))?;
     let v: Vec<f64> = line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
-    (v.len() == 2).then(|| (v[0], v[1]))
+    (v.len() == 3).then(|| (v[0], v[1], v[2]))
 }
 
 // Measured with the allocator the `lodestar` binary ships with.
@@ -102,24 +115,30 @@ fn main() {
     let presets = std::env::var("LODESTAR_BENCH_PRESETS").unwrap_or_else(|_| "tiny,small".into());
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     println!("GAN on CPU, batch {BATCH}, {threads} threads; medians; step = 2 D steps + 1 G step");
-    println!("| preset | candle inference | torch inference | ratio | candle step | torch step | ratio |");
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| preset | candle inference | torch inference | ratio | candle step | torch step | ratio | candle peak RSS | torch peak RSS |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
     for name in presets.split(',') {
         let preset: Preset = name.trim().parse().expect("preset");
         let reps = if preset == Preset::Paper { 2 } else { 5 };
+        let measured_rss = reset_peak_rss();
         let (ci, cs) = candle_times(preset, reps);
+        let rss = |mb: Option<f64>| mb.map_or("?".to_string(), |mb| format!("{mb:.0} MB"));
+        let candle_rss = rss(peak_rss_mb().filter(|_| measured_rss));
         let sps = |t: f64| format!("{:.2} s ({:.1}/s)", t, BATCH as f64 / t);
         match torch_times(preset, reps) {
-            Some((ti, ts)) => println!(
-                "| {preset} | {} | {} | {:.2} | {} | {} | {:.2} |",
+            Some((ti, ts, trss)) => println!(
+                "| {preset} | {} | {} | {:.2} | {} | {} | {:.2} | {candle_rss} | {} |",
                 sps(ci),
                 sps(ti),
                 ci / ti,
                 sps(cs),
                 sps(ts),
-                cs / ts
+                cs / ts,
+                rss(Some(trss)),
             ),
-            None => println!("| {preset} | {} | (torch unavailable) | | {} | | |", sps(ci), sps(cs)),
+            None => println!("| {preset} | {} | (torch unavailable) | | {} | | | {candle_rss} | |", sps(ci), sps(cs)),
         }
     }
 }

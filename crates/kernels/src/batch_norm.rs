@@ -4,7 +4,7 @@
 //! and copies the input and runs about ten broadcast ops each way, each a graph node that
 //! Candle's gradient accumulation zero-fills and adds. Inference is a per-channel affine map.
 
-use crate::element::{Float, contiguous};
+use crate::element::{Float, contiguous, reduce, sum_zip};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -108,12 +108,13 @@ struct Stats;
 
 fn stats<T: Float>(x: &[T], p: Planes) -> Vec<T> {
     let count = (x.len() / p.channels.max(1)).max(1) as f64;
-    let sums = p.sums(|_, plane, _| (plane.iter().map(|v| v.to_f64()).sum(), 0.0), x);
+    // Each plane is summed lane-wise in T, planes are accumulated in f64.
+    let sums = p.sums(|_, plane, _| (reduce(plane, T::ZERO, |a, v| a + v).to_f64(), 0.0), x);
     let mean: Vec<f64> = sums.iter().map(|s| s.0 / count).collect();
     let sq = p.sums(
         |c, plane, _| {
-            let m = mean[c];
-            (plane.iter().map(|v| (v.to_f64() - m).powi(2)).sum(), 0.0)
+            let m = T::from_f64(mean[c]);
+            (sum_zip(plane, plane, |v, _| (v - m) * (v - m)).to_f64(), 0.0)
         },
         x,
     );
@@ -163,11 +164,9 @@ impl GradSums<'_> {
         let sums = p.sums(
             |c, plane, b| {
                 let gs = &g[b * stride + c * p.size..][..p.size];
-                let (m, s) = (n.mean[c], n.inv_std[c]);
-                plane.iter().zip(gs).fold((0.0, 0.0), |(a0, a1), (&x, &g)| {
-                    let g = g.to_f64();
-                    (a0 + g, a1 + g * (x.to_f64() - m) * s)
-                })
+                let (m, s) = (T::from_f64(n.mean[c]), T::from_f64(n.inv_std[c]));
+                let sum_g = reduce(gs, T::ZERO, |a, v| a + v);
+                (sum_g.to_f64(), sum_zip(plane, gs, |x, g| g * ((x - m) * s)).to_f64())
             },
             x,
         );
@@ -220,7 +219,7 @@ fn affine_grad_sums<T: Float>(x: &[T], g: &[T], p: Planes) -> Vec<T> {
     let sums = p.sums(
         |c, plane, b| {
             let gs = &g[b * stride + c * p.size..][..p.size];
-            plane.iter().zip(gs).fold((0.0, 0.0), |(a0, a1), (&x, &g)| (a0 + g.to_f64(), a1 + g.to_f64() * x.to_f64()))
+            (reduce(gs, T::ZERO, |a, v| a + v).to_f64(), sum_zip(plane, gs, |x, g| g * x).to_f64())
         },
         x,
     );

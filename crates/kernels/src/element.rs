@@ -3,7 +3,7 @@
 use candle_core::{Layout, Result, bail};
 
 /// The float types the kernels run on (f32 for training, f64 for exact reference tests).
-pub(crate) trait Float:
+pub trait Float:
     Copy
     + Default
     + Send
@@ -22,11 +22,16 @@ pub(crate) trait Float:
     /// `e^x`: the vectorisable [`exp_f32`] for f32, libm for f64 (the exact reference).
     fn exp(self) -> Self;
     fn from_f64(v: f64) -> Self;
+    /// The slice as f32, if that is what it is (f32 GEMMs can go to oneDNN).
+    #[cfg_attr(not(feature = "onednn"), allow(dead_code))]
+    fn as_f32(s: &[Self]) -> Option<&[f32]>;
+    #[cfg_attr(not(feature = "onednn"), allow(dead_code))]
+    fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]>;
     fn to_f64(self) -> f64;
 }
 
 macro_rules! float {
-    ($t:ty, $exp:expr) => {
+    ($t:ty, $exp:expr, $as_f32:expr, $as_f32_mut:expr) => {
         impl Float for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
@@ -37,14 +42,20 @@ macro_rules! float {
             fn from_f64(v: f64) -> Self {
                 v as $t
             }
+            fn as_f32(s: &[Self]) -> Option<&[f32]> {
+                $as_f32(s)
+            }
+            fn as_f32_mut(s: &mut [Self]) -> Option<&mut [f32]> {
+                $as_f32_mut(s)
+            }
             fn to_f64(self) -> f64 {
                 self as f64
             }
         }
     };
 }
-float!(f32, exp_f32);
-float!(f64, f64::exp);
+float!(f32, exp_f32, Some, Some);
+float!(f64, f64::exp, |_| None, |_| None);
 
 /// The elements of a contiguous input, or an error naming the op.
 pub(crate) fn contiguous<'a, T>(data: &'a [T], layout: &Layout, what: &str) -> Result<&'a [T]> {
@@ -76,6 +87,46 @@ pub(crate) fn exp_f32(x: f32) -> f32 {
     let e_r = p * r * r + r + 1.0;
     let bits = (t.to_bits() as i32 - ROUND.to_bits() as i32 + 127) << 23;
     e_r * f32::from_bits(bits as u32)
+}
+
+/// Independent partial results in a reduction: two AVX-512 registers of f32, so the compiler
+/// can vectorise it (a single running sum is one add per 4 cycles, the adder's latency, and
+/// strict float semantics forbid the compiler from splitting it itself). The order is fixed:
+/// the result does not depend on threads or alignment.
+const LANES: usize = 32;
+
+/// Folds `f` over `xs` lane-wise, then combines the lanes and the tail in order.
+#[inline(always)]
+pub(crate) fn reduce<T: Float>(xs: &[T], init: T, f: impl Fn(T, T) -> T) -> T {
+    let mut acc = [init; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a = f(*a, v);
+        }
+    }
+    tail.iter().fold(acc.into_iter().fold(init, &f), |a, &v| f(a, v))
+}
+
+/// `Σ f(aᵢ, bᵢ)`, lane-wise like [`reduce`].
+#[inline(always)]
+pub(crate) fn sum_zip<T: Float>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> T {
+    let mut acc = [T::ZERO; LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ta, tb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for ((s, &p), &q) in acc.iter_mut().zip(x).zip(y) {
+            *s += f(p, q);
+        }
+    }
+    ta.iter().zip(tb).fold(acc.into_iter().fold(T::ZERO, |s, v| s + v), |s, (&p, &q)| s + f(p, q))
+}
+
+/// `Σ aᵢ·bᵢ`.
+#[inline(always)]
+pub(crate) fn dot<T: Float>(a: &[T], b: &[T]) -> T {
+    sum_zip(a, b, |p, q| p * q)
 }
 
 #[cfg(test)]

@@ -1,5 +1,9 @@
-//! The one place the kernels call the `gemm` crate (the GEMM Candle itself uses on the CPU),
-//! behind a bounds-checked safe function.
+//! The one GEMM entry point of the kernels, bounds-checked and safe. By default it is the `gemm`
+//! crate (pure Rust, the GEMM Candle itself uses on the CPU). With the `onednn` feature, f32
+//! products go to oneDNN's `dnnl_sgemm` (the library behind PyTorch's CPU convolutions, with
+//! AVX-512 kernels; see `benches/gemm/README.md` for the measurements behind the choice), each
+//! call single-threaded and parallel work split by rows, so every output element is computed
+//! by one call in one order: the bytes do not depend on the number of threads.
 #![allow(unsafe_code)]
 
 use crate::element::Float;
@@ -7,7 +11,7 @@ use rayon::prelude::*;
 
 /// A matrix view: `len`-checked slice plus row and column strides (in elements).
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Mat<'a, T> {
+pub struct Mat<'a, T> {
     pub data: &'a [T],
     pub row_stride: usize,
     pub col_stride: usize,
@@ -39,7 +43,7 @@ impl<'a, T> Mat<'a, T> {
 /// `c ← a·b` (or `c ← c + a·b` when `accumulate`) for `a` m×k, `b` k×n and `c` a row-major m×n
 /// slice. `threads > 1` splits the product across the current rayon pool.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn gemm<T: Float>(
+pub fn gemm<T: Float>(
     m: usize,
     n: usize,
     k: usize,
@@ -60,6 +64,18 @@ pub(crate) fn gemm<T: Float>(
             c[..m * n].fill(T::ZERO);
         }
         return;
+    }
+    #[cfg(feature = "onednn")]
+    if let (Some(a32), Some(b32)) = (T::as_f32(a.data), T::as_f32(b.data)) {
+        let a32 = Mat { data: a32, row_stride: a.row_stride, col_stride: a.col_stride };
+        let b32 = Mat { data: b32, row_stride: b.row_stride, col_stride: b.col_stride };
+        if onednn::supports(&a32)
+            && onednn::supports(&b32)
+            && let Some(c32) = T::as_f32_mut(c)
+        {
+            onednn::gemm_rows(m, n, k, a32, b32, c32, accumulate, threads);
+            return;
+        }
     }
     let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
     // SAFETY: every index the product reads or writes was checked above to lie inside its slice
@@ -110,5 +126,101 @@ pub(crate) fn per_image<T: Float>(
         for (i, o) in out.chunks_mut(chunk).enumerate() {
             f(i, o, &mut buf, threads);
         }
+    }
+}
+
+#[cfg(feature = "onednn")]
+mod onednn {
+    use super::Mat;
+    use rayon::prelude::*;
+
+    #[link(name = "dnnl")]
+    unsafe extern "C" {
+        #[allow(clippy::too_many_arguments)]
+        fn dnnl_sgemm(
+            transa: std::ffi::c_char,
+            transb: std::ffi::c_char,
+            m: i64,
+            n: i64,
+            k: i64,
+            alpha: f32,
+            a: *const f32,
+            lda: i64,
+            b: *const f32,
+            ldb: i64,
+            beta: f32,
+            c: *mut f32,
+            ldc: i64,
+        ) -> i32;
+    }
+
+    // Debian's oneDNN runs on OpenMP: each calling thread asks for a team of one.
+    #[link(name = "gomp")]
+    unsafe extern "C" {
+        fn omp_set_num_threads(n: i32);
+    }
+
+    /// oneDNN takes row-major matrices or their transposes: one stride must be 1.
+    pub(super) fn supports(m: &Mat<f32>) -> bool {
+        m.col_stride == 1 || m.row_stride == 1
+    }
+
+    /// oneDNN's transpose flag and leading dimension for a `rows × cols` view. A degenerate view
+    /// (one row or one column) may carry any stride there; oneDNN still wants ld ≥ its width.
+    fn op(m: &Mat<f32>, rows: usize, cols: usize) -> (std::ffi::c_char, i64) {
+        if m.col_stride == 1 {
+            (b'N' as _, m.row_stride.max(cols).max(1) as i64)
+        } else {
+            (b'T' as _, m.col_stride.max(rows).max(1) as i64)
+        }
+    }
+
+    fn sgemm(m: usize, n: usize, k: usize, a: Mat<f32>, b: Mat<f32>, c: &mut [f32], accumulate: bool) {
+        let ((ta, lda), (tb, ldb)) = (op(&a, m, k), op(&b, k, n));
+        // SAFETY: the caller checked that `a`, `b` and `c` hold every element the product
+        // touches (rows·row_stride + cols·col_stride bounds, and m·n for `c`); `c` is an
+        // exclusive borrow; oneDNN reads and writes nothing else.
+        let status = unsafe {
+            omp_set_num_threads(1);
+            dnnl_sgemm(
+                ta,
+                tb,
+                m as i64,
+                n as i64,
+                k as i64,
+                1.0,
+                a.data.as_ptr(),
+                lda,
+                b.data.as_ptr(),
+                ldb,
+                if accumulate { 1.0 } else { 0.0 },
+                c.as_mut_ptr(),
+                n as i64,
+            )
+        };
+        assert_eq!(status, 0, "dnnl_sgemm failed ({status}) on {m}×{n}×{k}");
+    }
+
+    /// Splits the product by rows of `c` across `threads` rayon tasks.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn gemm_rows(
+        m: usize,
+        n: usize,
+        k: usize,
+        a: Mat<f32>,
+        b: Mat<f32>,
+        c: &mut [f32],
+        accumulate: bool,
+        threads: usize,
+    ) {
+        let block = m.div_ceil(threads.max(1)).max(1);
+        if block >= m {
+            return sgemm(m, n, k, a, b, c, accumulate);
+        }
+        c[..m * n].par_chunks_mut(block * n).enumerate().for_each(|(i, c)| {
+            let rows = c.len() / n;
+            let a = Mat { data: &a.data[i * block * a.row_stride..], ..a };
+            sgemm(rows, n, k, a, b, c, accumulate);
+        });
     }
 }

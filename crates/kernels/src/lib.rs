@@ -10,10 +10,11 @@ pub mod attention;
 pub mod batch_norm;
 pub mod conv;
 mod element;
-mod gemm;
+pub mod gemm;
 pub mod softmax;
 
 pub use attention::attention;
 pub use batch_norm::{BatchStats, batch_norm_train, channel_affine};
 pub use conv::{conv_transpose2d, conv2d};
+pub use element::Float;
 pub use softmax::softmax_last_dim;

@@ -3,7 +3,7 @@
 //! `softmax_last_dim` has no backward, and the composed softmax costs five broadcast passes
 //! forward and more backward.
 
-use crate::element::{Float, contiguous};
+use crate::element::{Float, contiguous, dot, reduce};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -37,32 +37,16 @@ fn rows_mut<T: Send>(out: &mut [T], dim: usize, f: impl Fn(usize, &mut [T]) + Sy
 
 /// One row in place: `row ← e^(row − max) / Σ e^(row − max)`.
 pub(crate) fn softmax_row<T: Float>(row: &mut [T]) {
-    let mut max = T::NEG_INF;
-    for &v in row.iter() {
-        if v > max {
-            max = v;
-        }
-    }
-    let mut sum = T::ZERO;
-    for o in row.iter_mut() {
-        *o = (*o - max).exp();
-        sum += *o;
-    }
-    let inv = T::ONE / sum;
-    for o in row.iter_mut() {
-        *o = *o * inv;
-    }
+    let max = reduce(row, T::NEG_INF, |m, v| if v > m { v } else { m });
+    row.iter_mut().for_each(|o| *o = (*o - max).exp());
+    let inv = T::ONE / reduce(row, T::ZERO, |s, v| s + v);
+    row.iter_mut().for_each(|o| *o = *o * inv);
 }
 
 /// One row's backward in place: `g ← y ⊙ (g − Σ g⊙y)` for the softmax output `y`.
 pub(crate) fn softmax_backward_row<T: Float>(y: &[T], g: &mut [T]) {
-    let mut dot = T::ZERO;
-    for (&a, &b) in y.iter().zip(g.iter()) {
-        dot += a * b;
-    }
-    for (o, &a) in g.iter_mut().zip(y) {
-        *o = a * (*o - dot);
-    }
+    let d = dot(y, g);
+    g.iter_mut().zip(y).for_each(|(o, &a)| *o = a * (*o - d));
 }
 
 fn forward<T: Float>(x: &[T], dim: usize) -> Vec<T> {

@@ -130,8 +130,13 @@ pub fn parse_device(name: &str) -> Result<Device, String> {
                     .ok_or_else(|| format!("--device {name:?}: expected cpu, cuda or cuda:N"))?,
                 None => return Err(format!("--device {name:?}: expected cpu, cuda or cuda:N")),
             };
-            // cudarc panics, rather than failing, when the driver library is missing.
-            match std::panic::catch_unwind(|| Device::new_cuda(ordinal)) {
+            // cudarc panics, rather than failing, when the driver library is missing: catch it
+            // quietly (no panic message) and say so.
+            let hook = std::panic::take_hook();
+            std::panic::set_hook(Box::new(|_| {}));
+            let device = std::panic::catch_unwind(|| Device::new_cuda(ordinal));
+            std::panic::set_hook(hook);
+            match device {
                 Ok(Ok(device)) => Ok(device),
                 Ok(Err(e)) => {
                     Err(format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)"))
