@@ -1,8 +1,10 @@
 //! GFLOP/s of the kernels' GEMM (the `gemm` crate, or oneDNN with `--features onednn`) on the
-//! per-image shapes of the `small` preset's convolutions and attention, one thread (as the
-//! kernels call it when images run in parallel) and all threads; plus an FMA-loop peak is in
-//! `benches/gemm/gemm_study.c`. Same shapes as that C study, so the rows compare directly.
+//! per-image im2col shapes of the model's convolutions and attention, one thread (as the kernels
+//! call it when images run in parallel) and all threads — the same shapes as the C study in
+//! `benches/gemm/gemm_study.c`, so rows compare directly — and one whole op: a 3×3 convolution
+//! 64→64 on 64×64 at batch 16, forward + both backward products, lodestar's against Candle's.
 
+use candle_core::{Device, Tensor, Var};
 use lodestar_kernels::gemm::{Mat, gemm};
 use std::time::Instant;
 
@@ -46,6 +48,28 @@ fn gflops(m: usize, n: usize, k: usize, ta: bool, tb: bool, threads: usize) -> f
     })
 }
 
+/// Forward + input and weight gradients of a 3×3, stride-1 convolution: GFLOP/s (best of 3).
+fn conv_gflops(fused: bool) -> f64 {
+    let (b, c, hw) = (16, 64, 64);
+    let x = Var::from_tensor(&Tensor::rand(-1f32, 1.0, (b, c, hw, hw), &Device::Cpu).unwrap()).unwrap();
+    let w = Var::from_tensor(&Tensor::rand(-0.1f32, 0.1, (c, c, 3, 3), &Device::Cpu).unwrap()).unwrap();
+    let g = Tensor::rand(-1f32, 1.0, (b, c, hw, hw), &Device::Cpu).unwrap();
+    let flops = 3.0 * 2.0 * (b * c * c * 9 * hw * hw) as f64;
+    (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            let y = if fused {
+                lodestar_kernels::conv2d(x.as_tensor(), w.as_tensor(), None, 1, 1).unwrap()
+            } else {
+                x.as_tensor().conv2d(w.as_tensor(), 1, 1, 1, 1).unwrap()
+            };
+            let grads = (y * &g).unwrap().sum_all().unwrap().backward().unwrap();
+            assert!(grads.get(x.as_tensor()).is_some() && grads.get(w.as_tensor()).is_some());
+            flops / t.elapsed().as_secs_f64() / 1e9
+        })
+        .fold(0.0, f64::max)
+}
+
 fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
@@ -62,4 +86,10 @@ fn main() {
             gflops(m, n, k, ta, tb, all)
         );
     }
+    println!();
+    println!("3x3 conv 64->64 on 64x64, batch 16, forward + input and weight gradients, {all} threads");
+    println!("| implementation | GFLOP/s |");
+    println!("|---|---|");
+    println!("| lodestar_kernels::conv2d ({backend}) | {:.1} |", conv_gflops(true));
+    println!("| Candle 0.11 conv2d | {:.1} |", conv_gflops(false));
 }

@@ -14,7 +14,7 @@
 //! runs a direct transposed-convolution loop and computes every input gradient.
 
 use crate::element::{Float, contiguous};
-use crate::gemm::{Mat, gemm, per_image};
+use crate::gemm::{Mat, gemm, gemm_into, per_image};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
 
@@ -64,11 +64,6 @@ impl Geometry {
         self.kernel == 1 && self.stride == 1 && self.padding == 0
     }
 
-    /// Scratch elements for one image's patch matrix (none for a pointwise kernel).
-    fn scratch(&self) -> usize {
-        if self.is_pointwise() { 0 } else { self.k() * self.positions() }
-    }
-
     /// The image coordinate a kernel tap reads, if inside the image.
     #[inline]
     fn source(&self, grid: usize, tap: usize, extent: usize) -> Option<usize> {
@@ -83,19 +78,28 @@ impl Geometry {
         (lo, hi)
     }
 
-    /// Calls `f(row, c, kx, gy, iy)` for every patch-matrix row `row` = (c, ky, kx) and grid row
-    /// `gy` whose tap reads image row `iy`; grid rows reading padding are skipped.
+    /// Calls `f(row, c, kx, iy, gx0, gx1, at)` for every patch-matrix row `row` = (c, ky, kx) and
+    /// every grid row segment `gx0..gx1` of the positions `l0..l0 + n` whose tap reads image row
+    /// `iy`, where `at` is the segment's first column within the block; segments reading padding
+    /// are skipped.
     #[inline]
-    fn for_each_line(&self, mut f: impl FnMut(usize, usize, usize, usize, usize)) {
-        let k = self.kernel;
+    fn for_each_segment(
+        &self,
+        l0: usize,
+        n: usize,
+        mut f: impl FnMut(usize, usize, usize, usize, usize, usize, usize),
+    ) {
+        let (k, gw) = (self.kernel, self.grid_w);
+        let rows = (l0 / gw)..(l0 + n).div_ceil(gw);
         for c in 0..self.channels {
             for ky in 0..k {
                 for kx in 0..k {
                     let row = (c * k + ky) * k + kx;
-                    for gy in 0..self.grid_h {
-                        if let Some(iy) = self.source(gy, ky, self.height) {
-                            f(row, c, kx, gy, iy);
-                        }
+                    for gy in rows.clone() {
+                        let Some(iy) = self.source(gy, ky, self.height) else { continue };
+                        let gx0 = l0.saturating_sub(gy * gw);
+                        let gx1 = (l0 + n - gy * gw).min(gw);
+                        f(row, c, kx, iy, gx0, gx1, gy * gw + gx0 - l0);
                     }
                 }
             }
@@ -103,18 +107,20 @@ impl Geometry {
     }
 }
 
-/// One image (C × H × W) → its `K × L` patch matrix in `cols`.
-fn im2col<T: Float>(image: &[T], g: &Geometry, cols: &mut [T]) {
-    let (l, plane) = (g.positions(), g.height * g.width);
+/// Columns `l0..l0 + n` of one image's `K × L` patch matrix, as a `K × n` matrix in `cols`.
+fn im2col<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [T]) {
+    let plane = g.height * g.width;
+    let cols = &mut cols[..g.k() * n];
     cols.fill(T::ZERO);
-    g.for_each_line(|row, c, kx, gy, iy| {
+    g.for_each_segment(l0, n, |row, c, kx, iy, gx0, gx1, at| {
         let line = &image[c * plane + iy * g.width..][..g.width];
-        let dst = &mut cols[row * l + gy * g.grid_w..][..g.grid_w];
+        let dst = &mut cols[row * n + at..][..gx1 - gx0];
         if g.stride == 1 {
             let (lo, hi) = g.inside(kx);
-            dst[lo..hi].copy_from_slice(&line[lo + kx - g.padding..hi + kx - g.padding]);
+            let (lo, hi) = (lo.max(gx0), hi.min(gx1).max(lo.max(gx0)));
+            dst[lo - gx0..hi - gx0].copy_from_slice(&line[lo + kx - g.padding..hi + kx - g.padding]);
         } else {
-            for (gx, d) in dst.iter_mut().enumerate() {
+            for (gx, d) in (gx0..gx1).zip(dst.iter_mut()) {
                 if let Some(ix) = g.source(gx, kx, g.width) {
                     *d = line[ix];
                 }
@@ -123,36 +129,50 @@ fn im2col<T: Float>(image: &[T], g: &Geometry, cols: &mut [T]) {
     });
 }
 
-/// The patch matrix of one image: the image itself for a pointwise kernel, else built in `cols`.
-fn patches<'a, T: Float>(image: &'a [T], g: &Geometry, cols: &'a mut [T]) -> &'a [T] {
-    if g.is_pointwise() {
-        image
-    } else {
-        im2col(image, g, cols);
-        cols
-    }
-}
-
-/// The adjoint of `im2col`: a `K × L` patch matrix summed back into one image (C × H × W).
-fn col2im<T: Float>(cols: &[T], g: &Geometry, image: &mut [T]) {
-    let (l, plane) = (g.positions(), g.height * g.width);
-    image.fill(T::ZERO);
-    g.for_each_line(|row, c, kx, gy, iy| {
+/// The adjoint of `im2col`: a `K × n` block of patch-matrix columns `l0..l0 + n` added into
+/// one image (C × H × W).
+fn col2im<T: Float>(cols: &[T], g: &Geometry, l0: usize, n: usize, image: &mut [T]) {
+    let plane = g.height * g.width;
+    g.for_each_segment(l0, n, |row, c, kx, iy, gx0, gx1, at| {
         let line = &mut image[c * plane + iy * g.width..][..g.width];
-        let src = &cols[row * l + gy * g.grid_w..][..g.grid_w];
+        let src = &cols[row * n + at..][..gx1 - gx0];
         if g.stride == 1 {
             let (lo, hi) = g.inside(kx);
-            for (d, &s) in line[lo + kx - g.padding..hi + kx - g.padding].iter_mut().zip(&src[lo..hi]) {
+            let (lo, hi) = (lo.max(gx0), hi.min(gx1).max(lo.max(gx0)));
+            for (d, &s) in line[lo + kx - g.padding..hi + kx - g.padding].iter_mut().zip(&src[lo - gx0..hi - gx0]) {
                 *d += s;
             }
         } else {
-            for (gx, &s) in src.iter().enumerate() {
+            for (gx, &s) in (gx0..gx1).zip(src) {
                 if let Some(ix) = g.source(gx, kx, g.width) {
                     line[ix] += s;
                 }
             }
         }
     });
+}
+
+/// Patch-matrix elements per block: a block of positions is built, used and overwritten while
+/// it is in the core's L2 cache (a whole image's patch matrix, up to tens of MB, was not; the
+/// `paper` step went 19.8 s → 17.5 s).
+const BLOCK_ELEMENTS: usize = 1 << 17;
+
+impl Geometry {
+    /// Positions per block: as many as fit `BLOCK_ELEMENTS`, at least 128 (GEMM width).
+    fn block(&self) -> usize {
+        (BLOCK_ELEMENTS / self.k().max(1)).max(128).min(self.positions()).max(1)
+    }
+
+    /// Scratch elements for one block of the patch matrix (none for a pointwise kernel).
+    fn scratch(&self) -> usize {
+        if self.is_pointwise() { 0 } else { self.k() * self.block() }
+    }
+
+    /// `(l0, n)` for every block of positions.
+    fn blocks(&self) -> impl Iterator<Item = (usize, usize)> {
+        let (l, nb) = (self.positions(), self.block());
+        (0..l).step_by(nb).map(move |l0| (l0, nb.min(l - l0)))
+    }
 }
 
 fn add_bias<T: Float>(out: &mut [T], bias: Option<&[T]>, plane: usize) {
@@ -163,15 +183,27 @@ fn add_bias<T: Float>(out: &mut [T], bias: Option<&[T]>, plane: usize) {
     }
 }
 
+/// Columns `l0..l0 + n` of an `rows × l` row-major matrix, as a view.
+fn columns<T>(data: &[T], l: usize, l0: usize) -> Mat<'_, T> {
+    Mat { data: &data[l0..], row_stride: l, col_stride: 1 }
+}
+
 /// `y_b = W · cols(x_b) + bias` for every image: (B, C, H, W) → (B, M, grid_h, grid_w).
 fn forward<T: Float>(x: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usize) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = x.len() / g.image();
     let mut out = vec![T::ZERO; batch * m * l];
-    let scratch = g.scratch();
-    per_image(&mut out, m * l, scratch, |i, y, cols, threads| {
-        let patches = patches(&x[i * g.image()..][..g.image()], g, cols);
-        gemm(m, l, k, Mat::rows(w, k), Mat::rows(patches, l), y, false, threads);
+    per_image(&mut out, m * l, g.scratch(), |i, y, cols, threads| {
+        let image = &x[i * g.image()..][..g.image()];
+        for (l0, n) in g.blocks() {
+            let patches = if g.is_pointwise() {
+                columns(image, l, l0)
+            } else {
+                im2col(image, g, l0, n, cols);
+                Mat::rows(&cols[..k * n], n)
+            };
+            gemm_into(m, n, k, Mat::rows(w, k), patches, &mut y[l0..], l, false, threads);
+        }
         add_bias(y, bias, l);
     });
     out
@@ -182,14 +214,15 @@ fn adjoint<T: Float>(y: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usiz
     let (k, l) = (g.k(), g.positions());
     let batch = y.len() / (m * l);
     let mut out = vec![T::ZERO; batch * g.image()];
-    let scratch = g.scratch();
-    per_image(&mut out, g.image(), scratch, |i, x, cols, threads| {
+    per_image(&mut out, g.image(), g.scratch(), |i, x, cols, threads| {
         let rows = &y[i * m * l..][..m * l];
         if g.is_pointwise() {
             gemm(k, l, m, Mat::transposed(w, k), Mat::rows(rows, l), x, false, threads);
         } else {
-            gemm(k, l, m, Mat::transposed(w, k), Mat::rows(rows, l), cols, false, threads);
-            col2im(cols, g, x);
+            for (l0, n) in g.blocks() {
+                gemm(k, n, m, Mat::transposed(w, k), columns(rows, l, l0), cols, false, threads);
+                col2im(cols, g, l0, n, x);
+            }
         }
         add_bias(x, bias, g.height * g.width);
     });
@@ -202,10 +235,18 @@ fn weight_grad<T: Float>(dy: &[T], x: &[T], g: &Geometry, m: usize) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = x.len() / g.image();
     let mut partial = vec![T::ZERO; batch * m * k];
-    let scratch = g.scratch();
-    per_image(&mut partial, m * k, scratch, |i, dw, cols, threads| {
-        let patches = patches(&x[i * g.image()..][..g.image()], g, cols);
-        gemm(m, k, l, Mat::rows(&dy[i * m * l..][..m * l], l), Mat::transposed(patches, l), dw, false, threads);
+    per_image(&mut partial, m * k, g.scratch(), |i, dw, cols, threads| {
+        let image = &x[i * g.image()..][..g.image()];
+        let rows = &dy[i * m * l..][..m * l];
+        for (l0, n) in g.blocks() {
+            let patches_t = if g.is_pointwise() {
+                Mat { data: &image[l0..], row_stride: 1, col_stride: l }
+            } else {
+                im2col(image, g, l0, n, cols);
+                Mat::transposed(&cols[..k * n], n)
+            };
+            gemm(m, k, n, columns(rows, l, l0), patches_t, dw, l0 > 0, threads);
+        }
     });
     let (first, rest) = partial.split_at_mut(m * k);
     for other in rest.chunks(m * k) {

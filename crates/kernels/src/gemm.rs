@@ -53,15 +53,35 @@ pub fn gemm<T: Float>(
     accumulate: bool,
     threads: usize,
 ) {
+    gemm_into(m, n, k, a, b, c, n, accumulate, threads)
+}
+
+/// [`gemm`] into an m×n block of a row-major matrix whose rows are `c_stride` apart (`c` starts
+/// at the block's first element).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_into<T: Float>(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Mat<T>,
+    b: Mat<T>,
+    c: &mut [T],
+    c_stride: usize,
+    accumulate: bool,
+    threads: usize,
+) {
     a.check(m, k, "lhs");
     b.check(k, n, "rhs");
-    assert!(c.len() >= m * n, "gemm: output ({m}×{n}) does not fit its {} elements", c.len());
     if m == 0 || n == 0 {
         return;
     }
+    assert!(n <= c_stride, "gemm: output rows of {n} overlap at stride {c_stride}");
+    let c_len = (m - 1) * c_stride + n;
+    assert!(c.len() >= c_len, "gemm: output ({m}×{n}, stride {c_stride}) does not fit its {} elements", c.len());
+    let c = &mut c[..c_len];
     if k == 0 {
         if !accumulate {
-            c[..m * n].fill(T::ZERO);
+            c.chunks_mut(c_stride).for_each(|row| row[..n].fill(T::ZERO));
         }
         return;
     }
@@ -73,13 +93,14 @@ pub fn gemm<T: Float>(
             && onednn::supports(&b32)
             && let Some(c32) = T::as_f32_mut(c)
         {
-            onednn::gemm_rows(m, n, k, a32, b32, c32, accumulate, threads);
+            onednn::gemm_rows(m, n, k, a32, b32, c32, c_stride, accumulate, threads);
             return;
         }
     }
     let parallelism = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
     // SAFETY: every index the product reads or writes was checked above to lie inside its slice
-    // (the largest is (rows−1)·row_stride + (cols−1)·col_stride); `c` is borrowed mutably, so it
+    // (the largest is (rows−1)·row_stride + (cols−1)·col_stride, for `c` (m−1)·c_stride + n − 1,
+    // the length it was cut to); `c` is borrowed mutably, so it
     // aliases neither input; `gemm` supports f32 and f64, the only `Float` types.
     unsafe {
         gemm::gemm(
@@ -88,7 +109,7 @@ pub fn gemm<T: Float>(
             k,
             c.as_mut_ptr(),
             1,
-            n as isize,
+            c_stride as isize,
             accumulate,
             a.data.as_ptr(),
             a.col_stride as isize,
@@ -175,10 +196,11 @@ mod onednn {
         }
     }
 
-    fn sgemm(m: usize, n: usize, k: usize, a: Mat<f32>, b: Mat<f32>, c: &mut [f32], accumulate: bool) {
+    #[allow(clippy::too_many_arguments)]
+    fn sgemm(m: usize, n: usize, k: usize, a: Mat<f32>, b: Mat<f32>, c: &mut [f32], ldc: usize, accumulate: bool) {
         let ((ta, lda), (tb, ldb)) = (op(&a, m, k), op(&b, k, n));
         // SAFETY: the caller checked that `a`, `b` and `c` hold every element the product
-        // touches (rows·row_stride + cols·col_stride bounds, and m·n for `c`); `c` is an
+        // touches (rows·row_stride + cols·col_stride bounds, and (m−1)·ldc + n for `c`); `c` is an
         // exclusive borrow; oneDNN reads and writes nothing else.
         let status = unsafe {
             omp_set_num_threads(1);
@@ -195,7 +217,7 @@ mod onednn {
                 ldb,
                 if accumulate { 1.0 } else { 0.0 },
                 c.as_mut_ptr(),
-                n as i64,
+                ldc as i64,
             )
         };
         assert_eq!(status, 0, "dnnl_sgemm failed ({status}) on {m}×{n}×{k}");
@@ -210,17 +232,19 @@ mod onednn {
         a: Mat<f32>,
         b: Mat<f32>,
         c: &mut [f32],
+        ldc: usize,
         accumulate: bool,
         threads: usize,
     ) {
         let block = m.div_ceil(threads.max(1)).max(1);
         if block >= m {
-            return sgemm(m, n, k, a, b, c, accumulate);
+            return sgemm(m, n, k, a, b, c, ldc, accumulate);
         }
-        c[..m * n].par_chunks_mut(block * n).enumerate().for_each(|(i, c)| {
-            let rows = c.len() / n;
+        // `c` is cut to (m−1)·ldc + n: every chunk but the last is `block` whole rows.
+        c.par_chunks_mut(block * ldc).enumerate().for_each(|(i, c)| {
+            let rows = (c.len() + ldc - n) / ldc;
             let a = Mat { data: &a.data[i * block * a.row_stride..], ..a };
-            sgemm(rows, n, k, a, b, c, accumulate);
+            sgemm(rows, n, k, a, b, c, ldc, accumulate);
         });
     }
 }

@@ -83,3 +83,14 @@ fn a_plain_input_gets_no_gradient() {
     assert!(grads.get(&x).is_none());
     assert!(grads.get(w.as_tensor()).is_some() && grads.get(b.as_tensor()).is_some());
 }
+
+#[test]
+fn images_larger_than_one_block_match_candle() {
+    // Patch matrices of several blocks (the kernels build 2^17 elements at a time), with blocks
+    // ending mid grid row: 576 × 400 (blocks of 227), stride 2 at 640 × 400, and a transposed
+    // convolution at 1024 × 144 (blocks of 128).
+    check(false, 2, 64, 3, 20, 20, 3, 1, 1, DType::F32);
+    check(false, 1, 40, 3, 40, 40, 4, 2, 1, DType::F32);
+    check(true, 2, 5, 64, 12, 12, 4, 2, 1, DType::F32);
+    check(false, 1, 64, 2, 20, 20, 3, 1, 1, DType::F64);
+}
