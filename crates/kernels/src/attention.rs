@@ -23,7 +23,8 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
     }
     if !q.device().is_cpu() || !matches!(q.dtype(), DType::F32 | DType::F64) {
         let energy = q.transpose(1, 2)?.matmul(k)?;
-        let attn = candle_nn::ops::softmax_last_dim(&energy)?;
+        // The composed softmax: Candle's fused `softmax_last_dim` has no backward pass.
+        let attn = candle_nn::ops::softmax(&energy, candle_core::D::Minus1)?;
         return v.matmul(&attn.transpose(1, 2)?);
     }
     // Queries and keys travel as one tensor (a small copy) so that the op has two arguments and

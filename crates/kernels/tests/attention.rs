@@ -40,3 +40,15 @@ fn attention_over_a_32x32_map_matches_candle() {
     // N = 1024 as in the discriminators, batch larger than the thread count (images in parallel).
     check(3, 2, 4, 1024, 1.0, DType::F32);
 }
+
+#[test]
+fn the_fallback_off_the_fast_path_trains_queries_and_keys() {
+    // f16 takes the Candle-ops path (as CUDA does): every input must still get a gradient.
+    let rand = |shape: &[usize]| Tensor::rand(-1f32, 1.0, shape, &Device::Cpu).unwrap().to_dtype(DType::F16).unwrap();
+    let (q, k, v) = (twin_vars(&rand(&[2, 2, 16])).0, twin_vars(&rand(&[2, 2, 16])).0, twin_vars(&rand(&[2, 3, 16])).0);
+    let y = lodestar_kernels::attention(q.as_tensor(), k.as_tensor(), v.as_tensor()).unwrap();
+    let grads = y.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+    for (name, var) in [("query", &q), ("key", &k), ("value", &v)] {
+        assert!(grads.get(var.as_tensor()).is_some(), "no {name} gradient on the fallback path");
+    }
+}
