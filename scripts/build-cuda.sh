@@ -30,14 +30,19 @@ cuda_root=$(echo "$venv"/lib/python3*/site-packages/nvidia/cu13)
 # The patched candle-core, from the registry copy cargo already has.
 manifest=$(cargo metadata --format-version 1 --locked |
     python3 -c 'import json,sys; print(next(p["manifest_path"] for p in json.load(sys.stdin)["packages"] if p["name"]=="candle-core"))')
-rm -rf "$work/candle-core" && cp -r "$(dirname "$manifest")" "$work/candle-core"
-grep -q '"dynamic-linking"' "$work/candle-core/Cargo.toml" || { echo "build-cuda: candle-core no longer asks for dynamic-linking; revisit this script"; exit 1; }
-sed -i 's/"dynamic-linking"/"dynamic-loading"/' "$work/candle-core/Cargo.toml"
+# One copy per candle-core version, made once (a fresh copy would rebuild candle every time).
+patched=$work/$(basename "$(dirname "$manifest")")
+if [ ! -e "$patched/.patched" ]; then
+    rm -rf "$patched" && cp -r "$(dirname "$manifest")" "$patched"
+    grep -q '"dynamic-linking"' "$patched/Cargo.toml" || { echo "build-cuda: candle-core no longer asks for dynamic-linking; revisit this script"; exit 1; }
+    sed -i 's/"dynamic-linking"/"dynamic-loading"/' "$patched/Cargo.toml"
+    touch "$patched/.patched"
+fi
 
 # A copy of the workspace sources with the patch in its manifest.
 mkdir -p "$work/src"
 tar --exclude=./target --exclude=./.git -cf - . | tar -xf - -C "$work/src"
-printf '\n[patch.crates-io]\ncandle-core = { path = "%s" }\n' "$work/candle-core" >> "$work/src/Cargo.toml"
+printf '\n[patch.crates-io]\ncandle-core = { path = "%s" }\n' "$patched" >> "$work/src/Cargo.toml"
 
 mkdir -p "$work/lib"
 ln -sf "$cuda_root/lib/libcudart_static.a" "$work/lib/libcudart.a"
