@@ -7,11 +7,11 @@
 //!
 //! `dV = dOut · A`, `dA = dOutᵀ V`, `dE = A ⊙ (dA − rowsum(dA ⊙ A))`, `dQ = K dEᵀ`, `dK = Q dE`.
 
-use crate::element::{Float, contiguous};
+use crate::element::{Float, contiguous, on_fast_path};
 use crate::gemm::{Mat, gemm, per_image};
 use crate::softmax::{softmax_backward_row, softmax_row};
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
 /// `v · softmax(qᵀ k)ᵀ` per image, for q, k (B, C', N) and v (B, C, N); differentiable, and
 /// fused on the CPU (elsewhere it is Candle's ops).
@@ -21,7 +21,7 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
     if k.dims3()? != (b, cq, n) || (bv, nv) != (b, n) {
         bail!("attention: q {:?}, k {:?} and v {:?} do not fit", q.dims(), k.dims(), v.dims());
     }
-    if !q.device().is_cpu() || !matches!(q.dtype(), DType::F32 | DType::F64) {
+    if !on_fast_path(q) {
         let energy = q.transpose(1, 2)?.matmul(k)?;
         // The composed softmax: Candle's fused `softmax_last_dim` has no backward pass.
         let attn = candle_nn::ops::softmax(&energy, candle_core::D::Minus1)?;

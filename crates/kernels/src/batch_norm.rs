@@ -4,7 +4,7 @@
 //! and copies the input and runs about ten broadcast ops each way, each a graph node that
 //! Candle's gradient accumulation zero-fills and adds. Inference is a per-channel affine map.
 
-use crate::element::{Float, contiguous, reduce, sum_zip};
+use crate::element::{Float, contiguous, on_fast_path, reduce, sum_zip};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -27,7 +27,7 @@ pub fn batch_norm_train(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) ->
         bail!("batch_norm: weight {:?} and bias {:?} do not fit input {:?}", weight.dims(), bias.dims(), x.dims());
     }
     let count = b * h * w;
-    if fallback(x) {
+    if !on_fast_path(x) {
         let mean = x.mean_keepdim((0, 2, 3))?;
         let centred = x.broadcast_sub(&mean)?;
         let var = centred.sqr()?.mean_keepdim((0, 2, 3))?;
@@ -52,15 +52,11 @@ pub fn channel_affine(x: &Tensor, scale: &Tensor, shift: &Tensor) -> Result<Tens
     if scale.dims1()? != c || shift.dims1()? != c {
         bail!("channel_affine: scale {:?} and shift {:?} do not fit input {:?}", scale.dims(), shift.dims(), x.dims());
     }
-    if fallback(x) {
+    if !on_fast_path(x) {
         let r = |t: &Tensor| t.reshape((1, c, 1, 1));
         return x.broadcast_mul(&r(scale)?)?.broadcast_add(&r(shift)?);
     }
     x.contiguous()?.apply_op3(&scale.contiguous()?, &shift.contiguous()?, Affine(Planes { channels: c, size: h * w }))
-}
-
-fn fallback(x: &Tensor) -> bool {
-    !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64)
 }
 
 /// The NCHW layout: `channels` per image, `size` = H·W values per plane.

@@ -13,10 +13,10 @@
 //! the op, so no broadcast, permute or copy node appears in the graph. Candle's own CPU backward
 //! runs a direct transposed-convolution loop and computes every input gradient.
 
-use crate::element::{Float, contiguous};
+use crate::element::{Float, contiguous, on_fast_path};
 use crate::gemm::{Mat, gemm, gemm_into, per_image};
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
 /// The geometry of a square-kernel convolution over an image: `channels × height × width` in,
 /// a `grid_h × grid_w` grid of kernel positions out.
@@ -432,10 +432,6 @@ impl CustomOp2 for WeightGradOp {
     }
 }
 
-fn use_fallback(x: &Tensor) -> bool {
-    !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64)
-}
-
 fn apply(op: ConvOp, x: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
     let (x, w) = (x.contiguous()?, w.contiguous()?);
     match bias {
@@ -451,7 +447,7 @@ pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padd
     if k != k2 || c != cin {
         bail!("conv2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
-    if use_fallback(x) {
+    if !on_fast_path(x) {
         let y = x.conv2d(w, padding, stride, 1, 1)?;
         return match bias {
             Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
@@ -475,7 +471,7 @@ pub fn conv_transpose2d(
     if k != k2 || c != cin {
         bail!("conv_transpose2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
-    if use_fallback(x) {
+    if !on_fast_path(x) {
         let y = x.conv_transpose2d(w, padding, 0, stride, 1)?;
         return match bias {
             Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),

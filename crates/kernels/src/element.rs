@@ -57,6 +57,12 @@ macro_rules! float {
 float!(f32, exp_f32, Some, Some);
 float!(f64, f64::exp, |_| None, |_| None);
 
+/// Whether a tensor takes the kernels' fast path (a CPU tensor of f32 or f64); anything else
+/// (CUDA, half precision) runs on Candle's own ops.
+pub(crate) fn on_fast_path(t: &candle_core::Tensor) -> bool {
+    t.device().is_cpu() && matches!(t.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
+}
+
 /// The elements of a contiguous input, or an error naming the op.
 pub(crate) fn contiguous<'a, T>(data: &'a [T], layout: &Layout, what: &str) -> Result<&'a [T]> {
     match layout.contiguous_offsets() {

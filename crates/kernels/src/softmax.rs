@@ -3,9 +3,9 @@
 //! `softmax_last_dim` has no backward, and the composed softmax costs five broadcast passes
 //! forward and more backward.
 
-use crate::element::{Float, contiguous, dot, reduce};
+use crate::element::{Float, contiguous, dot, on_fast_path, reduce};
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
 
 /// Rows shorter than this are done in one task (rayon overhead dominates below it).
@@ -13,7 +13,7 @@ const MIN_PARALLEL_ELEMENTS: usize = 1 << 14;
 
 /// Softmax over the last dimension, differentiable, fused on the CPU.
 pub fn softmax_last_dim(x: &Tensor) -> Result<Tensor> {
-    if !x.device().is_cpu() || !matches!(x.dtype(), DType::F32 | DType::F64) {
+    if !on_fast_path(x) {
         return candle_nn::ops::softmax(x, candle_core::D::Minus1);
     }
     x.contiguous()?.apply_op1(Softmax)
