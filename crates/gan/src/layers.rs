@@ -2,7 +2,8 @@
 
 use candle_core::Var;
 use candle_core::{D, Module, ModuleT, Result, Tensor};
-use candle_nn::{Conv2dConfig, ConvTranspose2dConfig, PReLU, VarBuilder};
+use candle_nn::{Conv2dConfig, ConvTranspose2dConfig, VarBuilder};
+pub use lodestar_kernels::Activation;
 
 /// A convolution or transposed convolution. Its variables are made by `candle_nn` (so the
 /// initialisation and checkpoint keys, `weight` and `bias`, are Candle's), and it runs on
@@ -57,7 +58,8 @@ pub fn convt4s2(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Conv> {
 /// Batch normalisation with Candle's variables, keys and defaults (`weight`, `bias`,
 /// `running_mean`, `running_var`; eps 1e-5, momentum 0.1), run on `lodestar-kernels`' fused
 /// kernels. Training normalises with the batch statistics and moves the running averages
-/// (the variance unbiased, as Candle and PyTorch do); inference uses the running averages.
+/// (the variance unbiased, as Candle and PyTorch do); inference uses the running averages. The
+/// rectifier that follows it in every layer runs in the same pass (`forward_act`).
 #[derive(Debug, Clone)]
 pub struct BatchNorm {
     weight: Tensor,
@@ -88,8 +90,15 @@ pub fn bn(c: usize, vb: VarBuilder) -> Result<BatchNorm> {
 
 impl ModuleT for BatchNorm {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_act(x, train, Activation::Identity)
+    }
+}
+
+impl BatchNorm {
+    /// `act(batch_norm(x))`, fused.
+    pub fn forward_act(&self, x: &Tensor, train: bool, act: Activation) -> Result<Tensor> {
         if train {
-            let (y, stats) = lodestar_kernels::batch_norm_train(x, &self.weight, &self.bias, self.eps)?;
+            let (y, stats) = lodestar_kernels::batch_norm_act_train(x, &self.weight, &self.bias, self.eps, act)?;
             let n = stats.count as f64;
             let m = self.momentum;
             let (dev, dtype) = (x.device(), self.running_mean.dtype());
@@ -105,7 +114,7 @@ impl ModuleT for BatchNorm {
             let var = self.running_var.as_detached_tensor();
             let scale = self.weight.broadcast_div(&(var + self.eps)?.sqrt()?)?;
             let shift = (&self.bias - (mean * &scale)?)?;
-            lodestar_kernels::channel_affine(x, &scale, &shift)
+            lodestar_kernels::channel_affine_act(x, &scale, &shift, act)
         }
     }
 }
@@ -116,7 +125,8 @@ impl ModuleT for BatchNorm {
 pub struct ResBlock {
     conv1: Conv,
     bn1: BatchNorm,
-    prelu: PReLU,
+    /// PReLU's one learned slope (`prelu.weight`, as `candle_nn::prelu` names it).
+    prelu: Tensor,
     conv2: Conv,
     bn2: BatchNorm,
 }
@@ -126,7 +136,7 @@ impl ResBlock {
         Ok(Self {
             conv1: conv3(c, c, vb.pp("conv1"))?,
             bn1: bn(c, vb.pp("bn1"))?,
-            prelu: candle_nn::prelu(None, vb.pp("prelu"))?,
+            prelu: candle_nn::prelu(None, vb.pp("prelu"))?.weight().clone(),
             conv2: conv3(c, c, vb.pp("conv2"))?,
             bn2: bn(c, vb.pp("bn2"))?,
         })
@@ -135,8 +145,7 @@ impl ResBlock {
 
 impl ModuleT for ResBlock {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let y = self.conv1.forward(x)?.apply_t(&self.bn1, train)?;
-        let y = self.prelu.forward(&y)?;
+        let y = self.bn1.forward_act(&self.conv1.forward(x)?, train, Activation::PRelu(&self.prelu))?;
         let y = self.conv2.forward(&y)?.apply_t(&self.bn2, train)?;
         y + x
     }
@@ -198,7 +207,7 @@ impl DownStage {
 impl ModuleT for DownStage {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let mut y = match &self.down {
-            Some((conv, bn)) => conv.forward(x)?.apply_t(bn, train)?.relu()?,
+            Some((conv, bn)) => bn.forward_act(&conv.forward(x)?, train, Activation::Relu)?,
             None => x.clone(),
         };
         for r in &self.res {
@@ -228,7 +237,7 @@ impl UpStage {
 
 impl ModuleT for UpStage {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut y = self.up.forward(x)?.apply_t(&self.bn, train)?.relu()?;
+        let mut y = self.bn.forward_act(&self.up.forward(x)?, train, Activation::Relu)?;
         for r in &self.res {
             y = r.forward_t(&y, train)?;
         }

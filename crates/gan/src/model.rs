@@ -1,9 +1,10 @@
 //! The generator and the two discriminators of PathGAN tag 2.0 (the paper's architecture), at a
 //! configurable width `h` (64 in the paper; every channel count scales by h/64).
 
-use crate::layers::{BatchNorm, Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
+use crate::layers::{Activation, BatchNorm, Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
 use candle_core::{Module, ModuleT, Result, Tensor};
 use candle_nn::VarBuilder;
+use lodestar_kernels::rectifier;
 
 fn scaled(c: usize, width: usize) -> usize {
     (c * width / 64).max(1)
@@ -50,9 +51,9 @@ impl Generator {
     }
 
     pub fn forward_t(&self, map: &Tensor, point: &Tensor, noise: &Tensor, train: bool) -> Result<Tensor> {
-        let m = self.map_in.forward(map)?.relu()?;
-        let p = self.point_in.forward(point)?.relu()?;
-        let n = self.noise_in.forward(noise)?.relu()?;
+        let m = rectifier(&self.map_in.forward(map)?, 0.0)?;
+        let p = rectifier(&self.point_in.forward(point)?, 0.0)?;
+        let n = rectifier(&self.noise_in.forward(noise)?, 0.0)?;
         let x = Tensor::cat(&[&m, &p, &n], 1)?;
         let d0 = self.down[0].forward_t(&x, train)?;
         let mut y = d0.clone();
@@ -64,7 +65,7 @@ impl Generator {
         }
         // The one skip, at the last up stage: [up1 output, down0 output].
         let y = Tensor::cat(&[&y, &d0], 1)?;
-        let y = self.up0_conv.forward(&y)?.apply_t(&self.up0_bn, train)?.relu()?;
+        let y = self.up0_bn.forward_act(&self.up0_conv.forward(&y)?, train, Activation::Relu)?;
         let y = self.up0_res.forward_t(&y, train)?;
         self.out.forward(&y)?.tanh()
     }
@@ -124,14 +125,15 @@ impl Discriminator {
 
     /// Logits, shape (batch,).
     pub fn forward_t(&self, condition: &Tensor, region: &Tensor, train: bool) -> Result<Tensor> {
-        let lrelu = |x: Tensor| candle_nn::ops::leaky_relu(&x, SLOPE);
-        let a = lrelu(self.in_a.forward(condition)?.apply_t(&self.in_a_bn, train)?)?;
-        let b = lrelu(self.in_b.forward(region)?)?;
+        let lrelu = Activation::LeakyRelu(SLOPE);
+        let stage = |(conv, bn): &(Conv, BatchNorm), x: &Tensor| bn.forward_act(&conv.forward(x)?, train, lrelu);
+        let a = self.in_a_bn.forward_act(&self.in_a.forward(condition)?, train, lrelu)?;
+        let b = rectifier(&self.in_b.forward(region)?, SLOPE)?;
         let x = Tensor::cat(&[&self.attn_a.forward(&a)?, &self.attn_b.forward(&b)?], 1)?;
-        let x = lrelu(self.down1.0.forward(&x)?.apply_t(&self.down1.1, train)?)?;
-        let x = lrelu(self.down2.0.forward(&x)?.apply_t(&self.down2.1, train)?)?;
+        let x = stage(&self.down1, &x)?;
+        let x = stage(&self.down2, &x)?;
         let x = self.attn3.forward(&x)?;
-        let x = lrelu(self.down3.0.forward(&x)?.apply_t(&self.down3.1, train)?)?;
+        let x = stage(&self.down3, &x)?;
         let logits = self.out.forward(&x)?;
         logits.flatten_all()
     }

@@ -1,12 +1,16 @@
-//! Batch normalisation over (B, C, H, W) per channel, fused. Training: one pass for the batch
-//! statistics, one for `y = (x − μ)/σ · γ + β`; backward: one pass for the two per-channel sums
-//! `Σg` and `Σg·x̂`, one for `dx = γ/σ · (g − Σg/M − x̂·Σg·x̂/M)`. Candle's `BatchNorm` transposes
-//! and copies the input and runs about ten broadcast ops each way, each a graph node that
-//! Candle's gradient accumulation zero-fills and adds. Inference is a per-channel affine map.
+//! Batch normalisation over (B, C, H, W) per channel, fused with the rectifier after it.
+//! Training: one pass for the batch statistics, one for `y = act((x − μ)/σ · γ + β)`; backward:
+//! one pass for the per-channel sums `Σg'` and `Σg'·x̂` (`g'` the gradient before the
+//! rectifier, recomputed from x), one for `dx = γ/σ · (g' − Σg'/M − x̂·Σg'·x̂/M)`. Only x is
+//! kept for the backward pass. Candle's `BatchNorm` transposes and copies the input and runs
+//! about ten broadcast ops each way, each a graph node that Candle's gradient accumulation
+//! zero-fills and adds, and its activations are five more nodes. Inference is a per-channel
+//! affine map with the same fused rectifier.
 
+use crate::activation::{Activation, rectify};
 use crate::element::{Float, contiguous, on_fast_path, reduce, sum_zip};
 use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor, bail};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
 
 /// Per-channel statistics of one batch: mean and biased variance over `count` values each.
@@ -22,6 +26,18 @@ pub struct BatchStats {
 /// normalised output, differentiable in all three, and the batch statistics it used (for the
 /// caller's running averages).
 pub fn batch_norm_train(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<(Tensor, BatchStats)> {
+    batch_norm_act_train(x, weight, bias, eps, Activation::Identity)
+}
+
+/// `act(batch_norm(x))` in training mode: one pass forward, two backward, and only the input is
+/// kept for the backward pass (the normalised values are recomputed there).
+pub fn batch_norm_act_train(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    eps: f64,
+    act: Activation,
+) -> Result<(Tensor, BatchStats)> {
     let (b, c, h, w) = x.dims4()?;
     if weight.dims1()? != c || bias.dims1()? != c {
         bail!("batch_norm: weight {:?} and bias {:?} do not fit input {:?}", weight.dims(), bias.dims(), x.dims());
@@ -34,29 +50,49 @@ pub fn batch_norm_train(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) ->
         let y = centred.broadcast_div(&(&var + eps)?.sqrt()?)?;
         let y = y.broadcast_mul(&weight.reshape((1, c, 1, 1))?)?.broadcast_add(&bias.reshape((1, c, 1, 1))?)?;
         let to_vec = |t: &Tensor| t.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>();
-        return Ok((y, BatchStats { mean: to_vec(&mean)?, var: to_vec(&var)?, count }));
+        return Ok((act.apply_unfused(&y)?, BatchStats { mean: to_vec(&mean)?, var: to_vec(&var)?, count }));
     }
     let x = x.contiguous()?;
     let stats = x.apply_op1_no_bwd(&Stats)?.to_dtype(DType::F64)?.to_vec2::<f64>()?;
     let (mean, var) = (stats[0].clone(), stats[1].clone());
     let inv_std = var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect();
-    let op = Normalise { mean: mean.clone(), inv_std, planes: Planes { channels: c, size: h * w } };
-    let y = x.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?;
+    let op =
+        Normalise { mean: mean.clone(), inv_std, planes: Planes { channels: c, size: h * w }, slope: Slope::of(&act) };
+    let y = x.apply_op2(&parameters(weight, bias, act)?, op)?;
     Ok((y, BatchStats { mean, var, count }))
 }
 
 /// `y = x·scale + shift` per channel for x (B, C, H, W) and scale, shift (C); differentiable in
 /// all three (inference-mode batch norm, with scale and shift from the running statistics).
 pub fn channel_affine(x: &Tensor, scale: &Tensor, shift: &Tensor) -> Result<Tensor> {
+    channel_affine_act(x, scale, shift, Activation::Identity)
+}
+
+/// `act(x·scale + shift)` per channel, in one pass.
+pub fn channel_affine_act(x: &Tensor, scale: &Tensor, shift: &Tensor, act: Activation) -> Result<Tensor> {
     let (_, c, h, w) = x.dims4()?;
     if scale.dims1()? != c || shift.dims1()? != c {
         bail!("channel_affine: scale {:?} and shift {:?} do not fit input {:?}", scale.dims(), shift.dims(), x.dims());
     }
     if !on_fast_path(x) {
         let r = |t: &Tensor| t.reshape((1, c, 1, 1));
-        return x.broadcast_mul(&r(scale)?)?.broadcast_add(&r(shift)?);
+        return act.apply_unfused(&x.broadcast_mul(&r(scale)?)?.broadcast_add(&r(shift)?)?);
     }
-    x.contiguous()?.apply_op3(&scale.contiguous()?, &shift.contiguous()?, Affine(Planes { channels: c, size: h * w }))
+    let op = Affine { planes: Planes { channels: c, size: h * w }, slope: Slope::of(&act) };
+    x.contiguous()?.apply_op2(&parameters(scale, shift, act)?, op)
+}
+
+/// The per-channel parameters as one differentiable vector: scale, shift, then a learned slope
+/// if there is one (Candle's custom ops take at most three arguments; `cat` routes each part's
+/// gradient back).
+fn parameters(scale: &Tensor, shift: &Tensor, act: Activation) -> Result<Tensor> {
+    match act {
+        Activation::PRelu(slope) if slope.elem_count() != 1 => {
+            bail!("batch norm: a PReLU slope must be one value, got shape {:?}", slope.dims())
+        }
+        Activation::PRelu(slope) => Tensor::cat(&[scale, shift, &slope.flatten_all()?], 0),
+        _ => Tensor::cat(&[scale, shift], 0),
+    }
 }
 
 /// The NCHW layout: `channels` per image, `size` = H·W values per plane.
@@ -75,13 +111,17 @@ impl Planes {
 
     /// Per-channel sums of `f(channel, plane, image)` over a channel's planes, each channel by
     /// one task in image order (the bytes do not depend on the number of threads).
-    fn sums<T: Float>(&self, f: impl Fn(usize, &[T], usize) -> (f64, f64) + Sync, data: &[T]) -> Vec<(f64, f64)> {
+    fn sums<T: Float, const N: usize>(
+        &self,
+        f: impl Fn(usize, &[T], usize) -> [f64; N] + Sync,
+        data: &[T],
+    ) -> Vec<[f64; N]> {
         (0..self.channels)
             .into_par_iter()
             .map(|c| {
-                self.channel(data, c).enumerate().fold((0.0, 0.0), |acc, (b, plane)| {
-                    let (s0, s1) = f(c, plane, b);
-                    (acc.0 + s0, acc.1 + s1)
+                self.channel(data, c).enumerate().fold([0.0; N], |mut acc, (b, plane)| {
+                    acc.iter_mut().zip(f(c, plane, b)).for_each(|(a, s)| *a += s);
+                    acc
                 })
             })
             .collect()
@@ -105,121 +145,204 @@ struct Stats;
 fn stats<T: Float>(x: &[T], p: Planes) -> Vec<T> {
     let count = (x.len() / p.channels.max(1)).max(1) as f64;
     // Each plane is summed lane-wise in T, planes are accumulated in f64.
-    let sums = p.sums(|_, plane, _| (reduce(plane, T::ZERO, |a, v| a + v).to_f64(), 0.0), x);
-    let mean: Vec<f64> = sums.iter().map(|s| s.0 / count).collect();
+    let sums = p.sums(|_, plane, _| [reduce(plane, T::ZERO, |a, v| a + v).to_f64()], x);
+    let mean: Vec<f64> = sums.iter().map(|s| s[0] / count).collect();
     let sq = p.sums(
         |c, plane, _| {
             let m = T::from_f64(mean[c]);
-            (sum_zip(plane, plane, |v, _| (v - m) * (v - m)).to_f64(), 0.0)
+            [sum_zip(plane, plane, |v, _| (v - m) * (v - m)).to_f64()]
         },
         x,
     );
-    mean.iter().map(|&m| T::from_f64(m)).chain(sq.iter().map(|s| T::from_f64(s.0 / count))).collect()
+    mean.iter().map(|&m| T::from_f64(m)).chain(sq.iter().map(|s| T::from_f64(s[0] / count))).collect()
 }
 
-/// `y = (x − μ)·inv_std·γ + β` with the batch's μ and inv_std.
+/// The rectifier's negative slope: fixed, or learned (the last parameter).
+#[derive(Debug, Clone, Copy)]
+enum Slope {
+    Fixed(f64),
+    Learned,
+}
+
+impl Slope {
+    fn of(act: &Activation) -> Self {
+        act.fixed_slope().map_or(Self::Learned, Self::Fixed)
+    }
+
+    fn value(&self, params: &[f64]) -> f64 {
+        match *self {
+            Self::Fixed(s) => s,
+            Self::Learned => params[params.len() - 1],
+        }
+    }
+}
+
+/// `y = rectify(x·scale + shift)` per channel: what the forward pass computes and the backward
+/// pass recomputes instead of keeping.
+#[derive(Debug)]
+struct Rectified {
+    planes: Planes,
+    scale: Vec<f64>,
+    shift: Vec<f64>,
+    slope: f64,
+}
+
+impl Rectified {
+    fn coef<T: Float>(&self) -> (Vec<(T, T)>, T) {
+        let coef = self.scale.iter().zip(&self.shift).map(|(&a, &b)| (T::from_f64(a), T::from_f64(b))).collect();
+        (coef, T::from_f64(self.slope))
+    }
+
+    fn forward<T: Float>(&self, x: &[T]) -> Vec<T> {
+        let (coef, s) = self.coef::<T>();
+        self.planes.map(x, |c, _, xs, o| {
+            let (a, b) = coef[c];
+            o.iter_mut().zip(xs).for_each(|(o, &v)| *o = rectify(v * a + b, s));
+        })
+    }
+}
+
+/// The output gradient through the rectifier: `g` where the pre-activation is positive, else
+/// `g·slope`.
+#[inline(always)]
+fn through<T: Float>(x: T, g: T, a: T, b: T, s: T) -> T {
+    if x * a + b > T::ZERO { g } else { g * s }
+}
+
+/// (x, g) → (3, C): per channel `Σg'`, `Σg'·(x − centre)` and `Σg·min(p, 0)`, with `p` the
+/// pre-activation and `g'` the gradient before the rectifier.
+#[derive(Debug)]
+struct GradSums<'a> {
+    pre: &'a Rectified,
+    centre: Vec<f64>,
+    learned: bool,
+}
+
+impl GradSums<'_> {
+    fn run<T: Float>(&self, x: &[T], g: &[T]) -> Vec<T> {
+        let p = self.pre.planes;
+        let (coef, s) = self.pre.coef::<T>();
+        let stride = p.channels * p.size;
+        let sums = p.sums(
+            |c, plane, b| {
+                let gs = &g[b * stride + c * p.size..][..p.size];
+                let ((a, t), m) = (coef[c], T::from_f64(self.centre[c]));
+                let slope_sum = match self.learned {
+                    true => sum_zip(plane, gs, |x, g| {
+                        let p = x * a + t;
+                        if p > T::ZERO { T::ZERO } else { g * p }
+                    }),
+                    false => T::ZERO,
+                };
+                [
+                    sum_zip(plane, gs, |x, g| through(x, g, a, t, s)).to_f64(),
+                    sum_zip(plane, gs, |x, g| through(x, g, a, t, s) * (x - m)).to_f64(),
+                    slope_sum.to_f64(),
+                ]
+            },
+            x,
+        );
+        (0..3).flat_map(|i| sums.iter().map(move |s| T::from_f64(s[i]))).collect()
+    }
+}
+
+/// (x, g) → `a·g' + b·x + c` per channel (`g'` as in `GradSums`).
+#[derive(Debug)]
+struct GradInput<'a> {
+    pre: &'a Rectified,
+    coef: Vec<(f64, f64, f64)>,
+}
+
+impl GradInput<'_> {
+    fn run<T: Float>(&self, x: &[T], g: &[T]) -> Vec<T> {
+        let p = self.pre.planes;
+        let (pre, s) = self.pre.coef::<T>();
+        let coef: Vec<(T, T, T)> =
+            self.coef.iter().map(|&(a, b, c)| (T::from_f64(a), T::from_f64(b), T::from_f64(c))).collect();
+        let stride = p.channels * p.size;
+        p.map(x, |c, plane, xs, o| {
+            let ((a, b, cc), (pa, pb)) = (coef[c], pre[c]);
+            let gs = &g[(plane / p.channels) * stride + c * p.size..][..p.size];
+            o.iter_mut().zip(xs).zip(gs).for_each(|((o, &x), &g)| *o = a * through(x, g, pa, pb, s) + b * x + cc);
+        })
+    }
+}
+
+/// The backward pass shared by both ops: the three sums and, if tracked, the input gradient
+/// `a·g' + b·x + c` from per-channel constants made of them.
+fn backward(
+    x: &Tensor,
+    grad: &Tensor,
+    pre: &Rectified,
+    centre: Vec<f64>,
+    learned: bool,
+    input_coef: impl FnOnce(&[Vec<f64>]) -> Vec<(f64, f64, f64)>,
+) -> Result<(Option<Tensor>, Vec<Vec<f64>>)> {
+    let grad = grad.contiguous()?;
+    let sums = x.apply_op2_no_bwd(&grad, &GradSums { pre, centre, learned })?;
+    let sums = sums.to_dtype(DType::F64)?.to_vec2::<f64>()?;
+    let d_x = match x.track_op() {
+        true => Some(x.apply_op2_no_bwd(&grad, &GradInput { pre, coef: input_coef(&sums) })?),
+        false => None,
+    };
+    Ok((d_x, sums))
+}
+
+/// The parameters' gradient: scale, shift, then the slope's if learned.
+fn parameter_grad(
+    d_scale: Vec<f64>,
+    d_shift: &[f64],
+    slope_sums: &[f64],
+    slope: Slope,
+    like: &Tensor,
+) -> Result<Tensor> {
+    let mut v = d_scale;
+    v.extend_from_slice(d_shift);
+    if let Slope::Learned = slope {
+        v.push(slope_sums.iter().sum());
+    }
+    Tensor::new(v, like.device())?.to_dtype(like.dtype())
+}
+
+fn as_f64<T: Float>(v: &[T]) -> Vec<f64> {
+    v.iter().map(|x| x.to_f64()).collect()
+}
+
+/// `y = rectify((x − μ)·inv_std·γ + β)` with the batch's μ and inv_std; arguments (x, params).
 #[derive(Debug)]
 struct Normalise {
     mean: Vec<f64>,
     inv_std: Vec<f64>,
     planes: Planes,
+    slope: Slope,
 }
 
 impl Normalise {
-    fn forward<T: Float>(&self, x: &[T], w: &[T], b: &[T]) -> Vec<T> {
-        let (scale, shift): (Vec<T>, Vec<T>) = (0..self.planes.channels)
-            .map(|c| {
-                let s = w[c].to_f64() * self.inv_std[c];
-                (T::from_f64(s), T::from_f64(b[c].to_f64() - self.mean[c] * s))
-            })
-            .unzip();
-        self.planes.map(x, |c, _, xs, o| {
-            let (s, t) = (scale[c], shift[c]);
-            o.iter_mut().zip(xs).for_each(|(o, &v)| *o = v * s + t);
-        })
+    fn rectified(&self, params: &[f64]) -> Rectified {
+        let c = self.planes.channels;
+        let scale: Vec<f64> = (0..c).map(|i| params[i] * self.inv_std[i]).collect();
+        let shift = (0..c).map(|i| params[c + i] - self.mean[i] * scale[i]).collect();
+        Rectified { planes: self.planes, scale, shift, slope: self.slope.value(params) }
     }
 }
 
-/// (x, g) → (2, C): `Σg` and `Σg·x̂` per channel, x̂ = (x − μ)·inv_std.
-#[derive(Debug)]
-struct GradSums<'a>(&'a Normalise);
-
-/// (x, g) → dx = γ·inv_std·(g − Σg/M − x̂·Σg·x̂/M), with γ and the sums fixed.
-#[derive(Debug)]
-struct GradInput<'a> {
-    norm: &'a Normalise,
-    weight: Vec<f64>,
-    sums: Vec<Vec<f64>>,
-}
-
-impl GradSums<'_> {
-    fn run<T: Float>(&self, x: &[T], g: &[T]) -> Vec<T> {
-        let n = self.0;
-        let p = n.planes;
-        let stride = p.channels * p.size;
-        let sums = p.sums(
-            |c, plane, b| {
-                let gs = &g[b * stride + c * p.size..][..p.size];
-                let (m, s) = (T::from_f64(n.mean[c]), T::from_f64(n.inv_std[c]));
-                let sum_g = reduce(gs, T::ZERO, |a, v| a + v);
-                (sum_g.to_f64(), sum_zip(plane, gs, |x, g| g * ((x - m) * s)).to_f64())
-            },
-            x,
-        );
-        sums.iter().map(|s| T::from_f64(s.0)).chain(sums.iter().map(|s| T::from_f64(s.1))).collect()
-    }
-}
-
-impl GradInput<'_> {
-    fn run<T: Float>(&self, x: &[T], g: &[T]) -> Vec<T> {
-        let n = self.norm;
-        let p = n.planes;
-        let count = (x.len() / p.channels.max(1)).max(1) as f64;
-        // dx = a·g + b·x + c per channel, folding μ, inv_std and the sums into three constants.
-        let coef: Vec<(T, T, T)> = (0..p.channels)
-            .map(|c| {
-                let (m, s) = (n.mean[c], n.inv_std[c]);
-                let k = self.weight[c] * s;
-                let (sg, sgx) = (self.sums[0][c] / count, self.sums[1][c] / count);
-                // k·(g − sg − (x − m)·s·sgx)
-                let bx = -k * s * sgx;
-                (T::from_f64(k), T::from_f64(bx), T::from_f64(-k * sg - bx * m))
-            })
-            .collect();
-        let stride = p.channels * p.size;
-        p.map(x, |c, plane, xs, o| {
-            let (a, b, cc) = coef[c];
-            let gs = &g[(plane / p.channels) * stride + c * p.size..][..p.size];
-            o.iter_mut().zip(xs).zip(gs).for_each(|((o, &x), &g)| *o = a * g + b * x + cc);
-        })
-    }
-}
-
-/// `y = x·scale + shift` per channel.
+/// `y = rectify(x·scale + shift)` per channel; arguments (x, params).
 #[derive(Debug, Clone, Copy)]
-struct Affine(Planes);
-
-/// (x, g) → (2, C): `Σg` and `Σg·x` per channel (the shift and scale gradients of `Affine`).
-#[derive(Debug, Clone, Copy)]
-struct AffineGradSums(Planes);
-
-fn affine<T: Float>(x: &[T], scale: &[T], shift: &[T], p: Planes) -> Vec<T> {
-    p.map(x, |c, _, xs, o| {
-        let (s, t) = (scale[c], shift[c]);
-        o.iter_mut().zip(xs).for_each(|(o, &v)| *o = v * s + t);
-    })
+struct Affine {
+    planes: Planes,
+    slope: Slope,
 }
 
-fn affine_grad_sums<T: Float>(x: &[T], g: &[T], p: Planes) -> Vec<T> {
-    let stride = p.channels * p.size;
-    let sums = p.sums(
-        |c, plane, b| {
-            let gs = &g[b * stride + c * p.size..][..p.size];
-            (reduce(gs, T::ZERO, |a, v| a + v).to_f64(), sum_zip(plane, gs, |x, g| g * x).to_f64())
-        },
-        x,
-    );
-    sums.iter().map(|s| T::from_f64(s.0)).chain(sums.iter().map(|s| T::from_f64(s.1))).collect()
+impl Affine {
+    fn rectified(&self, params: &[f64]) -> Rectified {
+        let c = self.planes.channels;
+        Rectified {
+            planes: self.planes,
+            scale: params[..c].to_vec(),
+            shift: params[c..2 * c].to_vec(),
+            slope: self.slope.value(params),
+        }
+    }
 }
 
 macro_rules! dispatch {
@@ -262,44 +385,47 @@ impl CustomOp1 for Stats {
     }
 }
 
-impl CustomOp3 for Normalise {
+impl CustomOp2 for Normalise {
     fn name(&self) -> &'static str {
         "lodestar-batch-norm"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        dispatch!(self.name(), l1.shape().clone(), [s1, l1, s2, l2, s3, l3], |x, w, b| self.forward(x, w, b))
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        dispatch!(self.name(), l1.shape().clone(), [s1, l1, s2, l2], |x, params| self
+            .rectified(&as_f64(params))
+            .forward(x))
     }
 
     fn bwd(
         &self,
         x: &Tensor,
-        w: &Tensor,
-        b: &Tensor,
+        params: &Tensor,
         _res: &Tensor,
         grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let sums = x.apply_op2_no_bwd(&grad, &GradSums(self))?; // (2, C)
-        let d_x = match x.track_op() {
-            true => {
-                let weight = w.to_dtype(DType::F64)?.to_vec1::<f64>()?;
-                let sums = sums.to_dtype(DType::F64)?.to_vec2::<f64>()?;
-                Some(x.apply_op2_no_bwd(&grad, &GradInput { norm: self, weight, sums })?)
-            }
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let pv = params.to_dtype(DType::F64)?.to_vec1::<f64>()?;
+        let pre = self.rectified(&pv);
+        let count = (x.elem_count() / self.planes.channels.max(1)).max(1) as f64;
+        // Σg'·x̂ per channel, x̂ = (x − μ)·inv_std.
+        let sum_gx =
+            |sums: &[Vec<f64>]| -> Vec<f64> { sums[1].iter().zip(&self.inv_std).map(|(s, i)| s * i).collect() };
+        let (d_x, sums) = backward(x, grad, &pre, self.mean.clone(), matches!(self.slope, Slope::Learned), |sums| {
+            // dx = k·(g' − Σg'/M − x̂·Σg'x̂/M), k = γ·inv_std, folded into a·g' + b·x + c.
+            let sgx = sum_gx(sums);
+            (0..self.planes.channels)
+                .map(|c| {
+                    let (m, s) = (self.mean[c], self.inv_std[c]);
+                    let k = pv[c] * s;
+                    let bx = -k * s * sgx[c] / count;
+                    (k, bx, -k * sums[0][c] / count - bx * m)
+                })
+                .collect()
+        })?;
+        let d_params = match params.track_op() {
+            true => Some(parameter_grad(sum_gx(&sums), &sums[0], &sums[2], self.slope, params)?),
             false => None,
         };
-        let d_w = if w.track_op() { Some(sums.get(1)?) } else { None };
-        let d_b = if b.track_op() { Some(sums.get(0)?) } else { None };
-        Ok((d_x, d_w, d_b))
+        Ok((d_x, d_params))
     }
 }
 
@@ -309,7 +435,7 @@ impl CustomOp2 for GradSums<'_> {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        dispatch!(self.name(), Shape::from((2, self.0.planes.channels)), [s1, l1, s2, l2], |x, g| self.run(x, g))
+        dispatch!(self.name(), Shape::from((3, self.pre.planes.channels)), [s1, l1, s2, l2], |x, g| self.run(x, g))
     }
 }
 
@@ -323,54 +449,33 @@ impl CustomOp2 for GradInput<'_> {
     }
 }
 
-impl CustomOp3 for Affine {
+impl CustomOp2 for Affine {
     fn name(&self) -> &'static str {
         "lodestar-channel-affine"
     }
 
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        dispatch!(self.name(), l1.shape().clone(), [s1, l1, s2, l2, s3, l3], |x, s, t| affine(x, s, t, self.0))
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        dispatch!(self.name(), l1.shape().clone(), [s1, l1, s2, l2], |x, params| self
+            .rectified(&as_f64(params))
+            .forward(x))
     }
 
     fn bwd(
         &self,
         x: &Tensor,
-        scale: &Tensor,
-        shift: &Tensor,
+        params: &Tensor,
         _res: &Tensor,
         grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
-        let d_x = match x.track_op() {
-            true => Some(grad.apply_op3_no_bwd(scale, &scale.zeros_like()?, self)?),
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let pre = self.rectified(&params.to_dtype(DType::F64)?.to_vec1::<f64>()?);
+        let centre = vec![0.0; self.planes.channels];
+        let (d_x, sums) = backward(x, grad, &pre, centre, matches!(self.slope, Slope::Learned), |_| {
+            pre.scale.iter().map(|&a| (a, 0.0, 0.0)).collect()
+        })?;
+        let d_params = match params.track_op() {
+            true => Some(parameter_grad(sums[1].clone(), &sums[0], &sums[2], self.slope, params)?),
             false => None,
         };
-        let (d_scale, d_shift) = if scale.track_op() || shift.track_op() {
-            let sums = x.apply_op2_no_bwd(&grad, &AffineGradSums(self.0))?;
-            (scale.track_op().then(|| sums.get(1)).transpose()?, shift.track_op().then(|| sums.get(0)).transpose()?)
-        } else {
-            (None, None)
-        };
-        Ok((d_x, d_scale, d_shift))
-    }
-}
-
-impl CustomOp2 for AffineGradSums {
-    fn name(&self) -> &'static str {
-        "lodestar-channel-affine-grad-sums"
-    }
-
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        dispatch!(self.name(), Shape::from((2, self.0.channels)), [s1, l1, s2, l2], |x, g| affine_grad_sums(
-            x, g, self.0
-        ))
+        Ok((d_x, d_params))
     }
 }

@@ -5,6 +5,7 @@
 //!
 //! This crate owns kernels only; it must not know about models, data or training.
 
+pub mod activation;
 pub mod allocator;
 pub mod attention;
 pub mod batch_norm;
@@ -13,8 +14,9 @@ mod element;
 pub mod gemm;
 pub mod softmax;
 
+pub use activation::{Activation, rectifier};
 pub use attention::attention;
-pub use batch_norm::{BatchStats, batch_norm_train, channel_affine};
+pub use batch_norm::{BatchStats, batch_norm_act_train, batch_norm_train, channel_affine, channel_affine_act};
 pub use conv::{conv_transpose2d, conv2d};
 pub use element::Float;
 pub use softmax::softmax_last_dim;
