@@ -80,14 +80,13 @@ impl Geometry {
 
     /// Calls `f(row, c, kx, iy, gx0, gx1, at)` for every patch-matrix row `row` = (c, ky, kx) and
     /// every grid row segment `gx0..gx1` of the positions `l0..l0 + n` whose tap reads image row
-    /// `iy`, where `at` is the segment's first column within the block; segments reading padding
-    /// are skipped.
+    /// `iy` (`None`: a padding row), where `at` is the segment's first column within the block.
     #[inline]
     fn for_each_segment(
         &self,
         l0: usize,
         n: usize,
-        mut f: impl FnMut(usize, usize, usize, usize, usize, usize, usize),
+        mut f: impl FnMut(usize, usize, usize, Option<usize>, usize, usize, usize),
     ) {
         let (k, gw) = (self.kernel, self.grid_w);
         let rows = (l0 / gw)..(l0 + n).div_ceil(gw);
@@ -96,7 +95,7 @@ impl Geometry {
                 for kx in 0..k {
                     let row = (c * k + ky) * k + kx;
                     for gy in rows.clone() {
-                        let Some(iy) = self.source(gy, ky, self.height) else { continue };
+                        let iy = self.source(gy, ky, self.height);
                         let gx0 = l0.saturating_sub(gy * gw);
                         let gx1 = (l0 + n - gy * gw).min(gw);
                         f(row, c, kx, iy, gx0, gx1, gy * gw + gx0 - l0);
@@ -108,22 +107,26 @@ impl Geometry {
 }
 
 /// Columns `l0..l0 + n` of one image's `K × L` patch matrix, as a `K × n` matrix in `cols`.
+/// Every element is written once (padding as zeros), with no fill pass first.
 fn im2col<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [T]) {
     let plane = g.height * g.width;
     let cols = &mut cols[..g.k() * n];
-    cols.fill(T::ZERO);
     g.for_each_segment(l0, n, |row, c, kx, iy, gx0, gx1, at| {
-        let line = &image[c * plane + iy * g.width..][..g.width];
         let dst = &mut cols[row * n + at..][..gx1 - gx0];
+        let Some(iy) = iy else {
+            dst.fill(T::ZERO);
+            return;
+        };
+        let line = &image[c * plane + iy * g.width..][..g.width];
         if g.stride == 1 {
             let (lo, hi) = g.inside(kx);
             let (lo, hi) = (lo.max(gx0), hi.min(gx1).max(lo.max(gx0)));
+            dst[..lo - gx0].fill(T::ZERO);
             dst[lo - gx0..hi - gx0].copy_from_slice(&line[lo + kx - g.padding..hi + kx - g.padding]);
+            dst[hi - gx0..].fill(T::ZERO);
         } else {
             for (gx, d) in (gx0..gx1).zip(dst.iter_mut()) {
-                if let Some(ix) = g.source(gx, kx, g.width) {
-                    *d = line[ix];
-                }
+                *d = g.source(gx, kx, g.width).map_or(T::ZERO, |ix| line[ix]);
             }
         }
     });
@@ -134,6 +137,7 @@ fn im2col<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [
 fn col2im<T: Float>(cols: &[T], g: &Geometry, l0: usize, n: usize, image: &mut [T]) {
     let plane = g.height * g.width;
     g.for_each_segment(l0, n, |row, c, kx, iy, gx0, gx1, at| {
+        let Some(iy) = iy else { return };
         let line = &mut image[c * plane + iy * g.width..][..g.width];
         let src = &cols[row * n + at..][..gx1 - gx0];
         if g.stride == 1 {
