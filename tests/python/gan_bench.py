@@ -21,6 +21,9 @@ def main(width, reps, batch=16):
     om = torch.optim.Adam(dm.parameters(), 1e-5, betas=(0.5, 0.99))
     op = torch.optim.Adam(dp.parameters(), 1e-5, betas=(0.5, 0.99))
     infer, step = [], []
+    g.eval()
+    with torch.no_grad():  # one untimed inference first, as the Candle side does
+        g(x["map"], x["point"], x["noise"])
     for _ in range(reps):
         g.eval()
         t = time.perf_counter()

@@ -31,6 +31,8 @@ fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
     let mut opt_p = AdamW::new(trainable(&gan.d_point.vars), params(1e-5)).unwrap();
     let mut infer = Vec::new();
     let mut step = Vec::new();
+    // One untimed inference first (as the PyTorch side does): first-touch page faults.
+    gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
     for _ in 0..reps {
         let t = Instant::now();
         gan.generator
@@ -121,7 +123,8 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|");
     for name in presets.split(',') {
         let preset: Preset = name.trim().parse().expect("preset");
-        let reps = if preset == Preset::Paper { 2 } else { 5 };
+        // Odd, so the median is a measured rep.
+        let reps = if preset == Preset::Paper { 3 } else { 5 };
         let measured_rss = reset_peak_rss();
         let (ci, cs) = candle_times(preset, reps);
         let rss = |mb: Option<f64>| mb.map_or("?".to_string(), |mb| format!("{mb:.0} MB"));

@@ -2,7 +2,8 @@
 //! per-image im2col shapes of the model's convolutions and attention, one thread (as the kernels
 //! call it when images run in parallel) and all threads — the same shapes as the C study in
 //! `benches/gemm/gemm_study.c`, so rows compare directly — and one whole op: a 3×3 convolution
-//! 64→64 on 64×64 at batch 16, forward + both backward products, lodestar's against Candle's.
+//! 64→64 on 64×64 at batch 16, forward alone and with both backward products, lodestar's against
+//! Candle's.
 
 use candle_core::{Device, Tensor, Var};
 use lodestar_kernels::gemm::{Mat, gemm};
@@ -48,14 +49,16 @@ fn gflops(m: usize, n: usize, k: usize, ta: bool, tb: bool, threads: usize) -> f
     })
 }
 
-/// Forward + input and weight gradients of a 3×3, stride-1 convolution: GFLOP/s (best of 3).
-fn conv_gflops(fused: bool) -> f64 {
+/// A 3×3, stride-1 convolution 64→64 on 64×64 at batch 16, its forward pass alone and forward
+/// + input and weight gradients: GFLOP/s of each (best of 5). The backward is timed from
+/// `backward()` on `Σ y·g`, so it includes Candle's own multiply backward (one full pass).
+fn conv_gflops(fused: bool) -> (f64, f64) {
     let (b, c, hw) = (16, 64, 64);
     let x = Var::from_tensor(&Tensor::rand(-1f32, 1.0, (b, c, hw, hw), &Device::Cpu).unwrap()).unwrap();
     let w = Var::from_tensor(&Tensor::rand(-0.1f32, 0.1, (c, c, 3, 3), &Device::Cpu).unwrap()).unwrap();
     let g = Tensor::rand(-1f32, 1.0, (b, c, hw, hw), &Device::Cpu).unwrap();
-    let flops = 3.0 * 2.0 * (b * c * c * 9 * hw * hw) as f64;
-    (0..3)
+    let flops = 2.0 * (b * c * c * 9 * hw * hw) as f64;
+    (0..5)
         .map(|_| {
             let t = Instant::now();
             let y = if fused {
@@ -63,14 +66,24 @@ fn conv_gflops(fused: bool) -> f64 {
             } else {
                 x.as_tensor().conv2d(w.as_tensor(), 1, 1, 1, 1).unwrap()
             };
-            let grads = (y * &g).unwrap().sum_all().unwrap().backward().unwrap();
+            let forward = t.elapsed().as_secs_f64();
+            let loss = (y * &g).unwrap().sum_all().unwrap();
+            let t = Instant::now();
+            let grads = loss.backward().unwrap();
+            let backward = t.elapsed().as_secs_f64();
             assert!(grads.get(x.as_tensor()).is_some() && grads.get(w.as_tensor()).is_some());
-            flops / t.elapsed().as_secs_f64() / 1e9
+            (flops / forward / 1e9, 3.0 * flops / (forward + backward) / 1e9)
         })
-        .fold(0.0, f64::max)
+        .fold((0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)))
 }
 
+// Measured with the allocator the `lodestar` binary ships with (glibc's returns each 16 MB
+// tensor to the kernel, and the page faults halved the backward figure).
+#[global_allocator]
+static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+
 fn main() {
+    lodestar_kernels::allocator::keep_freed_memory();
     if std::env::args().any(|a| a == "--list") {
         return;
     }
@@ -87,9 +100,12 @@ fn main() {
         );
     }
     println!();
-    println!("3x3 conv 64->64 on 64x64, batch 16, forward + input and weight gradients, {all} threads");
-    println!("| implementation | GFLOP/s |");
-    println!("|---|---|");
-    println!("| lodestar_kernels::conv2d ({backend}) | {:.1} |", conv_gflops(true));
-    println!("| Candle 0.11 conv2d | {:.1} |", conv_gflops(false));
+    println!("3x3 conv 64->64 on 64x64, batch 16, {all} threads, GFLOP/s");
+    println!("| implementation | forward | forward + input and weight gradients |");
+    println!("|---|---|---|");
+    for (name, fused) in [(format!("lodestar_kernels::conv2d ({backend})"), true), ("Candle 0.11 conv2d".into(), false)]
+    {
+        let (forward, both) = conv_gflops(fused);
+        println!("| {name} | {forward:.1} | {both:.1} |");
+    }
 }
