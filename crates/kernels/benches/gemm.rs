@@ -49,8 +49,8 @@ fn gflops(m: usize, n: usize, k: usize, ta: bool, tb: bool, threads: usize) -> f
     })
 }
 
-/// A 3×3, stride-1 convolution 64→64 on 64×64 at batch 16, its forward pass alone and forward
-/// + input and weight gradients: GFLOP/s of each (best of 5). The backward is timed from
+/// A 3×3, stride-1 convolution 64→64 on 64×64 at batch 16, its forward pass alone and with the
+/// input and weight gradients: GFLOP/s of each (best of 5). The backward is timed from
 /// `backward()` on `Σ y·g`, so it includes Candle's own multiply backward (one full pass).
 fn conv_gflops(fused: bool) -> (f64, f64) {
     let (b, c, hw) = (16, 64, 64);
