@@ -1,4 +1,5 @@
-//! Inference and one full training step (2 discriminator steps + 1 generator step) at batch 16
+//! Inference (`Generator::infer`, the path `lodestar plan` and the evaluator use; PyTorch's side
+//! is `eval()` under `no_grad()`) and one full training step (2 discriminator steps + 1 generator step) at batch 16
 //! on CPU, per preset, with PyTorch's time for the same model and step measured in the same run
 //! (tests/python/gan_bench.py). `LODESTAR_BENCH_PRESETS=tiny,small,paper` picks presets; prints
 //! samples/s, the Candle/PyTorch ratio, and each side's peak resident memory (Linux: the kernel's
@@ -32,12 +33,12 @@ fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
     let mut infer = Vec::new();
     let mut step = Vec::new();
     // One untimed inference first (as the PyTorch side does): first-touch page faults.
-    gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
+    gan.generator.model.infer(&map, &point, &noise).unwrap();
     for _ in 0..reps {
         let t = Instant::now();
         gan.generator
             .model
-            .forward_t(&map, &point, &noise, false)
+            .infer(&map, &point, &noise)
             .unwrap()
             .flatten_all()
             .unwrap()

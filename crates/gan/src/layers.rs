@@ -1,9 +1,9 @@
 //! Building blocks: residual blocks, SAGAN self-attention, down and up stages.
 
 use candle_core::Var;
-use candle_core::{D, Module, ModuleT, Result, Tensor};
+use candle_core::{D, DType, Module, ModuleT, Result, Tensor};
 use candle_nn::{Conv2dConfig, ConvTranspose2dConfig, VarBuilder};
-pub use lodestar_kernels::Activation;
+pub use lodestar_kernels::{Activation, Epilogue};
 
 /// A convolution or transposed convolution. Its variables are made by `candle_nn` (so the
 /// initialisation and checkpoint keys, `weight` and `bias`, are Candle's), and it runs on
@@ -24,6 +24,25 @@ impl Module for Conv {
         } else {
             lodestar_kernels::conv2d(x, &self.weight, self.bias.as_ref(), self.stride, self.padding)
         }
+    }
+}
+
+impl Conv {
+    /// Inference: `rectify((conv(x) + bias)·scale + shift)` per output channel in one pass, with
+    /// no graph (no gradients).
+    pub fn infer(&self, x: &Tensor, epilogue: &Epilogue) -> Result<Tensor> {
+        let b = self.bias.as_ref();
+        if self.transposed {
+            lodestar_kernels::conv_transpose2d_infer(x, &self.weight, b, self.stride, self.padding, epilogue)
+        } else {
+            lodestar_kernels::conv2d_infer(x, &self.weight, b, self.stride, self.padding, epilogue)
+        }
+    }
+
+    /// `infer` with a rectifier alone (slope 1: none).
+    pub fn infer_rectified(&self, x: &Tensor, slope: f64) -> Result<Tensor> {
+        let (a, b, _, _) = self.weight.dims4()?;
+        self.infer(x, &Epilogue::rectifier(if self.transposed { b } else { a }, slope))
     }
 }
 
@@ -119,6 +138,23 @@ impl BatchNorm {
     }
 }
 
+impl BatchNorm {
+    /// This layer in inference mode, and the rectifier after it, as a convolution epilogue.
+    pub fn epilogue(&self, act: Activation) -> Result<Epilogue> {
+        let values = |t: &Tensor| t.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>();
+        let (weight, bias) = (values(&self.weight)?, values(&self.bias)?);
+        let (mean, var) = (values(self.running_mean.as_tensor())?, values(self.running_var.as_tensor())?);
+        let scale: Vec<f64> = weight.iter().zip(&var).map(|(w, v)| w / (v + self.eps).sqrt()).collect();
+        let shift = bias.iter().zip(&mean).zip(&scale).map(|((b, m), s)| b - m * s).collect();
+        let slope = match (act.fixed_slope(), act) {
+            (Some(s), _) => s,
+            (None, Activation::PRelu(slope)) => values(slope)?[0],
+            (None, _) => candle_core::bail!("batch norm: no slope for {act:?}"),
+        };
+        Ok(Epilogue { scale, shift, slope })
+    }
+}
+
 /// Conv3×3 → BN → PReLU → Conv3×3 → BN, plus the input. (PathGAN adds the input a second time
 /// around each block, `F(x) + 2x`; the paper's residual cell does not, and neither does lodestar.)
 #[derive(Debug, Clone)]
@@ -148,6 +184,14 @@ impl ModuleT for ResBlock {
         let y = self.bn1.forward_act(&self.conv1.forward(x)?, train, Activation::PRelu(&self.prelu))?;
         let y = self.conv2.forward(&y)?.apply_t(&self.bn2, train)?;
         y + x
+    }
+}
+
+impl ResBlock {
+    /// Inference, each batch norm and rectifier inside its convolution; no graph.
+    pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.conv1.infer(x, &self.bn1.epilogue(Activation::PRelu(&self.prelu))?)?;
+        self.conv2.infer(&y, &self.bn2.epilogue(Activation::Identity)?)? + x
     }
 }
 
@@ -217,6 +261,20 @@ impl ModuleT for DownStage {
     }
 }
 
+impl DownStage {
+    /// Inference, as `ResBlock::infer`.
+    pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
+        let mut y = match &self.down {
+            Some((conv, bn)) => conv.infer(x, &bn.epilogue(Activation::Relu)?)?,
+            None => x.clone(),
+        };
+        for r in &self.res {
+            y = r.infer(&y)?;
+        }
+        Ok(y)
+    }
+}
+
 /// A doubling transposed convolution (ConvT k4 s2 → BN → ReLU), then two residual blocks.
 #[derive(Debug, Clone)]
 pub struct UpStage {
@@ -240,6 +298,17 @@ impl ModuleT for UpStage {
         let mut y = self.bn.forward_act(&self.up.forward(x)?, train, Activation::Relu)?;
         for r in &self.res {
             y = r.forward_t(&y, train)?;
+        }
+        Ok(y)
+    }
+}
+
+impl UpStage {
+    /// Inference, as `ResBlock::infer`.
+    pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
+        let mut y = self.up.infer(x, &self.bn.epilogue(Activation::Relu)?)?;
+        for r in &self.res {
+            y = r.infer(&y)?;
         }
         Ok(y)
     }

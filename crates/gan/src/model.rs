@@ -71,6 +71,31 @@ impl Generator {
     }
 }
 
+impl Generator {
+    /// The inference path: the function `forward_t(.., false)` computes, with every batch norm
+    /// and rectifier run inside the convolution before it (one pass instead of three). It
+    /// builds no graph, so nothing it returns has a gradient — the counterpart of PyTorch's
+    /// `eval()` under `no_grad()`.
+    pub fn infer(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
+        let m = self.map_in.infer_rectified(map, 0.0)?;
+        let p = self.point_in.infer_rectified(point, 0.0)?;
+        let n = self.noise_in.infer_rectified(noise, 0.0)?;
+        let x = Tensor::cat(&[&m, &p, &n], 1)?;
+        let d0 = self.down[0].infer(&x)?;
+        let mut y = d0.clone();
+        for stage in &self.down[1..] {
+            y = stage.infer(&y)?;
+        }
+        for stage in &self.up {
+            y = stage.infer(&y)?;
+        }
+        let y = Tensor::cat(&[&y, &d0], 1)?;
+        let y = self.up0_conv.infer(&y, &self.up0_bn.epilogue(Activation::Relu)?)?;
+        let y = self.up0_res.infer(&y)?;
+        self.out.infer_rectified(&y, 1.0)?.tanh()
+    }
+}
+
 /// Which conditioning image a discriminator looks at beside the region.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DiscriminatorKind {

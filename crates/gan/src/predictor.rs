@@ -69,7 +69,7 @@ impl RegionPredictor {
             noise.extend(noise_image(seed, &[i as u64]));
         }
         let t = |v: Vec<f32>, c: usize| Tensor::from_vec(v, (n, c, s, s), &self.device);
-        let out = self.gan.generator.model.forward_t(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?, false)?;
+        let out = self.gan.generator.model.infer(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?)?;
         let out = out.flatten_all()?.to_vec1::<f32>()?;
         Ok(queries
             .iter()

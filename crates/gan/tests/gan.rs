@@ -44,6 +44,30 @@ fn output_shapes_for_tiny_and_small() {
 }
 
 #[test]
+fn the_inference_path_computes_the_eval_forward() {
+    for preset in [Preset::Tiny, Preset::Small] {
+        let gan = Gan::new(preset, 4, &Device::Cpu).unwrap();
+        let (map, point, noise, _) = batch(3, 5);
+        // Train-mode passes move the running statistics off their initial 0 and 1; PReLU
+        // slopes get distinct values, so a mixed-up slope or statistic shows.
+        for _ in 0..3 {
+            gan.generator.model.forward_t(&map, &point, &noise, true).unwrap();
+        }
+        for (i, (name, var)) in gan.generator.vars.data().lock().unwrap().iter().enumerate() {
+            if name.ends_with("prelu.weight") {
+                var.set(&Tensor::new(&[0.05f32 + 0.01 * (i % 7) as f32], &Device::Cpu).unwrap()).unwrap();
+            }
+        }
+        let eval = gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
+        let infer = gan.generator.model.infer(&map, &point, &noise).unwrap();
+        let diff = (&eval - &infer).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap();
+        let diff = diff.to_scalar::<f32>().unwrap();
+        assert!(diff < 1e-4, "{preset}: inference differs from the eval forward by {diff}");
+        assert!(!infer.track_op(), "the inference path builds no graph");
+    }
+}
+
+#[test]
 fn self_attention_with_zero_gamma_is_the_identity() {
     let vars = VarMap::new();
     let vb = VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu);

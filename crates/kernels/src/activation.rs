@@ -21,7 +21,7 @@ pub enum Activation<'a> {
 
 impl Activation<'_> {
     /// The fixed negative slope, or `None` for a learned one.
-    pub(crate) fn fixed_slope(&self) -> Option<f64> {
+    pub fn fixed_slope(&self) -> Option<f64> {
         match *self {
             Self::Identity => Some(1.0),
             Self::Relu => Some(0.0),

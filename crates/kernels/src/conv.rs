@@ -13,6 +13,7 @@
 //! the op, so no broadcast, permute or copy node appears in the graph. Candle's own CPU backward
 //! runs a direct transposed-convolution loop and computes every input gradient.
 
+use crate::activation::rectify;
 use crate::element::{Float, contiguous, on_fast_path};
 use crate::gemm::{Mat, gemm, gemm_into, per_image};
 use candle_core::backend::BackendStorage;
@@ -179,10 +180,40 @@ impl Geometry {
     }
 }
 
-fn add_bias<T: Float>(out: &mut [T], bias: Option<&[T]>, plane: usize) {
-    if let Some(bias) = bias {
-        for (row, &b) in out.chunks_mut(plane).zip(bias) {
-            row.iter_mut().for_each(|v| *v += b);
+/// Per-channel `y = rectify(y·scale + shift)` run in a convolution's bias pass, for inference: a
+/// batch norm with its running statistics and the rectifier after it (see `conv2d_infer`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Epilogue {
+    pub scale: Vec<f64>,
+    pub shift: Vec<f64>,
+    /// The rectifier's negative slope: 1 none, 0 ReLU.
+    pub slope: f64,
+}
+
+impl Epilogue {
+    /// A rectifier alone over `channels` channels.
+    pub fn rectifier(channels: usize, slope: f64) -> Self {
+        Self { scale: vec![1.0; channels], shift: vec![0.0; channels], slope }
+    }
+}
+
+/// Adds the bias to each channel's plane, then applies the epilogue if there is one.
+fn finish<T: Float>(out: &mut [T], bias: Option<&[T]>, epilogue: Option<&Epilogue>, plane: usize) {
+    match epilogue {
+        Some(e) => {
+            let s = T::from_f64(e.slope);
+            for (c, row) in out.chunks_mut(plane).enumerate() {
+                let b = bias.map_or(T::ZERO, |b| b[c]);
+                let (a, t) = (T::from_f64(e.scale[c]), T::from_f64(e.shift[c]));
+                row.iter_mut().for_each(|v| *v = rectify((*v + b) * a + t, s));
+            }
+        }
+        None => {
+            if let Some(bias) = bias {
+                for (row, &b) in out.chunks_mut(plane).zip(bias) {
+                    row.iter_mut().for_each(|v| *v += b);
+                }
+            }
         }
     }
 }
@@ -193,7 +224,14 @@ fn columns<T>(data: &[T], l: usize, l0: usize) -> Mat<'_, T> {
 }
 
 /// `y_b = W · cols(x_b) + bias` for every image: (B, C, H, W) → (B, M, grid_h, grid_w).
-fn forward<T: Float>(x: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usize) -> Vec<T> {
+fn forward<T: Float>(
+    x: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    epilogue: Option<&Epilogue>,
+    g: &Geometry,
+    m: usize,
+) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = x.len() / g.image();
     let mut out = vec![T::ZERO; batch * m * l];
@@ -208,13 +246,20 @@ fn forward<T: Float>(x: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usiz
             };
             gemm_into(m, n, k, Mat::rows(w, k), patches, &mut y[l0..], l, false, threads);
         }
-        add_bias(y, bias, l);
+        finish(y, bias, epilogue, l);
     });
     out
 }
 
 /// `x_b = col2im(Wᵀ · y_b) + bias` for every image: (B, M, grid_h, grid_w) → (B, C, H, W).
-fn adjoint<T: Float>(y: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usize) -> Vec<T> {
+fn adjoint<T: Float>(
+    y: &[T],
+    w: &[T],
+    bias: Option<&[T]>,
+    epilogue: Option<&Epilogue>,
+    g: &Geometry,
+    m: usize,
+) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = y.len() / (m * l);
     let mut out = vec![T::ZERO; batch * g.image()];
@@ -228,7 +273,7 @@ fn adjoint<T: Float>(y: &[T], w: &[T], bias: Option<&[T]>, g: &Geometry, m: usiz
                 col2im(cols, g, l0, n, x);
             }
         }
-        add_bias(x, bias, g.height * g.width);
+        finish(x, bias, epilogue, g.height * g.width);
     });
     out
 }
@@ -269,14 +314,16 @@ enum Direction {
     Adjoint,
 }
 
-/// `Forward` or `Adjoint` over (input, weight as `M × K`), with a bias as a third argument.
-#[derive(Debug, Clone, Copy)]
+/// `Forward` or `Adjoint` over (input, weight as `M × K`), with a bias as a third argument, and
+/// for inference an epilogue (then the op has no backward pass).
+#[derive(Debug, Clone)]
 struct ConvOp {
     geometry: Geometry,
     /// Rows of the weight matrix (output channels of a convolution, input channels of a
     /// transposed one).
     m: usize,
     direction: Direction,
+    epilogue: Option<Epilogue>,
 }
 
 /// The weight gradient of a `ConvOp`, shaped like its weight.
@@ -298,8 +345,8 @@ impl ConvOp {
 
     fn run<T: Float>(&self, input: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
         match self.direction {
-            Direction::Forward => forward(input, w, bias, &self.geometry, self.m),
-            Direction::Adjoint => adjoint(input, w, bias, &self.geometry, self.m),
+            Direction::Forward => forward(input, w, bias, self.epilogue.as_ref(), &self.geometry, self.m),
+            Direction::Adjoint => adjoint(input, w, bias, self.epilogue.as_ref(), &self.geometry, self.m),
         }
     }
 
@@ -336,12 +383,15 @@ impl ConvOp {
     /// Gradients of (input, weight) for an output gradient, each only if the graph tracks it.
     fn grads(&self, input: &Tensor, w: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
+        if self.epilogue.is_some() {
+            bail!("{}: an inference convolution (with an epilogue) has no backward pass", CustomOp2::name(self));
+        }
         let dual = ConvOp {
             direction: match self.direction {
                 Direction::Forward => Direction::Adjoint,
                 Direction::Adjoint => Direction::Forward,
             },
-            ..*self
+            ..self.clone()
         };
         let d_input = match input.track_op() {
             true => Some(grad.apply_op2_no_bwd(w, &dual)?),
@@ -438,14 +488,69 @@ impl CustomOp2 for WeightGradOp {
 
 fn apply(op: ConvOp, x: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
     let (x, w) = (x.contiguous()?, w.contiguous()?);
-    match bias {
-        Some(b) => x.apply_op3(&w, &b.contiguous()?, op),
-        None => x.apply_op2(&w, op),
+    match (bias, op.epilogue.is_some()) {
+        (Some(b), false) => x.apply_op3(&w, &b.contiguous()?, op),
+        (None, false) => x.apply_op2(&w, op),
+        (Some(b), true) => x.apply_op3_no_bwd(&w, &b.contiguous()?, &op),
+        (None, true) => x.apply_op2_no_bwd(&w, &op),
     }
+}
+
+/// The epilogue composed from Candle's ops (off the CPU).
+fn epilogue_unfused(y: &Tensor, e: &Epilogue) -> Result<Tensor> {
+    let c = e.scale.len();
+    let per_channel = |v: &[f64]| Tensor::new(v, y.device())?.to_dtype(y.dtype())?.reshape((1, c, 1, 1));
+    let p = y.broadcast_mul(&per_channel(&e.scale)?)?.broadcast_add(&per_channel(&e.shift)?)?;
+    p.maximum(0.0)? + (p.minimum(0.0)? * e.slope)?
+}
+
+fn check_epilogue(e: &Epilogue, channels: usize) -> Result<()> {
+    if e.scale.len() != channels || e.shift.len() != channels {
+        bail!("conv epilogue: {} scales and {} shifts for {channels} output channels", e.scale.len(), e.shift.len());
+    }
+    Ok(())
+}
+
+/// Inference: `rectify((conv2d(x, w) + bias)·scale + shift)` per output channel in one pass, with
+/// no backward pass (the result tracks no gradient).
+pub fn conv2d_infer(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+    epilogue: &Epilogue,
+) -> Result<Tensor> {
+    check_epilogue(epilogue, w.dims4()?.0)?;
+    conv2d_with(x, w, bias, stride, padding, Some(epilogue))
+}
+
+/// Inference: `rectify((conv_transpose2d(x, w) + bias)·scale + shift)`, as `conv2d_infer`.
+pub fn conv_transpose2d_infer(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+    epilogue: &Epilogue,
+) -> Result<Tensor> {
+    check_epilogue(epilogue, w.dims4()?.1)?;
+    conv_transpose2d_with(x, w, bias, stride, padding, Some(epilogue))
 }
 
 /// `conv2d(x, w) + bias` for x (B, Cin, H, W), w (Cout, Cin, k, k), square kernel, dilation 1.
 pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padding: usize) -> Result<Tensor> {
+    conv2d_with(x, w, bias, stride, padding, None)
+}
+
+fn conv2d_with(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+    epilogue: Option<&Epilogue>,
+) -> Result<Tensor> {
     let (cout, cin, k, k2) = w.dims4()?;
     let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
@@ -453,13 +558,14 @@ pub fn conv2d(x: &Tensor, w: &Tensor, bias: Option<&Tensor>, stride: usize, padd
     }
     if !on_fast_path(x) {
         let y = x.conv2d(w, padding, stride, 1, 1)?;
-        return match bias {
-            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
-            None => Ok(y),
+        let y = match bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?)?,
+            None => y,
         };
+        return epilogue.map_or(Ok(y.clone()), |e| epilogue_unfused(&y.detach(), e));
     }
     let geometry = Geometry::new(c, h, wd, k, stride, padding)?;
-    apply(ConvOp { geometry, m: cout, direction: Direction::Forward }, x, w, bias)
+    apply(ConvOp { geometry, m: cout, direction: Direction::Forward, epilogue: epilogue.cloned() }, x, w, bias)
 }
 
 /// `conv_transpose2d(x, w) + bias` for x (B, Cin, H, W), w (Cin, Cout, k, k), no output padding.
@@ -470,6 +576,17 @@ pub fn conv_transpose2d(
     stride: usize,
     padding: usize,
 ) -> Result<Tensor> {
+    conv_transpose2d_with(x, w, bias, stride, padding, None)
+}
+
+fn conv_transpose2d_with(
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+    padding: usize,
+    epilogue: Option<&Epilogue>,
+) -> Result<Tensor> {
     let (cin, cout, k, k2) = w.dims4()?;
     let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
@@ -477,10 +594,11 @@ pub fn conv_transpose2d(
     }
     if !on_fast_path(x) {
         let y = x.conv_transpose2d(w, padding, 0, stride, 1)?;
-        return match bias {
-            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?),
-            None => Ok(y),
+        let y = match bias {
+            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?)?,
+            None => y,
         };
+        return epilogue.map_or(Ok(y.clone()), |e| epilogue_unfused(&y.detach(), e));
     }
     let out_h = ((h - 1) * stride + k).checked_sub(2 * padding);
     let out_w = ((wd - 1) * stride + k).checked_sub(2 * padding);
@@ -491,5 +609,5 @@ pub fn conv_transpose2d(
     if (geometry.grid_h, geometry.grid_w) != (h, wd) {
         bail!("conv_transpose2d: stride {stride} padding {padding} kernel {k} gives no exact adjoint for {h}×{wd}");
     }
-    apply(ConvOp { geometry, m: cin, direction: Direction::Adjoint }, x, w, bias)
+    apply(ConvOp { geometry, m: cin, direction: Direction::Adjoint, epilogue: epilogue.cloned() }, x, w, bias)
 }

@@ -17,6 +17,6 @@ pub mod softmax;
 pub use activation::{Activation, rectifier};
 pub use attention::attention;
 pub use batch_norm::{BatchStats, batch_norm_act_train, batch_norm_train, channel_affine, channel_affine_act};
-pub use conv::{conv_transpose2d, conv2d};
+pub use conv::{Epilogue, conv_transpose2d, conv_transpose2d_infer, conv2d, conv2d_infer};
 pub use element::Float;
 pub use softmax::softmax_last_dim;

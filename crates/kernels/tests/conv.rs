@@ -94,3 +94,52 @@ fn images_larger_than_one_block_match_candle() {
     check(true, 2, 5, 64, 12, 12, 4, 2, 1, DType::F32);
     check(false, 1, 64, 2, 20, 20, 3, 1, 1, DType::F64);
 }
+
+/// The inference convolution (bias, per-channel affine and rectifier in one pass) against the
+/// plain convolution followed by `channel_affine_act`.
+fn check_infer(transpose: bool, (b, cin, cout, hw): (usize, usize, usize, usize), k: usize, stride: usize, pad: usize) {
+    let dtype = DType::F64;
+    let x = rand(&[b, cin, hw, hw], dtype);
+    let wt = rand(&if transpose { [cin, cout, k, k] } else { [cout, cin, k, k] }, dtype);
+    let bias = rand(&[cout], dtype);
+    let (scale, shift) = (rand(&[cout], dtype), rand(&[cout], dtype));
+    for (slope, act) in [
+        (1.0, lodestar_kernels::Activation::Identity),
+        (0.0, lodestar_kernels::Activation::Relu),
+        (0.2, lodestar_kernels::Activation::LeakyRelu(0.2)),
+    ] {
+        let epilogue = lodestar_kernels::Epilogue {
+            scale: scale.to_vec1::<f64>().unwrap(),
+            shift: shift.to_vec1::<f64>().unwrap(),
+            slope,
+        };
+        let (fused, plain) = if transpose {
+            (
+                lodestar_kernels::conv_transpose2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue).unwrap(),
+                lodestar_kernels::conv_transpose2d(&x, &wt, Some(&bias), stride, pad).unwrap(),
+            )
+        } else {
+            (
+                lodestar_kernels::conv2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue).unwrap(),
+                lodestar_kernels::conv2d(&x, &wt, Some(&bias), stride, pad).unwrap(),
+            )
+        };
+        let reference = lodestar_kernels::channel_affine_act(&plain, &scale, &shift, act).unwrap();
+        assert!(max_diff(&fused, &reference) < 1e-12, "slope {slope}: differs by {}", max_diff(&fused, &reference));
+    }
+}
+
+#[test]
+fn inference_convolutions_match_conv_then_affine_and_rectifier() {
+    for shape in [(1, 1, 1, 4), (2, 3, 5, 8), (3, 4, 2, 16)] {
+        check_infer(false, shape, 3, 1, 1);
+        check_infer(false, shape, 4, 2, 1);
+        check_infer(false, shape, 1, 1, 0);
+        check_infer(true, shape, 4, 2, 1);
+    }
+    let x = rand(&[1, 2, 4, 4], DType::F32);
+    let w = rand(&[3, 2, 3, 3], DType::F32);
+    let wrong = lodestar_kernels::Epilogue::rectifier(2, 0.0);
+    let e = lodestar_kernels::conv2d_infer(&x, &w, None, 1, 1, &wrong).unwrap_err();
+    assert!(e.to_string().contains("3 output channels"), "{e}");
+}

@@ -195,7 +195,7 @@ pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device)
     for chunk in items.chunks(32) {
         let b = assemble(chunk, model.point_radius, Position::default(), 0);
         let [map, point, noise, _] = b.tensors(device)?;
-        let out = gan.generator.model.forward_t(&map, &point, &noise, false)?;
+        let out = gan.generator.model.infer(&map, &point, &noise)?;
         let out = out.flatten_all()?.to_device(&Device::Cpu)?.to_vec1::<f32>()?;
         for (i, item) in chunk.iter().enumerate() {
             let pred =
