@@ -3,9 +3,8 @@
 //! `leaky_relu` and `PReLU` are five graph nodes each (a zeros tensor, maximum, minimum, a
 //! multiply and an add), every one a full tensor kept alive until the backward pass.
 
-use crate::element::{Float, contiguous, on_fast_path};
-use candle_core::backend::BackendStorage;
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, bail};
+use crate::element::{Float, dispatch, on_fast_path};
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 /// What follows a normalisation, computed in the same pass over memory.
@@ -92,12 +91,7 @@ impl CustomOp1 for Rectifier {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let out = match s {
-            CpuStorage::F32(x) => CpuStorage::F32(rectify_all(contiguous(x, l, self.name())?, self.slope)),
-            CpuStorage::F64(x) => CpuStorage::F64(rectify_all(contiguous(x, l, self.name())?, self.slope)),
-            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
-        };
-        Ok((out, l.shape().clone()))
+        dispatch!(self.name(), l.shape().clone(), [s, l], |x| rectify_all(x, self.slope))
     }
 
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
@@ -111,16 +105,6 @@ impl candle_core::CustomOp2 for RectifierGrad {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let n = self.name();
-        let out = match (s1, s2) {
-            (CpuStorage::F32(x), CpuStorage::F32(g)) => {
-                CpuStorage::F32(rectify_grad(contiguous(x, l1, n)?, contiguous(g, l2, n)?, self.slope))
-            }
-            (CpuStorage::F64(x), CpuStorage::F64(g)) => {
-                CpuStorage::F64(rectify_grad(contiguous(x, l1, n)?, contiguous(g, l2, n)?, self.slope))
-            }
-            _ => bail!("{n}: unsupported dtypes {:?}, {:?}", s1.dtype(), s2.dtype()),
-        };
-        Ok((out, l1.shape().clone()))
+        dispatch!(self.name(), l1.shape().clone(), [s1, l1, s2, l2], |x, g| rectify_grad(x, g, self.slope))
     }
 }

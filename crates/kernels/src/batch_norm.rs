@@ -8,7 +8,7 @@
 //! affine map with the same fused rectifier.
 
 use crate::activation::{Activation, rectify};
-use crate::element::{Float, contiguous, on_fast_path, reduce, sum_zip};
+use crate::element::{Float, contiguous, dispatch, on_fast_path, reduce, sum_zip};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
@@ -343,23 +343,6 @@ impl Affine {
             slope: self.slope.value(params),
         }
     }
-}
-
-macro_rules! dispatch {
-    ($name:expr, $out_shape:expr, [$($s:ident, $l:ident),+], |$($v:ident),+| $body:expr) => {{
-        let out = match ($($s),+) {
-            ($(CpuStorage::F32($v)),+) => {
-                $(let $v = contiguous($v, $l, $name)?;)+
-                CpuStorage::F32($body)
-            }
-            ($(CpuStorage::F64($v)),+) => {
-                $(let $v = contiguous($v, $l, $name)?;)+
-                CpuStorage::F64($body)
-            }
-            _ => bail!("{}: unsupported dtype {:?}", $name, ($($s.dtype()),+)),
-        };
-        Ok((out, $out_shape))
-    }};
 }
 
 fn planes_of(l: &Layout) -> Result<Planes> {

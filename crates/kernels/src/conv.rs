@@ -13,7 +13,7 @@
 //! the op, so no broadcast, permute or copy node appears in the graph. Candle's own CPU backward
 //! runs a direct transposed-convolution loop and computes every input gradient.
 
-use crate::activation::rectify;
+use crate::activation::{Activation, rectify};
 use crate::element::{Float, contiguous, on_fast_path};
 use crate::gemm::{Mat, gemm, gemm_into, per_image};
 use candle_core::backend::BackendStorage;
@@ -501,7 +501,19 @@ fn epilogue_unfused(y: &Tensor, e: &Epilogue) -> Result<Tensor> {
     let c = e.scale.len();
     let per_channel = |v: &[f64]| Tensor::new(v, y.device())?.to_dtype(y.dtype())?.reshape((1, c, 1, 1));
     let p = y.broadcast_mul(&per_channel(&e.scale)?)?.broadcast_add(&per_channel(&e.shift)?)?;
-    p.maximum(0.0)? + (p.minimum(0.0)? * e.slope)?
+    Activation::LeakyRelu(e.slope).apply_unfused(&p)
+}
+
+/// Candle's convolution output `y` off the CPU: plus the bias, then the epilogue if any.
+fn finish_unfused(y: Tensor, bias: Option<&Tensor>, epilogue: Option<&Epilogue>) -> Result<Tensor> {
+    let y = match bias {
+        Some(bias) => y.broadcast_add(&bias.reshape((1, (), 1, 1))?)?,
+        None => y,
+    };
+    match epilogue {
+        Some(e) => epilogue_unfused(&y.detach(), e),
+        None => Ok(y),
+    }
 }
 
 fn check_epilogue(e: &Epilogue, channels: usize) -> Result<()> {
@@ -557,12 +569,7 @@ fn conv2d_with(
         bail!("conv2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
     if !on_fast_path(x) {
-        let y = x.conv2d(w, padding, stride, 1, 1)?;
-        let y = match bias {
-            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?)?,
-            None => y,
-        };
-        return epilogue.map_or(Ok(y.clone()), |e| epilogue_unfused(&y.detach(), e));
+        return finish_unfused(x.conv2d(w, padding, stride, 1, 1)?, bias, epilogue);
     }
     let geometry = Geometry::new(c, h, wd, k, stride, padding)?;
     apply(ConvOp { geometry, m: cout, direction: Direction::Forward, epilogue: epilogue.cloned() }, x, w, bias)
@@ -593,12 +600,7 @@ fn conv_transpose2d_with(
         bail!("conv_transpose2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
     if !on_fast_path(x) {
-        let y = x.conv_transpose2d(w, padding, 0, stride, 1)?;
-        let y = match bias {
-            Some(bias) => y.broadcast_add(&bias.reshape((1, cout, 1, 1))?)?,
-            None => y,
-        };
-        return epilogue.map_or(Ok(y.clone()), |e| epilogue_unfused(&y.detach(), e));
+        return finish_unfused(x.conv_transpose2d(w, padding, 0, stride, 1)?, bias, epilogue);
     }
     let out_h = ((h - 1) * stride + k).checked_sub(2 * padding);
     let out_w = ((wd - 1) * stride + k).checked_sub(2 * padding);

@@ -63,6 +63,29 @@ pub(crate) fn on_fast_path(t: &candle_core::Tensor) -> bool {
     t.device().is_cpu() && matches!(t.dtype(), candle_core::DType::F32 | candle_core::DType::F64)
 }
 
+/// A custom op's CPU body over same-dtype inputs: binds each storage's contiguous elements as
+/// f32 or f64 and wraps the body's `Vec` in the matching storage, with `$out_shape`; any other
+/// dtype is an error naming the op.
+macro_rules! dispatch {
+    ($name:expr, $out_shape:expr, [$($s:ident, $l:ident),+], |$($v:ident),+| $body:expr) => {{
+        use candle_core::backend::BackendStorage as _;
+        #[allow(unused_parens)] // one input: a parenthesised pattern
+        let out = match ($($s),+) {
+            ($(candle_core::CpuStorage::F32($v)),+) => {
+                $(let $v = $crate::element::contiguous($v, $l, $name)?;)+
+                candle_core::CpuStorage::F32($body)
+            }
+            ($(candle_core::CpuStorage::F64($v)),+) => {
+                $(let $v = $crate::element::contiguous($v, $l, $name)?;)+
+                candle_core::CpuStorage::F64($body)
+            }
+            _ => candle_core::bail!("{}: unsupported dtype {:?}", $name, ($($s.dtype()),+)),
+        };
+        Ok((out, $out_shape))
+    }};
+}
+pub(crate) use dispatch;
+
 /// The elements of a contiguous input, or an error naming the op.
 pub(crate) fn contiguous<'a, T>(data: &'a [T], layout: &Layout, what: &str) -> Result<&'a [T]> {
     match layout.contiguous_offsets() {
