@@ -31,11 +31,16 @@ impl Conv {
     /// Inference: `rectify((conv(x) + bias)·scale + shift)` per output channel in one pass, with
     /// no graph (no gradients).
     pub fn infer(&self, x: &Tensor, epilogue: &Epilogue) -> Result<Tensor> {
-        let b = self.bias.as_ref();
+        self.infer_add(x, epilogue, None)
+    }
+
+    /// `infer`, plus `residual` (shaped like the output) in the same pass.
+    pub fn infer_add(&self, x: &Tensor, epilogue: &Epilogue, residual: Option<&Tensor>) -> Result<Tensor> {
+        let (b, w, (s, p)) = (self.bias.as_ref(), &self.weight, (self.stride, self.padding));
         if self.transposed {
-            lodestar_kernels::conv_transpose2d_infer(x, &self.weight, b, self.stride, self.padding, epilogue)
+            lodestar_kernels::conv_transpose2d_infer(x, w, b, s, p, epilogue, residual)
         } else {
-            lodestar_kernels::conv2d_infer(x, &self.weight, b, self.stride, self.padding, epilogue)
+            lodestar_kernels::conv2d_infer(x, w, b, s, p, epilogue, residual)
         }
     }
 
@@ -191,7 +196,7 @@ impl ResBlock {
     /// Inference, each batch norm and rectifier inside its convolution; no graph.
     pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
         let y = self.conv1.infer(x, &self.bn1.epilogue(Activation::PRelu(&self.prelu))?)?;
-        self.conv2.infer(&y, &self.bn2.epilogue(Activation::Identity)?)? + x
+        self.conv2.infer_add(&y, &self.bn2.epilogue(Activation::Identity)?, Some(x))
     }
 }
 

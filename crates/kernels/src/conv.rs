@@ -60,6 +60,11 @@ impl Geometry {
         self.channels * self.height * self.width
     }
 
+    /// A stride-1 kernel whose grid of positions is the image itself (`k = 2·padding + 1`).
+    fn is_same_size(&self) -> bool {
+        self.stride == 1 && self.kernel == 2 * self.padding + 1
+    }
+
     /// A 1×1, stride-1, unpadded kernel: the image is its own patch matrix.
     fn is_pointwise(&self) -> bool {
         self.kernel == 1 && self.stride == 1 && self.padding == 0
@@ -71,11 +76,13 @@ impl Geometry {
         (grid * self.stride + tap).checked_sub(self.padding).filter(|&v| v < extent)
     }
 
-    /// The grid columns `lo..hi` whose tap `kx` lands inside the image (stride 1 only).
+    /// The grid columns `lo..hi` whose tap `kx` lands inside the image, clipped to `gx0..gx1`:
+    /// column `gx` reads image column `gx·stride + kx − padding`.
     #[inline]
-    fn inside(&self, kx: usize) -> (usize, usize) {
-        let lo = self.padding.saturating_sub(kx).min(self.grid_w);
-        let hi = (self.width + self.padding).saturating_sub(kx).min(self.grid_w).max(lo);
+    fn inside(&self, kx: usize, gx0: usize, gx1: usize) -> (usize, usize) {
+        let s = self.stride;
+        let lo = self.padding.saturating_sub(kx).div_ceil(s).clamp(gx0, gx1);
+        let hi = (self.width + self.padding).saturating_sub(kx).div_ceil(s).clamp(lo, gx1);
         (lo, hi)
     }
 
@@ -110,6 +117,9 @@ impl Geometry {
 /// Columns `l0..l0 + n` of one image's `K × L` patch matrix, as a `K × n` matrix in `cols`.
 /// Every element is written once (padding as zeros), with no fill pass first.
 fn im2col<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [T]) {
+    if g.is_same_size() {
+        return im2col_same_size(image, g, l0, n, cols);
+    }
     let plane = g.height * g.width;
     let cols = &mut cols[..g.k() * n];
     g.for_each_segment(l0, n, |row, c, kx, iy, gx0, gx1, at| {
@@ -119,18 +129,59 @@ fn im2col<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [
             return;
         };
         let line = &image[c * plane + iy * g.width..][..g.width];
+        let (lo, hi) = g.inside(kx, gx0, gx1);
+        dst[..lo - gx0].fill(T::ZERO);
+        dst[hi - gx0..].fill(T::ZERO);
+        if lo == hi {
+            return;
+        }
+        let (first, inner) = (lo * g.stride + kx - g.padding, &mut dst[lo - gx0..hi - gx0]);
         if g.stride == 1 {
-            let (lo, hi) = g.inside(kx);
-            let (lo, hi) = (lo.max(gx0), hi.min(gx1).max(lo.max(gx0)));
-            dst[..lo - gx0].fill(T::ZERO);
-            dst[lo - gx0..hi - gx0].copy_from_slice(&line[lo + kx - g.padding..hi + kx - g.padding]);
-            dst[hi - gx0..].fill(T::ZERO);
+            inner.copy_from_slice(&line[first..][..hi - lo]);
         } else {
-            for (gx, d) in (gx0..gx1).zip(dst.iter_mut()) {
-                *d = g.source(gx, kx, g.width).map_or(T::ZERO, |ix| line[ix]);
-            }
+            inner.iter_mut().zip(line[first..].iter().step_by(g.stride)).for_each(|(d, &v)| *d = v);
         }
     });
+}
+
+/// `im2col` for a stride-1 kernel whose grid is the image (`k = 2·padding + 1`, the 3×3 "same"
+/// convolution). Then tap (ky, kx) of position `l` reads plane element `l + (ky − p)·W + (kx − p)`,
+/// so each patch row is one contiguous run of the plane, copied at once, with zeros where it
+/// leaves the plane (top and bottom padding) and on the columns where it wraps across a row edge
+/// (left and right padding). The general path copies one grid row at a time.
+fn im2col_same_size<T: Float>(image: &[T], g: &Geometry, l0: usize, n: usize, cols: &mut [T]) {
+    let (w, p, k) = (g.width, g.padding, g.kernel);
+    let plane = g.height * w;
+    let cols = &mut cols[..g.k() * n];
+    let rows = (l0 / w)..(l0 + n).div_ceil(w);
+    for (c, image) in image.chunks_exact(plane).enumerate() {
+        for ky in 0..k {
+            for kx in 0..k {
+                let dst = &mut cols[((c * k + ky) * k + kx) * n..][..n];
+                // Plane index read by position l: l + shift, with shift = (ky − p)·W + kx − p.
+                let (ahead, behind) = (ky * w + kx, p * w + p);
+                // Positions l0 + i read in-plane for a ≤ i < b.
+                let a = (behind.saturating_sub(ahead)).saturating_sub(l0).min(n);
+                let b = (plane + behind).saturating_sub(ahead).saturating_sub(l0).clamp(a, n);
+                dst[..a].fill(T::ZERO);
+                dst[b..].fill(T::ZERO);
+                if a < b {
+                    let from = l0 + a + ahead - behind;
+                    dst[a..b].copy_from_slice(&image[from..from + (b - a)]);
+                }
+                // Columns whose tap falls left (kx < p) or right (kx > p) of the image wrapped
+                // onto the neighbouring row: zeros.
+                let wrapped = if kx < p { 0..p - kx } else { w - (kx - p)..w };
+                for gy in rows.clone() {
+                    let lo = (gy * w + wrapped.start).max(l0);
+                    let hi = (gy * w + wrapped.end).min(l0 + n);
+                    if lo < hi {
+                        dst[lo - l0..hi - l0].fill(T::ZERO);
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The adjoint of `im2col`: a `K × n` block of patch-matrix columns `l0..l0 + n` added into
@@ -141,19 +192,12 @@ fn col2im<T: Float>(cols: &[T], g: &Geometry, l0: usize, n: usize, image: &mut [
         let Some(iy) = iy else { return };
         let line = &mut image[c * plane + iy * g.width..][..g.width];
         let src = &cols[row * n + at..][..gx1 - gx0];
-        if g.stride == 1 {
-            let (lo, hi) = g.inside(kx);
-            let (lo, hi) = (lo.max(gx0), hi.min(gx1).max(lo.max(gx0)));
-            for (d, &s) in line[lo + kx - g.padding..hi + kx - g.padding].iter_mut().zip(&src[lo - gx0..hi - gx0]) {
-                *d += s;
-            }
-        } else {
-            for (gx, &s) in (gx0..gx1).zip(src) {
-                if let Some(ix) = g.source(gx, kx, g.width) {
-                    line[ix] += s;
-                }
-            }
+        let (lo, hi) = g.inside(kx, gx0, gx1);
+        if lo == hi {
+            return;
         }
+        let (first, inner) = (lo * g.stride + kx - g.padding, &src[lo - gx0..hi - gx0]);
+        line[first..].iter_mut().step_by(g.stride).zip(inner).for_each(|(d, &v)| *d += v);
     });
 }
 
@@ -165,7 +209,7 @@ const BLOCK_ELEMENTS: usize = 1 << 17;
 impl Geometry {
     /// Positions per block: as many as fit `BLOCK_ELEMENTS`, at least 128 (GEMM width).
     fn block(&self) -> usize {
-        (BLOCK_ELEMENTS / self.k().max(1)).max(128).min(self.positions()).max(1)
+        ((BLOCK_ELEMENTS / self.k().max(1)) / 64 * 64).max(128).min(self.positions()).max(1)
     }
 
     /// Scratch elements for one block of the patch matrix (none for a pointwise kernel).
@@ -181,7 +225,8 @@ impl Geometry {
 }
 
 /// Per-channel `y = rectify(y·scale + shift)` run in a convolution's bias pass, for inference: a
-/// batch norm with its running statistics and the rectifier after it (see `conv2d_infer`).
+/// batch norm with its running statistics and the rectifier after it (see `conv2d_infer`). The
+/// bias is folded into `shift` there, and a residual may be added after the rectifier.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Epilogue {
     pub scale: Vec<f64>,
@@ -197,18 +242,41 @@ impl Epilogue {
     }
 }
 
-/// Adds the bias to each channel's plane, then applies the epilogue if there is one.
-fn finish<T: Float>(out: &mut [T], bias: Option<&[T]>, epilogue: Option<&Epilogue>, plane: usize) {
-    match epilogue {
-        Some(e) => {
+/// What a convolution does to its output after the GEMM: add a bias (training), or run an
+/// epilogue (inference; the bias folded into it) and then add a residual if there is one.
+#[derive(Debug, Clone, Copy)]
+enum Tail<'a, T> {
+    Bias(Option<&'a [T]>),
+    Epilogue(&'a Epilogue, Option<&'a [T]>),
+}
+
+impl<'a, T> Tail<'a, T> {
+    /// This tail for image `i` of a batch whose outputs are `len` elements each.
+    fn image(self, i: usize, len: usize) -> Self {
+        match self {
+            Self::Epilogue(e, Some(r)) => Self::Epilogue(e, Some(&r[i * len..][..len])),
+            other => other,
+        }
+    }
+}
+
+/// Applies the tail to one image's output, a `plane`-sized plane per channel.
+fn finish<T: Float>(out: &mut [T], tail: Tail<T>, plane: usize) {
+    match tail {
+        Tail::Epilogue(e, residual) => {
             let s = T::from_f64(e.slope);
             for (c, row) in out.chunks_mut(plane).enumerate() {
-                let b = bias.map_or(T::ZERO, |b| b[c]);
                 let (a, t) = (T::from_f64(e.scale[c]), T::from_f64(e.shift[c]));
-                row.iter_mut().for_each(|v| *v = rectify((*v + b) * a + t, s));
+                match residual {
+                    Some(r) => {
+                        let r = &r[c * plane..][..plane];
+                        row.iter_mut().zip(r).for_each(|(v, &r)| *v = rectify(*v * a + t, s) + r);
+                    }
+                    None => row.iter_mut().for_each(|v| *v = rectify(*v * a + t, s)),
+                }
             }
         }
-        None => {
+        Tail::Bias(bias) => {
             if let Some(bias) = bias {
                 for (row, &b) in out.chunks_mut(plane).zip(bias) {
                     row.iter_mut().for_each(|v| *v += b);
@@ -223,15 +291,8 @@ fn columns<T>(data: &[T], l: usize, l0: usize) -> Mat<'_, T> {
     Mat { data: &data[l0..], row_stride: l, col_stride: 1 }
 }
 
-/// `y_b = W · cols(x_b) + bias` for every image: (B, C, H, W) → (B, M, grid_h, grid_w).
-fn forward<T: Float>(
-    x: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    epilogue: Option<&Epilogue>,
-    g: &Geometry,
-    m: usize,
-) -> Vec<T> {
+/// `y_b = tail(W · cols(x_b))` for every image: (B, C, H, W) → (B, M, grid_h, grid_w).
+fn forward<T: Float>(x: &[T], w: &[T], tail: Tail<T>, g: &Geometry, m: usize) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = x.len() / g.image();
     let mut out = vec![T::ZERO; batch * m * l];
@@ -246,20 +307,13 @@ fn forward<T: Float>(
             };
             gemm_into(m, n, k, Mat::rows(w, k), patches, &mut y[l0..], l, false, threads);
         }
-        finish(y, bias, epilogue, l);
+        finish(y, tail.image(i, m * l), l);
     });
     out
 }
 
-/// `x_b = col2im(Wᵀ · y_b) + bias` for every image: (B, M, grid_h, grid_w) → (B, C, H, W).
-fn adjoint<T: Float>(
-    y: &[T],
-    w: &[T],
-    bias: Option<&[T]>,
-    epilogue: Option<&Epilogue>,
-    g: &Geometry,
-    m: usize,
-) -> Vec<T> {
+/// `x_b = tail(col2im(Wᵀ · y_b))` for every image: (B, M, grid_h, grid_w) → (B, C, H, W).
+fn adjoint<T: Float>(y: &[T], w: &[T], tail: Tail<T>, g: &Geometry, m: usize) -> Vec<T> {
     let (k, l) = (g.k(), g.positions());
     let batch = y.len() / (m * l);
     let mut out = vec![T::ZERO; batch * g.image()];
@@ -273,7 +327,7 @@ fn adjoint<T: Float>(
                 col2im(cols, g, l0, n, x);
             }
         }
-        finish(x, bias, epilogue, g.height * g.width);
+        finish(x, tail.image(i, g.image()), g.height * g.width);
     });
     out
 }
@@ -314,8 +368,9 @@ enum Direction {
     Adjoint,
 }
 
-/// `Forward` or `Adjoint` over (input, weight as `M × K`), with a bias as a third argument, and
-/// for inference an epilogue (then the op has no backward pass).
+/// `Forward` or `Adjoint` over (input, weight as `M × K`) and an optional third argument: the
+/// bias, or for inference (with an epilogue, which then holds the bias, and no backward pass) a
+/// residual added to the output.
 #[derive(Debug, Clone)]
 struct ConvOp {
     geometry: Geometry,
@@ -343,10 +398,14 @@ impl ConvOp {
         }
     }
 
-    fn run<T: Float>(&self, input: &[T], w: &[T], bias: Option<&[T]>) -> Vec<T> {
+    fn run<T: Float>(&self, input: &[T], w: &[T], third: Option<&[T]>) -> Vec<T> {
+        let tail = match &self.epilogue {
+            Some(e) => Tail::Epilogue(e, third),
+            None => Tail::Bias(third),
+        };
         match self.direction {
-            Direction::Forward => forward(input, w, bias, self.epilogue.as_ref(), &self.geometry, self.m),
-            Direction::Adjoint => adjoint(input, w, bias, self.epilogue.as_ref(), &self.geometry, self.m),
+            Direction::Forward => forward(input, w, tail, &self.geometry, self.m),
+            Direction::Adjoint => adjoint(input, w, tail, &self.geometry, self.m),
         }
     }
 
@@ -355,22 +414,23 @@ impl ConvOp {
         name: &str,
         (s1, l1): (&CpuStorage, &Layout),
         (s2, l2): (&CpuStorage, &Layout),
-        bias: Option<(&CpuStorage, &Layout)>,
+        third: Option<(&CpuStorage, &Layout)>,
     ) -> Result<(CpuStorage, Shape)> {
         let batch = l1.dims()[0];
+        let what = if self.epilogue.is_some() { "residual" } else { "bias" };
         let out = match (s1, s2) {
             (CpuStorage::F32(x), CpuStorage::F32(w)) => {
-                let b = match bias {
+                let b = match third {
                     Some((CpuStorage::F32(b), lb)) => Some(contiguous(b, lb, name)?),
-                    Some((s, _)) => bail!("{name}: bias dtype {:?} differs from f32", s.dtype()),
+                    Some((s, _)) => bail!("{name}: {what} dtype {:?} differs from f32", s.dtype()),
                     None => None,
                 };
                 CpuStorage::F32(self.run(contiguous(x, l1, name)?, contiguous(w, l2, name)?, b))
             }
             (CpuStorage::F64(x), CpuStorage::F64(w)) => {
-                let b = match bias {
+                let b = match third {
                     Some((CpuStorage::F64(b), lb)) => Some(contiguous(b, lb, name)?),
-                    Some((s, _)) => bail!("{name}: bias dtype {:?} differs from f64", s.dtype()),
+                    Some((s, _)) => bail!("{name}: {what} dtype {:?} differs from f64", s.dtype()),
                     None => None,
                 };
                 CpuStorage::F64(self.run(contiguous(x, l1, name)?, contiguous(w, l2, name)?, b))
@@ -486,9 +546,10 @@ impl CustomOp2 for WeightGradOp {
     }
 }
 
-fn apply(op: ConvOp, x: &Tensor, w: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+/// Runs the op; `third` is its bias, or with an epilogue its residual.
+fn apply(op: ConvOp, x: &Tensor, w: &Tensor, third: Option<&Tensor>) -> Result<Tensor> {
     let (x, w) = (x.contiguous()?, w.contiguous()?);
-    match (bias, op.epilogue.is_some()) {
+    match (third, op.epilogue.is_some()) {
         (Some(b), false) => x.apply_op3(&w, &b.contiguous()?, op),
         (None, false) => x.apply_op2(&w, op),
         (Some(b), true) => x.apply_op3_no_bwd(&w, &b.contiguous()?, &op),
@@ -504,27 +565,69 @@ fn epilogue_unfused(y: &Tensor, e: &Epilogue) -> Result<Tensor> {
     Activation::LeakyRelu(e.slope).apply_unfused(&p)
 }
 
-/// Candle's convolution output `y` off the CPU: plus the bias, then the epilogue if any.
-fn finish_unfused(y: Tensor, bias: Option<&Tensor>, epilogue: Option<&Epilogue>) -> Result<Tensor> {
+/// What an inference convolution does after the product: an epilogue, then a residual added.
+#[derive(Debug, Clone, Copy)]
+struct Inference<'a> {
+    epilogue: &'a Epilogue,
+    residual: Option<&'a Tensor>,
+}
+
+impl Inference<'_> {
+    fn check(infer: Option<&Self>, channels: usize) -> Result<()> {
+        let Some(e) = infer.map(|i| i.epilogue) else { return Ok(()) };
+        if e.scale.len() != channels || e.shift.len() != channels {
+            bail!(
+                "conv epilogue: {} scales and {} shifts for {channels} output channels",
+                e.scale.len(),
+                e.shift.len()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Candle's convolution output `y` off the CPU: plus the bias, then the inference tail if any.
+fn finish_unfused(y: Tensor, bias: Option<&Tensor>, infer: Option<Inference>) -> Result<Tensor> {
     let y = match bias {
         Some(bias) => y.broadcast_add(&bias.reshape((1, (), 1, 1))?)?,
         None => y,
     };
-    match epilogue {
-        Some(e) => epilogue_unfused(&y.detach(), e),
+    let Some(infer) = infer else { return Ok(y) };
+    let y = epilogue_unfused(&y.detach(), infer.epilogue)?;
+    match infer.residual {
+        Some(r) => y + r.detach(),
         None => Ok(y),
     }
 }
 
-fn check_epilogue(e: &Epilogue, channels: usize) -> Result<()> {
-    if e.scale.len() != channels || e.shift.len() != channels {
-        bail!("conv epilogue: {} scales and {} shifts for {channels} output channels", e.scale.len(), e.shift.len());
+impl Epilogue {
+    /// This epilogue applied to `conv + bias`, as one on `conv`: the bias folded into the shift.
+    fn with_bias(&self, bias: Option<&Tensor>) -> Result<Self> {
+        let Some(bias) = bias else { return Ok(self.clone()) };
+        let bias = bias.flatten_all()?.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?;
+        if bias.len() != self.shift.len() {
+            bail!("conv epilogue: {} shifts for a bias of {}", self.shift.len(), bias.len());
+        }
+        let shift = self.shift.iter().zip(&self.scale).zip(&bias).map(|((t, a), b)| t + a * b).collect();
+        Ok(Self { scale: self.scale.clone(), shift, slope: self.slope })
     }
-    Ok(())
 }
 
-/// Inference: `rectify((conv2d(x, w) + bias)·scale + shift)` per output channel in one pass, with
-/// no backward pass (the result tracks no gradient).
+/// Runs `op` on the CPU kernels: with its bias (training), or as an inference convolution.
+fn run(mut op: ConvOp, x: &Tensor, w: &Tensor, bias: Option<&Tensor>, infer: Option<Inference>) -> Result<Tensor> {
+    let Some(infer) = infer else { return apply(op, x, w, bias) };
+    if let Some(r) = infer.residual {
+        let expected = op.out_shape(x.dims()[0]);
+        if r.shape() != &expected || r.dtype() != x.dtype() {
+            bail!("conv residual: {:?} {:?}, expected the output's {expected:?} {:?}", r.dims(), r.dtype(), x.dtype());
+        }
+    }
+    op.epilogue = Some(infer.epilogue.with_bias(bias)?);
+    apply(op, x, w, infer.residual)
+}
+
+/// Inference: `rectify((conv2d(x, w) + bias)·scale + shift) + residual` per output channel in
+/// one pass after the product, with no backward pass (the result tracks no gradient).
 pub fn conv2d_infer(
     x: &Tensor,
     w: &Tensor,
@@ -532,12 +635,13 @@ pub fn conv2d_infer(
     stride: usize,
     padding: usize,
     epilogue: &Epilogue,
+    residual: Option<&Tensor>,
 ) -> Result<Tensor> {
-    check_epilogue(epilogue, w.dims4()?.0)?;
-    conv2d_with(x, w, bias, stride, padding, Some(epilogue))
+    conv2d_with(x, w, bias, stride, padding, Some(Inference { epilogue, residual }))
 }
 
-/// Inference: `rectify((conv_transpose2d(x, w) + bias)·scale + shift)`, as `conv2d_infer`.
+/// Inference: `rectify((conv_transpose2d(x, w) + bias)·scale + shift) + residual`, as
+/// `conv2d_infer`.
 pub fn conv_transpose2d_infer(
     x: &Tensor,
     w: &Tensor,
@@ -545,9 +649,9 @@ pub fn conv_transpose2d_infer(
     stride: usize,
     padding: usize,
     epilogue: &Epilogue,
+    residual: Option<&Tensor>,
 ) -> Result<Tensor> {
-    check_epilogue(epilogue, w.dims4()?.1)?;
-    conv_transpose2d_with(x, w, bias, stride, padding, Some(epilogue))
+    conv_transpose2d_with(x, w, bias, stride, padding, Some(Inference { epilogue, residual }))
 }
 
 /// `conv2d(x, w) + bias` for x (B, Cin, H, W), w (Cout, Cin, k, k), square kernel, dilation 1.
@@ -561,18 +665,19 @@ fn conv2d_with(
     bias: Option<&Tensor>,
     stride: usize,
     padding: usize,
-    epilogue: Option<&Epilogue>,
+    infer: Option<Inference>,
 ) -> Result<Tensor> {
     let (cout, cin, k, k2) = w.dims4()?;
     let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
         bail!("conv2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
+    Inference::check(infer.as_ref(), cout)?;
     if !on_fast_path(x) {
-        return finish_unfused(x.conv2d(w, padding, stride, 1, 1)?, bias, epilogue);
+        return finish_unfused(x.conv2d(w, padding, stride, 1, 1)?, bias, infer);
     }
     let geometry = Geometry::new(c, h, wd, k, stride, padding)?;
-    apply(ConvOp { geometry, m: cout, direction: Direction::Forward, epilogue: epilogue.cloned() }, x, w, bias)
+    run(ConvOp { geometry, m: cout, direction: Direction::Forward, epilogue: None }, x, w, bias, infer)
 }
 
 /// `conv_transpose2d(x, w) + bias` for x (B, Cin, H, W), w (Cin, Cout, k, k), no output padding.
@@ -592,15 +697,16 @@ fn conv_transpose2d_with(
     bias: Option<&Tensor>,
     stride: usize,
     padding: usize,
-    epilogue: Option<&Epilogue>,
+    infer: Option<Inference>,
 ) -> Result<Tensor> {
     let (cin, cout, k, k2) = w.dims4()?;
     let (_, c, h, wd) = x.dims4()?;
     if k != k2 || c != cin {
         bail!("conv_transpose2d: weight {:?} does not fit input {:?}", w.dims(), x.dims());
     }
+    Inference::check(infer.as_ref(), cout)?;
     if !on_fast_path(x) {
-        return finish_unfused(x.conv_transpose2d(w, padding, 0, stride, 1)?, bias, epilogue);
+        return finish_unfused(x.conv_transpose2d(w, padding, 0, stride, 1)?, bias, infer);
     }
     let out_h = ((h - 1) * stride + k).checked_sub(2 * padding);
     let out_w = ((wd - 1) * stride + k).checked_sub(2 * padding);
@@ -611,5 +717,5 @@ fn conv_transpose2d_with(
     if (geometry.grid_h, geometry.grid_w) != (h, wd) {
         bail!("conv_transpose2d: stride {stride} padding {padding} kernel {k} gives no exact adjoint for {h}×{wd}");
     }
-    apply(ConvOp { geometry, m: cin, direction: Direction::Adjoint, epilogue: epilogue.cloned() }, x, w, bias)
+    run(ConvOp { geometry, m: cin, direction: Direction::Adjoint, epilogue: None }, x, w, bias, infer)
 }

@@ -141,7 +141,12 @@ pub(crate) fn per_image<T: Float>(
     let threads = rayon::current_num_threads();
     let batch = out.len() / chunk.max(1);
     if batch >= threads && threads > 1 {
-        out.par_chunks_mut(chunk).enumerate().for_each_init(|| vec![T::ZERO; scratch], |buf, (i, o)| f(i, o, buf, 1));
+        // At most one split (so one scratch buffer, zero-filled once) per thread.
+        let per_thread = batch.div_ceil(threads);
+        out.par_chunks_mut(chunk)
+            .enumerate()
+            .with_min_len(per_thread)
+            .for_each_init(|| vec![T::ZERO; scratch], |buf, (i, o)| f(i, o, buf, 1));
     } else {
         let mut buf = vec![T::ZERO; scratch];
         for (i, o) in out.chunks_mut(chunk).enumerate() {

@@ -50,9 +50,10 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(40))]
     #[test]
     fn conv2d_matches_candle(b in 1usize..3, cin in 1usize..5, cout in 1usize..5, h in 4usize..12, w in 4usize..12,
-                             k in prop::sample::select(vec![1usize, 3, 4]), stride in 1usize..3, pad in 0usize..2) {
+                             k in prop::sample::select(vec![1usize, 3, 4, 5]), stride in 1usize..3, pad in 0usize..3) {
         // Candle's own conv2d backward fails (a shape error) when the stride does not divide the
         // padded extent; ours does not, but there is nothing to compare it with there.
+        prop_assume!(h + 2 * pad >= k && w + 2 * pad >= k);
         prop_assume!((h + 2 * pad - k) % stride == 0 && (w + 2 * pad - k) % stride == 0);
         check(false, b, cin, cout, h, w, k, stride, pad, DType::F64);
     }
@@ -95,8 +96,8 @@ fn images_larger_than_one_block_match_candle() {
     check(false, 1, 64, 2, 20, 20, 3, 1, 1, DType::F64);
 }
 
-/// The inference convolution (bias, per-channel affine and rectifier in one pass) against the
-/// plain convolution followed by `channel_affine_act`.
+/// The inference convolution (bias, per-channel affine, rectifier and a residual in one pass)
+/// against the plain convolution followed by `channel_affine_act` and an add.
 fn check_infer(transpose: bool, (b, cin, cout, hw): (usize, usize, usize, usize), k: usize, stride: usize, pad: usize) {
     let dtype = DType::F64;
     let x = rand(&[b, cin, hw, hw], dtype);
@@ -113,19 +114,25 @@ fn check_infer(transpose: bool, (b, cin, cout, hw): (usize, usize, usize, usize)
             shift: shift.to_vec1::<f64>().unwrap(),
             slope,
         };
-        let (fused, plain) = if transpose {
-            (
-                lodestar_kernels::conv_transpose2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue).unwrap(),
-                lodestar_kernels::conv_transpose2d(&x, &wt, Some(&bias), stride, pad).unwrap(),
-            )
+        let infer = |residual: Option<&Tensor>| {
+            if transpose {
+                lodestar_kernels::conv_transpose2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue, residual)
+            } else {
+                lodestar_kernels::conv2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue, residual)
+            }
+            .unwrap()
+        };
+        let plain = if transpose {
+            lodestar_kernels::conv_transpose2d(&x, &wt, Some(&bias), stride, pad).unwrap()
         } else {
-            (
-                lodestar_kernels::conv2d_infer(&x, &wt, Some(&bias), stride, pad, &epilogue).unwrap(),
-                lodestar_kernels::conv2d(&x, &wt, Some(&bias), stride, pad).unwrap(),
-            )
+            lodestar_kernels::conv2d(&x, &wt, Some(&bias), stride, pad).unwrap()
         };
         let reference = lodestar_kernels::channel_affine_act(&plain, &scale, &shift, act).unwrap();
+        let fused = infer(None);
         assert!(max_diff(&fused, &reference) < 1e-12, "slope {slope}: differs by {}", max_diff(&fused, &reference));
+        let residual = rand(reference.dims(), dtype);
+        let (fused, reference) = (infer(Some(&residual)), (reference + &residual).unwrap());
+        assert!(max_diff(&fused, &reference) < 1e-12, "slope {slope}, residual: {}", max_diff(&fused, &reference));
     }
 }
 
@@ -140,6 +147,9 @@ fn inference_convolutions_match_conv_then_affine_and_rectifier() {
     let x = rand(&[1, 2, 4, 4], DType::F32);
     let w = rand(&[3, 2, 3, 3], DType::F32);
     let wrong = lodestar_kernels::Epilogue::rectifier(2, 0.0);
-    let e = lodestar_kernels::conv2d_infer(&x, &w, None, 1, 1, &wrong).unwrap_err();
+    let e = lodestar_kernels::conv2d_infer(&x, &w, None, 1, 1, &wrong, None).unwrap_err();
     assert!(e.to_string().contains("3 output channels"), "{e}");
+    let right = lodestar_kernels::Epilogue::rectifier(3, 0.0);
+    let e = lodestar_kernels::conv2d_infer(&x, &w, None, 1, 1, &right, Some(&x)).unwrap_err();
+    assert!(e.to_string().contains("conv residual: [1, 2, 4, 4]") && e.to_string().contains("[1, 3, 4, 4]"), "{e}");
 }
