@@ -157,6 +157,41 @@ fn stats<T: Float>(x: &[T], p: Planes) -> Vec<T> {
     mean.iter().map(|&m| T::from_f64(m)).chain(sq.iter().map(|s| T::from_f64(s[0] / count))).collect()
 }
 
+/// (B, C, H, W) → (C): the sum of each channel, planes summed lane-wise and accumulated in f64
+/// in image order. A convolution's bias gradient; Candle's `sum((0, 2, 3))` reduces over
+/// strided dimensions one element at a time.
+pub(crate) fn channel_sum(x: &Tensor) -> Result<Tensor> {
+    if !on_fast_path(x) {
+        return x.sum((0, 2, 3));
+    }
+    x.contiguous()?.apply_op1_no_bwd(&ChannelSum)
+}
+
+#[derive(Debug)]
+struct ChannelSum;
+
+impl CustomOp1 for ChannelSum {
+    fn name(&self) -> &'static str {
+        "lodestar-channel-sum"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let p = planes_of(l)?;
+        fn sum<T: Float>(x: &[T], p: Planes) -> Vec<T> {
+            p.sums(|_, plane, _| [reduce(plane, T::ZERO, |a, v| a + v).to_f64()], x)
+                .iter()
+                .map(|s| T::from_f64(s[0]))
+                .collect()
+        }
+        let out = match s {
+            CpuStorage::F32(x) => CpuStorage::F32(sum(contiguous(x, l, self.name())?, p)),
+            CpuStorage::F64(x) => CpuStorage::F64(sum(contiguous(x, l, self.name())?, p)),
+            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
+        };
+        Ok((out, Shape::from(p.channels)))
+    }
+}
+
 /// The rectifier's negative slope: fixed, or learned (the last parameter).
 #[derive(Debug, Clone, Copy)]
 enum Slope {

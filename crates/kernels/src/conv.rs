@@ -474,7 +474,7 @@ impl ConvOp {
 
     /// The bias gradient: the output gradient summed over images and positions.
     fn bias_grad(grad: &Tensor) -> Result<Tensor> {
-        grad.sum((0, 2, 3))
+        crate::batch_norm::channel_sum(grad)
     }
 }
 

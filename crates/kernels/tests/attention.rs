@@ -42,6 +42,13 @@ fn attention_over_a_32x32_map_matches_candle() {
 }
 
 #[test]
+fn attention_over_several_row_blocks_matches_candle() {
+    // N = 576 (a 24×24 map): row blocks of 112, the last one partial; f64 for a tight check of
+    // the gradients accumulated across blocks.
+    check(2, 3, 5, 576, 1.0, DType::F64);
+}
+
+#[test]
 fn the_fallback_off_the_fast_path_trains_queries_and_keys() {
     // f16 takes the Candle-ops path (as CUDA does): every input must still get a gradient.
     let rand = |shape: &[usize]| Tensor::rand(-1f32, 1.0, shape, &Device::Cpu).unwrap().to_dtype(DType::F16).unwrap();
