@@ -19,6 +19,8 @@ use crate::gemm::{Mat, gemm, gemm_into, per_image};
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail};
 
+mod winograd;
+
 /// The geometry of a square-kernel convolution over an image: `channels × height × width` in,
 /// a `grid_h × grid_w` grid of kernel positions out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -404,6 +406,10 @@ impl ConvOp {
             None => Tail::Bias(third),
         };
         match self.direction {
+            // Inference's 3×3 layers by Winograd's F(2×2, 3×3); training stays on im2col.
+            Direction::Forward if self.epilogue.is_some() && winograd::applies(&self.geometry) => {
+                winograd::forward(input, w, tail, &self.geometry, self.m)
+            }
             Direction::Forward => forward(input, w, tail, &self.geometry, self.m),
             Direction::Adjoint => adjoint(input, w, tail, &self.geometry, self.m),
         }

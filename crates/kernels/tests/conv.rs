@@ -138,7 +138,9 @@ fn check_infer(transpose: bool, (b, cin, cout, hw): (usize, usize, usize, usize)
 
 #[test]
 fn inference_convolutions_match_conv_then_affine_and_rectifier() {
-    for shape in [(1, 1, 1, 4), (2, 3, 5, 8), (3, 4, 2, 16)] {
+    // (B, C_in, C_out, side). From 64 input channels the 3×3 layers run Winograd's F(2×2, 3×3):
+    // odd sides (edge tiles), several images in one block of tiles, one image over several.
+    for shape in [(1, 1, 1, 4), (2, 3, 5, 8), (3, 4, 2, 16), (2, 64, 3, 7), (3, 64, 8, 6), (1, 64, 40, 33)] {
         check_infer(false, shape, 3, 1, 1);
         check_infer(false, shape, 4, 2, 1);
         check_infer(false, shape, 1, 1, 0);
