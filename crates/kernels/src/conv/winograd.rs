@@ -16,7 +16,9 @@ use crate::gemm::{Mat, gemm, per_image};
 /// multiplied and transformed back while it is in the core's L2 cache.
 const BLOCK_ELEMENTS: usize = 1 << 18;
 
-/// Whether Winograd's F(2×2, 3×3) computes this convolution.
+/// Whether Winograd's F(2×2, 3×3) computes this convolution: 3×3, stride 1, padding 1, and where
+/// it was measured to beat im2col on this CPU: from 64 input channels (below, each of the 16
+/// GEMMs is too short in K) on maps at least 16 wide (below, per-row transform overhead wins).
 pub(super) fn applies(g: &Geometry) -> bool {
     g.kernel == 3 && g.stride == 1 && g.padding == 1 && g.channels >= 64 && g.width >= 16
 }
