@@ -1,5 +1,6 @@
 """PyTorch timing of the same model and step as lodestar's GAN benchmark.
-Usage: gan_bench.py WIDTH REPS; prints `torch INFER_S STEP_S PEAK_RSS_MB` (medians; the peak
+Usage: gan_bench.py WIDTH STEP_REPS [INFER_REPS]; the inferences are timed first, then the
+steps, as on the Candle side; prints `torch INFER_S STEP_S PEAK_RSS_MB` (medians; the peak
 resident set of the whole process, the kernel's VmHWM)."""
 
 import statistics
@@ -14,7 +15,7 @@ from gan_reference import Discriminator, Generator, bce  # noqa: E402
 torch.set_num_threads(int(__import__("os").environ.get("TORCH_THREADS", "2")))
 
 
-def main(width, reps, batch=16):
+def main(width, reps, infer_reps, batch=16):
     g, dm, dp = Generator(width), Discriminator("map", width), Discriminator("point", width)
     x = {k: torch.rand(batch, c, 64, 64) * 2 - 1 for k, c in [("map", 3), ("point", 3), ("noise", 1), ("roi", 3)]}
     og = torch.optim.Adam(g.parameters(), 1e-4, betas=(0.5, 0.99))
@@ -24,13 +25,13 @@ def main(width, reps, batch=16):
     g.eval()
     with torch.no_grad():  # one untimed inference first, as the Candle side does
         g(x["map"], x["point"], x["noise"])
-    for _ in range(reps):
-        g.eval()
+    for _ in range(infer_reps):
         t = time.perf_counter()
         with torch.no_grad():
             g(x["map"], x["point"], x["noise"])
         infer.append(time.perf_counter() - t)
-        g.train()
+    g.train()
+    for _ in range(reps):
         t = time.perf_counter()
         for _ in range(2):
             with torch.no_grad():
@@ -53,4 +54,4 @@ def main(width, reps, batch=16):
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]), int(sys.argv[2]))
+    main(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else int(sys.argv[2]))

@@ -22,7 +22,7 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
+fn candle_times(preset: Preset, Reps { infer: infer_reps, step: reps }: Reps) -> (f64, f64) {
     let dev = Device::Cpu;
     let gan = Gan::new(preset, 0, &dev).unwrap();
     let [map, point, noise, roi] = inputs(&dev);
@@ -32,9 +32,10 @@ fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
     let mut opt_p = AdamW::new(trainable(&gan.d_point.vars), params(1e-5)).unwrap();
     let mut infer = Vec::new();
     let mut step = Vec::new();
-    // One untimed inference first (as the PyTorch side does): first-touch page faults.
+    // One untimed inference first (as the PyTorch side does): first-touch page faults. Then
+    // the inferences, then the steps, on both sides.
     gan.generator.model.infer(&map, &point, &noise).unwrap();
-    for _ in 0..reps {
+    for _ in 0..infer_reps {
         let t = Instant::now();
         gan.generator
             .model
@@ -47,6 +48,8 @@ fn candle_times(preset: Preset, reps: usize) -> (f64, f64) {
             .to_scalar::<f32>()
             .unwrap();
         infer.push(t.elapsed().as_secs_f64());
+    }
+    for _ in 0..reps {
         let t = Instant::now();
         let (mut lm, mut lp) = (0.0, 0.0);
         for _ in 0..2 {
@@ -92,12 +95,20 @@ fn peak_rss_mb() -> Option<f64> {
     Some(line.split_whitespace().nth(1)?.parse::<f64>().ok()? / 1024.0)
 }
 
-fn torch_times(preset: Preset, reps: usize) -> Option<(f64, f64, f64)> {
+/// Timed repetitions: inference is cheap, and its median needs more of them to settle.
+#[derive(Debug, Clone, Copy)]
+struct Reps {
+    infer: usize,
+    step: usize,
+}
+
+fn torch_times(preset: Preset, reps: Reps) -> Option<(f64, f64, f64)> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/gan_bench.py");
     let out = std::process::Command::new("python3")
         .arg(script)
         .arg(preset.width().to_string())
-        .arg(reps.to_string())
+        .arg(reps.step.to_string())
+        .arg(reps.infer.to_string())
         .output()
         .ok()?;
     let text = String::from_utf8_lossy(&out.stdout);
@@ -125,24 +136,27 @@ fn main() {
     for name in presets.split(',') {
         let preset: Preset = name.trim().parse().expect("preset");
         // Odd, so the median is a measured rep.
-        let reps = if preset == Preset::Paper { 3 } else { 5 };
+        let reps = if preset == Preset::Paper { Reps { infer: 11, step: 3 } } else { Reps { infer: 21, step: 5 } };
         let measured_rss = reset_peak_rss();
         let (ci, cs) = candle_times(preset, reps);
         let rss = |mb: Option<f64>| mb.map_or("?".to_string(), |mb| format!("{mb:.0} MB"));
         let candle_rss = rss(peak_rss_mb().filter(|_| measured_rss));
         let sps = |t: f64| format!("{:.2} s ({:.1}/s)", t, BATCH as f64 / t);
+        let sps_infer = |t: f64| format!("{:.3} s ({:.1}/s)", t, BATCH as f64 / t);
         match torch_times(preset, reps) {
             Some((ti, ts, trss)) => println!(
                 "| {preset} | {} | {} | {:.2} | {} | {} | {:.2} | {candle_rss} | {} |",
-                sps(ci),
-                sps(ti),
+                sps_infer(ci),
+                sps_infer(ti),
                 ci / ti,
                 sps(cs),
                 sps(ts),
                 cs / ts,
                 rss(Some(trss)),
             ),
-            None => println!("| {preset} | {} | (torch unavailable) | | {} | | | {candle_rss} | |", sps(ci), sps(cs)),
+            None => {
+                println!("| {preset} | {} | (torch unavailable) | | {} | | | {candle_rss} | |", sps_infer(ci), sps(cs))
+            }
         }
     }
 }
