@@ -209,7 +209,9 @@ fn col2im<T: Float>(cols: &[T], g: &Geometry, l0: usize, n: usize, image: &mut [
 const BLOCK_ELEMENTS: usize = 1 << 17;
 
 impl Geometry {
-    /// Positions per block: as many as fit `BLOCK_ELEMENTS`, at least 128 (GEMM width).
+    /// Positions per block: as many as fit `BLOCK_ELEMENTS`, at least 128 (GEMM width), in
+    /// multiples of 64 (the micro-kernel's height): the `gemm` crate reads such a block of a
+    /// narrow layer's patches in place, where any other size made it repack them on every call.
     fn block(&self) -> usize {
         ((BLOCK_ELEMENTS / self.k().max(1)) / 64 * 64).max(128).min(self.positions()).max(1)
     }
