@@ -8,8 +8,7 @@
 //! affine map with the same fused rectifier.
 
 use crate::activation::{Activation, rectify};
-use crate::element::{Float, contiguous, dispatch, on_fast_path, reduce, sum_zip};
-use candle_core::backend::BackendStorage;
+use crate::element::{Float, dispatch, on_fast_path, reduce, sum_zip};
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Result, Shape, Tensor, bail};
 use rayon::prelude::*;
 
@@ -127,6 +126,11 @@ impl Planes {
             .collect()
     }
 
+    /// The sum of each channel: planes summed lane-wise in T, accumulated in f64.
+    fn channel_sums<T: Float>(&self, data: &[T]) -> Vec<f64> {
+        self.sums(|_, plane, _| [reduce(plane, T::ZERO, |a, v| a + v).to_f64()], data).iter().map(|s| s[0]).collect()
+    }
+
     /// `f(channel, plane index, plane in, plane out)` over every plane, in parallel.
     fn map<T: Float>(&self, data: &[T], f: impl Fn(usize, usize, &[T], &mut [T]) + Sync) -> Vec<T> {
         let mut out = vec![T::ZERO; data.len()];
@@ -144,9 +148,7 @@ struct Stats;
 
 fn stats<T: Float>(x: &[T], p: Planes) -> Vec<T> {
     let count = (x.len() / p.channels.max(1)).max(1) as f64;
-    // Each plane is summed lane-wise in T, planes are accumulated in f64.
-    let sums = p.sums(|_, plane, _| [reduce(plane, T::ZERO, |a, v| a + v).to_f64()], x);
-    let mean: Vec<f64> = sums.iter().map(|s| s[0] / count).collect();
+    let mean: Vec<f64> = p.channel_sums(x).iter().map(|s| s / count).collect();
     let sq = p.sums(
         |c, plane, _| {
             let m = T::from_f64(mean[c]);
@@ -177,18 +179,11 @@ impl CustomOp1 for ChannelSum {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let p = planes_of(l)?;
-        fn sum<T: Float>(x: &[T], p: Planes) -> Vec<T> {
-            p.sums(|_, plane, _| [reduce(plane, T::ZERO, |a, v| a + v).to_f64()], x)
-                .iter()
-                .map(|s| T::from_f64(s[0]))
-                .collect()
-        }
-        let out = match s {
-            CpuStorage::F32(x) => CpuStorage::F32(sum(contiguous(x, l, self.name())?, p)),
-            CpuStorage::F64(x) => CpuStorage::F64(sum(contiguous(x, l, self.name())?, p)),
-            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
-        };
-        Ok((out, Shape::from(p.channels)))
+        dispatch!(self.name(), Shape::from(p.channels), [s, l], |x| p
+            .channel_sums(x)
+            .into_iter()
+            .map(Float::from_f64)
+            .collect())
     }
 }
 
@@ -394,12 +389,7 @@ impl CustomOp1 for Stats {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let p = planes_of(l)?;
-        let out = match s {
-            CpuStorage::F32(x) => CpuStorage::F32(stats(contiguous(x, l, self.name())?, p)),
-            CpuStorage::F64(x) => CpuStorage::F64(stats(contiguous(x, l, self.name())?, p)),
-            _ => bail!("{}: unsupported dtype {:?}", self.name(), s.dtype()),
-        };
-        Ok((out, Shape::from((2, p.channels))))
+        dispatch!(self.name(), Shape::from((2, p.channels)), [s, l], |x| stats(x, p))
     }
 }
 
