@@ -83,8 +83,30 @@ fn oracle_bounds_hold_reruns_are_identical_and_plots_are_pngs() {
     assert_eq!(timeless(&ja), timeless(&jb), "reruns differ beyond wall-clock fields");
     let test = &ja["sets"][0];
     assert_eq!(test["connectivity"]["oracle"]["strict"], 1.0, "the ground truth must connect every task");
-    let oracle = test["rrt_star"]["oracle"]["near_optimal"]["0.05"]["speedup_iterations"].as_f64().unwrap();
+    // The paper's figure: the ground-truth region speeds step-5 RRT* up.
+    let oracle = test["rrt_star"]["oracle_paper"]["near_optimal"]["0.05"]["speedups"]["uniform_paper"]["iterations"]
+        .as_f64()
+        .unwrap();
     assert!(oracle > 1.0, "the oracle region should speed RRT* up, got ×{oracle}");
+    // Every method is compared on the same tasks against every uniform planner, the strongest
+    // named; against itself a planner's speedup is exactly 1.
+    let strongest = test["rrt_star"]["uniform"]["near_optimal"]["0.01"]["strongest_by_seconds"].as_str().unwrap();
+    assert!(["uniform", "informed", "uniform_paper"].contains(&strongest), "{strongest}");
+    for m in
+        ["uniform", "informed", "uniform_paper", "predicted", "predicted_paper", "oracle", "oracle_paper", "corridor"]
+    {
+        let n = &test["rrt_star"][m]["near_optimal"]["0.01"];
+        assert!(n["reached_share"].as_f64().is_some(), "{m}: {n}");
+        let runs = test["rrt_star"][m]["runs"].as_u64().unwrap();
+        assert_eq!(n["iterations"]["runs"].as_u64(), Some(runs), "{m}: failure-aware figures count every run");
+    }
+    let own = &test["rrt_star"]["informed"]["near_optimal"]["0.01"]["speedups"]["informed"];
+    assert_eq!(own["iterations"].as_f64(), Some(1.0), "{own}");
+    assert!(test["rrt_star_groups"].as_object().unwrap().keys().any(|k| k == "hard" || k == "easy"));
+    // Imported maps group by family; the per-map rows stay in eval.json.
+    let unseen = &ja["sets"][1];
+    assert!(unseen["per_family"].as_object().unwrap().keys().all(|k| k.starts_with("imported:")));
+    assert_eq!(unseen["per_map"].as_object().unwrap().len(), 2, "{}", unseen["per_map"]);
     assert!(test["iou"].as_f64().unwrap() >= 0.0 && ja["sets"][1]["tasks"].as_u64().unwrap() > 0);
     for png in ["convergence.png", "predictions.png", "box_first_cost_ratio.png", "box_near_iterations.png"] {
         let bytes = std::fs::read(a.join("plots").join(png)).unwrap();

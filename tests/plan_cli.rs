@@ -52,7 +52,7 @@ fn plan_on_a_sampled_map_with_every_planner() {
     let region = dir.path().join("region.png");
     let img = image::RgbImage::from_pixel(64, 64, image::Rgb([0, 255, 0]));
     img.save(&region).unwrap();
-    for planner in ["rrt", "rrt-star", "heuristic-rrt-star"] {
+    for planner in ["rrt", "rrt-star", "informed-rrt-star", "heuristic-rrt-star", "heuristic-informed-rrt-star"] {
         let json = dir.path().join(format!("{planner}.json"));
         let png = dir.path().join(format!("{planner}.png"));
         let o = lodestar(&[
@@ -81,8 +81,33 @@ fn plan_on_a_sampled_map_with_every_planner() {
         let cost = doc["result"]["cost"].as_f64().unwrap();
         let optimum = doc["optimum"].as_f64().unwrap();
         assert!(cost >= optimum - 1e-9, "{planner}: cost {cost} below optimum {optimum}");
+        assert_eq!(doc["planner"], planner, "the JSON names the planner by its CLI name");
         assert!(image_ok(&png));
     }
+}
+
+#[test]
+fn the_default_planner_gives_a_near_optimal_path_and_times_its_improvements() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let json = dir.path().join("plan.json");
+    let o =
+        lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--optimum", "--json", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = text(&o);
+    assert!(out.starts_with("informed-rrt-star: path found"), "{out}");
+    assert!(out.contains("first path:") && out.contains("last improvement:"), "{out}");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(doc["planner"], "informed-rrt-star");
+    assert!((doc["options"]["step"].as_f64().unwrap() - 0.2 * 201f64.hypot(201.0)).abs() < 1e-9, "OMPL's range");
+    assert_eq!(doc["rrt_star"]["time_limit"], 0.25);
+    let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
+    // A quarter second of Informed RRT* at OMPL's range on a 201×201 map: well inside 1.05×
+    // (scripts/plan-quality.py measures the medians over all five families and MovingAI).
+    assert!(cost >= optimum - 1e-9 && cost <= 1.05 * optimum, "cost {cost}, optimum {optimum}");
+    let history = doc["result"]["history"].as_array().unwrap();
+    assert!(history.len() > 1, "the path improved after the first one");
 }
 
 #[test]

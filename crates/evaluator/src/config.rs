@@ -14,14 +14,23 @@ pub struct EvaluationConfig {
     pub rrt_star_tasks: usize,
     /// Runs per task and method in the RRT* comparison (the paper: 50).
     pub runs: u32,
-    /// Iteration cap of each RRT* run.
+    /// Iteration cap of each RRT* run (every run also stops at the tightest ε).
     pub rrt_star_iterations: u32,
+    /// Wall-clock cap of each RRT* run, in seconds (`None`: iterations only, so reruns give the
+    /// same numbers; a run cut by this cap is a miss whose iteration count depends on the machine).
+    #[serde(default)]
+    pub rrt_star_seconds: Option<f64>,
+    /// Edge length of the planners at the range (`None`: OMPL's rule, a fifth of the map's
+    /// diagonal, 56.85 cells on 201×201). The paper-setting methods use `step`.
+    #[serde(default)]
+    pub range: Option<f64>,
     /// Iteration cap of the connectivity RRT.
     pub connectivity_iterations: u32,
     /// Share of uniform samples in heuristic RRT* (the paper's μ).
     pub mu: f64,
     /// Near-optimal means cost ≤ (1 + ε)·c*; each ε is reported.
     pub epsilons: Vec<f64>,
+    /// The paper's RRT step: the connectivity RRT and the paper-setting RRT* methods.
     pub step: f64,
     pub goal_bias: f64,
     pub goal_radius: f64,
@@ -45,6 +54,8 @@ impl Default for EvaluationConfig {
             rrt_star_tasks: 20,
             runs: 50,
             rrt_star_iterations: 20_000,
+            rrt_star_seconds: None,
+            range: None,
             connectivity_iterations: 20_000,
             mu: 0.1,
             epsilons: vec![0.05, 0.01],
@@ -72,6 +83,16 @@ impl EvaluationConfig {
         }
         if self.rrt_star_iterations == 0 || self.connectivity_iterations == 0 {
             return Err(("evaluation.rrt_star_iterations", "0".into(), "at least 1 (and connectivity_iterations too)"));
+        }
+        if let Some(r) = self.range
+            && !(positive(r) && r <= 100_000.0)
+        {
+            return Err(("evaluation.range", r.to_string(), "a positive edge length in cells, at most 100000"));
+        }
+        if let Some(t) = self.rrt_star_seconds
+            && !(positive(t) && t <= 3600.0)
+        {
+            return Err(("evaluation.rrt_star_seconds", t.to_string(), "positive seconds, at most 3600"));
         }
         if !(0.0..=1.0).contains(&self.mu) {
             return Err(("evaluation.mu", self.mu.to_string(), "a probability in [0, 1]"));

@@ -3,7 +3,8 @@
 use crate::EvalError;
 use crate::config::EvaluationConfig;
 use crate::score::{
-    Method, Quartiles, TaskRuns, connectivity, corridor, geometric_mean, quartiles, rrt_star_comparison,
+    Censored, Method, Quartiles, RegionSource, RunOutcome, TaskRuns, censored, connectivity, corridor, geometric_mean,
+    quartiles, rrt_star_comparison,
 };
 use crate::tasks::EvalSet;
 use lodestar_gan::RegionPredictor;
@@ -36,29 +37,59 @@ pub struct Connectivity {
     pub strict: f64,
 }
 
-/// Per method of the RRT* comparison.
+/// Per method of the RRT* comparison. Every figure counts every run: a run that missed is
+/// slower than every run that reached (see [`Censored`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MethodStats {
     pub runs: usize,
     pub first_found_share: f64,
+    /// Over the runs that found a path.
     pub first_cost_ratio: Option<Quartiles>,
-    pub first_seconds: Option<Quartiles>,
-    pub first_nodes: Option<Quartiles>,
-    pub first_iterations: Option<Quartiles>,
-    /// Per ε: share of runs within (1+ε)·c* before the cap, and their time, nodes, iterations.
+    pub first_seconds: Option<Censored>,
+    pub first_nodes: Option<Censored>,
+    pub first_iterations: Option<Censored>,
+    /// Per ε: the share of runs within (1+ε)·c* before the cap, and their time, nodes, iterations.
     pub near_optimal: BTreeMap<String, NearOptimal>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NearOptimal {
     pub reached_share: f64,
-    pub seconds: Option<Quartiles>,
-    pub nodes: Option<Quartiles>,
-    pub iterations: Option<Quartiles>,
-    /// Geometric mean over tasks of (uniform median ÷ this method's median), where both got there.
-    pub speedup_iterations: Option<f64>,
-    pub speedup_seconds: Option<f64>,
-    pub speedup_tasks: usize,
+    pub seconds: Option<Censored>,
+    pub nodes: Option<Censored>,
+    pub iterations: Option<Censored>,
+    /// Against each uniform planner on the same tasks (`uniform_paper` is the paper's own
+    /// baseline).
+    pub speedups: BTreeMap<String, Speedup>,
+    /// The strongest uniform planner on these tasks: the lowest failure-aware median time to this
+    /// ε. Chosen by time, so (like every `seconds` field) it may change between reruns.
+    pub strongest_by_seconds: Option<String>,
+}
+
+impl NearOptimal {
+    /// The speedup against the strongest uniform planner, and its name.
+    pub fn against_strongest(&self) -> Option<(&Speedup, &str)> {
+        let name = self.strongest_by_seconds.as_deref()?;
+        Some((self.speedups.get(name)?, name))
+    }
+}
+
+/// Geometric mean over tasks of (baseline's median ÷ this method's median), each median over
+/// all runs of the task with a miss counted as what the run spent (a lower bound of what
+/// reaching would have cost, and more than any run that reached).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Speedup {
+    pub seconds: Option<f64>,
+    pub nodes: Option<f64>,
+    pub iterations: Option<f64>,
+    pub tasks: usize,
+}
+
+/// The RRT* comparison on a subset of the tasks (by hardness or family).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroupReport {
+    pub tasks: usize,
+    pub methods: BTreeMap<String, MethodStats>,
 }
 
 /// The results on one evaluation set.
@@ -75,6 +106,27 @@ pub struct SetReport {
     pub per_family: BTreeMap<String, FamilyReport>,
     pub rrt_star_tasks: usize,
     pub rrt_star: BTreeMap<String, MethodStats>,
+    /// The same comparison by group: `hard` and `easy` (c* / straight line ≥ 1.05 or not) and
+    /// `family:NAME`.
+    pub rrt_star_groups: BTreeMap<String, GroupReport>,
+    /// Connectivity and overlap per imported map (imported sets only; `per_family` groups maps by
+    /// family).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub per_map: BTreeMap<String, FamilyReport>,
+}
+
+impl SetReport {
+    /// A method's figures to (1 + `eps`)·c*.
+    pub fn near(&self, method: &str, eps: f64) -> Option<&NearOptimal> {
+        self.rrt_star.get(method)?.near_optimal.get(&format!("{eps}"))
+    }
+
+    /// A method's failure-aware speedup in time to (1 + `eps`)·c* against the strongest
+    /// uniform planner, and that planner's name.
+    pub fn speedup(&self, method: &str, eps: f64) -> Option<(f64, &str)> {
+        let (s, name) = self.near(method, eps)?.against_strongest()?;
+        Some((s.seconds?, name))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,21 +176,25 @@ fn share(v: impl Iterator<Item = bool>) -> f64 {
     if n == 0 { 0.0 } else { k as f64 / n as f64 }
 }
 
-/// Scores one set with the given predictions.
-pub fn set_report(set: &EvalSet, predicted: Vec<RegionMask>, c: &EvaluationConfig) -> (SetReport, Vec<TaskRuns>) {
+/// Scores one set with the given predictions. `progress` is called once per RRT* run.
+pub fn set_report(
+    set: &EvalSet,
+    predicted: Vec<RegionMask>,
+    c: &EvaluationConfig,
+    progress: &(dyn Fn() + Sync),
+) -> (SetReport, Vec<TaskRuns>) {
     let regions =
         Regions { corridor: set.tasks.iter().map(|t| corridor(t, MODEL_SIZE, c.corridor_width)).collect(), predicted };
     let has_truth = set.tasks.iter().all(|t| t.truth.is_some()) && !set.tasks.is_empty();
-    let mut sources = vec![(Method::Predicted, "predicted"), (Method::Corridor, "corridor")];
+    let mut sources = vec![RegionSource::Predicted, RegionSource::Corridor];
     if has_truth {
-        sources.push((Method::Oracle, "oracle"));
+        sources.push(RegionSource::Oracle);
     }
-    let region_of = |t: usize, m: Method| -> Option<RegionMask> {
+    let region_of = |t: usize, m: RegionSource| -> Option<RegionMask> {
         match m {
-            Method::Predicted => Some(regions.predicted[t].clone()),
-            Method::Corridor => Some(regions.corridor[t].clone()),
-            Method::Oracle => set.tasks[t].truth.clone(),
-            Method::Uniform => None,
+            RegionSource::Predicted => Some(regions.predicted[t].clone()),
+            RegionSource::Corridor => Some(regions.corridor[t].clone()),
+            RegionSource::Oracle => set.tasks[t].truth.clone(),
         }
     };
     // Connectivity of every (task, source), in parallel, each run seeded by its indices.
@@ -147,12 +203,12 @@ pub fn set_report(set: &EvalSet, predicted: Vec<RegionMask>, c: &EvaluationConfi
         .map(|t| {
             sources
                 .iter()
-                .map(|&(m, _)| {
+                .map(|&m| {
                     connectivity(
                         &region_of(t, m).expect("source"),
                         &set.tasks[t],
                         c,
-                        &[0x434f_4e4e, t as u64, m as u64],
+                        &[0x434f_4e4e, t as u64, connectivity_key(m)],
                     )
                 })
                 .collect()
@@ -165,42 +221,50 @@ pub fn set_report(set: &EvalSet, predicted: Vec<RegionMask>, c: &EvaluationConfi
         .map(|(t, p)| t.truth.as_ref().map(|g| (p.iou(g), p.dice(g))))
         .collect();
     let mut connectivity_map = BTreeMap::new();
-    for (k, &(_, name)) in sources.iter().enumerate() {
+    for (k, src) in sources.iter().enumerate() {
         connectivity_map.insert(
-            name.to_owned(),
+            src.name().to_owned(),
             Connectivity { paper: share(conn.iter().map(|c| c[k].0)), strict: share(conn.iter().map(|c| c[k].1)) },
         );
     }
+    let group_report = |idx: &[usize]| FamilyReport {
+        tasks: idx.len(),
+        connectivity: Connectivity {
+            paper: share(idx.iter().map(|&i| conn[i][0].0)),
+            strict: share(idx.iter().map(|&i| conn[i][0].1)),
+        },
+        iou: mean(idx.iter().filter_map(|&i| overlap[i].map(|o| o.0))),
+        dice: mean(idx.iter().filter_map(|&i| overlap[i].map(|o| o.1))),
+    };
     let mut families: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    let mut maps: BTreeMap<String, Vec<usize>> = BTreeMap::new();
     for (i, t) in set.tasks.iter().enumerate() {
         families.entry(t.family.clone()).or_default().push(i);
+        if let Some(map) = &t.map {
+            maps.entry(map.clone()).or_default().push(i);
+        }
     }
-    let per_family = families
-        .into_iter()
-        .map(|(f, idx)| {
-            let report = FamilyReport {
-                tasks: idx.len(),
-                connectivity: Connectivity {
-                    paper: share(idx.iter().map(|&i| conn[i][0].0)),
-                    strict: share(idx.iter().map(|&i| conn[i][0].1)),
-                },
-                iou: mean(idx.iter().filter_map(|&i| overlap[i].map(|o| o.0))),
-                dice: mean(idx.iter().filter_map(|&i| overlap[i].map(|o| o.1))),
-            };
-            (f, report)
-        })
-        .collect();
+    let per_family = families.iter().map(|(f, idx)| (f.clone(), group_report(idx))).collect();
+    let per_map = maps.iter().map(|(f, idx)| (f.clone(), group_report(idx))).collect();
     // The RRT* comparison on a seeded subset.
     let mut chosen: Vec<usize> = (0..set.tasks.len()).collect();
     chosen.shuffle(&mut stream(c.seed, &[0x5355_4253, set.tasks.len() as u64]));
     chosen.truncate(c.rrt_star_tasks);
     chosen.sort();
-    let mut methods = vec![Method::Uniform, Method::Predicted, Method::Corridor];
-    if has_truth {
-        methods.push(Method::Oracle);
+    let methods: Vec<Method> =
+        Method::ALL.into_iter().filter(|m| m.region() != Some(RegionSource::Oracle) || has_truth).collect();
+    let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, c, progress);
+    let rrt_star = comparison(&runs, &methods, c);
+    let mut groups: BTreeMap<String, Vec<TaskRuns>> = BTreeMap::new();
+    for tr in &runs {
+        let hardness = if tr.hard() { "hard" } else { "easy" };
+        groups.entry(hardness.to_owned()).or_default().push(tr.clone());
+        groups.entry(format!("family:{}", set.tasks[tr.task].family)).or_default().push(tr.clone());
     }
-    let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, c);
-    let rrt_star = methods.iter().map(|&m| (m.name().to_owned(), method_stats(&runs, m, c))).collect();
+    let rrt_star_groups = groups
+        .into_iter()
+        .map(|(g, trs)| (g, GroupReport { tasks: trs.len(), methods: comparison(&trs, &methods, c) }))
+        .collect();
     let report = SetReport {
         name: set.name.clone(),
         location: set.location.clone(),
@@ -212,52 +276,104 @@ pub fn set_report(set: &EvalSet, predicted: Vec<RegionMask>, c: &EvaluationConfi
         per_family,
         rrt_star_tasks: runs.len(),
         rrt_star,
+        rrt_star_groups,
+        per_map,
     };
     (report, runs)
 }
 
-fn method_stats(runs: &[TaskRuns], m: Method, c: &EvaluationConfig) -> MethodStats {
-    fn of(tr: &TaskRuns, m: Method) -> &[crate::score::RunOutcome] {
-        tr.runs.iter().find(|r| r.0 == m).map(|r| r.1.as_slice()).unwrap_or(&[])
+/// The seed key of a region source's connectivity runs (the values of the methods that carried
+/// these regions before the comparison grew, so connectivity numbers stay what they were).
+fn connectivity_key(src: RegionSource) -> u64 {
+    match src {
+        RegionSource::Predicted => 1,
+        RegionSource::Oracle => 2,
+        RegionSource::Corridor => 3,
     }
-    let all: Vec<&crate::score::RunOutcome> = runs.iter().flat_map(|tr| of(tr, m)).collect();
-    let firsts: Vec<_> = all.iter().filter_map(|o| o.first).collect();
-    let q = |f: &dyn Fn(&crate::score::Reach) -> f64, v: &[crate::score::Reach]| {
-        quartiles(&v.iter().map(f).collect::<Vec<_>>())
+}
+
+/// Every method's statistics over some tasks, with speedups against each uniform planner.
+fn comparison(runs: &[TaskRuns], methods: &[Method], c: &EvaluationConfig) -> BTreeMap<String, MethodStats> {
+    let uniform: Vec<Method> = methods.iter().copied().filter(|m| m.region().is_none()).collect();
+    // The strongest uniform planner per ε: the lowest failure-aware median time over all runs.
+    let strongest: Vec<Option<Method>> = (0..c.epsilons.len())
+        .map(|k| {
+            uniform
+                .iter()
+                .copied()
+                .filter_map(|m| {
+                    let times: Vec<Option<f64>> =
+                        all_runs(runs, m).map(|o| o.near_optimal[k].map(|r| r.seconds)).collect();
+                    Some((m, censored(&times)?))
+                })
+                .min_by(|a, b| {
+                    let key = |q: &Censored| q.median.unwrap_or(f64::INFINITY);
+                    key(&a.1).total_cmp(&key(&b.1)).then(b.1.reached.cmp(&a.1.reached))
+                })
+                .map(|x| x.0)
+        })
+        .collect();
+    methods.iter().map(|&m| (m.name().to_owned(), method_stats(runs, m, &uniform, &strongest, c))).collect()
+}
+
+fn all_runs(runs: &[TaskRuns], m: Method) -> impl Iterator<Item = &RunOutcome> {
+    runs.iter().flat_map(move |tr| tr.of(m))
+}
+
+/// Geometric mean over tasks of baseline ÷ method, medians per task with misses counted as spent.
+fn speedup(runs: &[TaskRuns], m: Method, baseline: Method, k: usize) -> Speedup {
+    let task_median = |tr: &TaskRuns, m: Method, f: &dyn Fn(&crate::score::Reach) -> f64| {
+        quartiles(&tr.of(m).iter().map(|o| f(&o.near_optimal[k].unwrap_or(o.spent))).collect::<Vec<_>>())
+            .map(|q| q.median)
+    };
+    let ratios = |f: &dyn Fn(&crate::score::Reach) -> f64| -> Vec<f64> {
+        runs.iter().filter_map(|tr| Some(task_median(tr, baseline, f)? / task_median(tr, m, f)?.max(1e-12))).collect()
+    };
+    let it = ratios(&|r| r.iterations as f64);
+    Speedup {
+        seconds: geometric_mean(&ratios(&|r| r.seconds)),
+        nodes: geometric_mean(&ratios(&|r| r.nodes as f64)),
+        iterations: geometric_mean(&it),
+        tasks: it.len(),
+    }
+}
+
+fn method_stats(
+    runs: &[TaskRuns],
+    m: Method,
+    uniform: &[Method],
+    strongest: &[Option<Method>],
+    c: &EvaluationConfig,
+) -> MethodStats {
+    let all: Vec<&RunOutcome> = all_runs(runs, m).collect();
+    let share = |n: usize| if all.is_empty() { 0.0 } else { n as f64 / all.len() as f64 };
+    let firsts: Vec<f64> = all.iter().filter_map(|o| o.first.map(|f| f.cost_ratio)).collect();
+    let of = |f: &dyn Fn(&crate::score::Reach) -> f64, pick: &dyn Fn(&RunOutcome) -> Option<crate::score::Reach>| {
+        censored(&all.iter().map(|o| pick(o).map(|r| f(&r))).collect::<Vec<_>>())
     };
     let mut near_optimal = BTreeMap::new();
     for (k, eps) in c.epsilons.iter().enumerate() {
-        let reached: Vec<_> = all.iter().filter_map(|o| o.near_optimal[k]).collect();
-        let task_median = |tr: &TaskRuns, m: Method, f: &dyn Fn(&crate::score::Reach) -> f64| {
-            quartiles(&of(tr, m).iter().filter_map(|o| o.near_optimal[k]).map(|r| f(&r)).collect::<Vec<_>>())
-                .map(|q| q.median)
-        };
-        let ratios = |f: &dyn Fn(&crate::score::Reach) -> f64| -> Vec<f64> {
-            runs.iter()
-                .filter_map(|tr| Some(task_median(tr, Method::Uniform, f)? / task_median(tr, m, f)?.max(1e-12)))
-                .collect()
-        };
-        let it = ratios(&|r| r.iterations as f64);
+        let pick = |o: &RunOutcome| o.near_optimal[k];
         near_optimal.insert(
             format!("{eps}"),
             NearOptimal {
-                reached_share: if all.is_empty() { 0.0 } else { reached.len() as f64 / all.len() as f64 },
-                seconds: q(&|r| r.seconds, &reached),
-                nodes: q(&|r| r.nodes as f64, &reached),
-                iterations: q(&|r| r.iterations as f64, &reached),
-                speedup_iterations: geometric_mean(&it),
-                speedup_seconds: geometric_mean(&ratios(&|r| r.seconds)),
-                speedup_tasks: it.len(),
+                reached_share: share(all.iter().filter(|o| o.near_optimal[k].is_some()).count()),
+                seconds: of(&|r| r.seconds, &pick),
+                nodes: of(&|r| r.nodes as f64, &pick),
+                iterations: of(&|r| r.iterations as f64, &pick),
+                speedups: uniform.iter().map(|&b| (b.name().to_owned(), speedup(runs, m, b, k))).collect(),
+                strongest_by_seconds: strongest[k].map(|b| b.name().to_owned()),
             },
         );
     }
+    let first = |o: &RunOutcome| o.first;
     MethodStats {
         runs: all.len(),
-        first_found_share: if all.is_empty() { 0.0 } else { firsts.len() as f64 / all.len() as f64 },
-        first_cost_ratio: q(&|r| r.cost_ratio, &firsts),
-        first_seconds: q(&|r| r.seconds, &firsts),
-        first_nodes: q(&|r| r.nodes as f64, &firsts),
-        first_iterations: q(&|r| r.iterations as f64, &firsts),
+        first_found_share: share(firsts.len()),
+        first_cost_ratio: quartiles(&firsts),
+        first_seconds: of(&|r| r.seconds, &first),
+        first_nodes: of(&|r| r.nodes as f64, &first),
+        first_iterations: of(&|r| r.iterations as f64, &first),
         near_optimal,
     }
 }
@@ -286,15 +402,32 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         }
         clock.insert(format!("{}_predict_seconds", set.name), t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let (report, runs) = set_report(set, predicted.clone(), c);
-        clock.insert(format!("{}_score_seconds", set.name), t.elapsed().as_secs_f64());
+        let total = planner_runs(set, c);
+        let bar = indicatif::ProgressBar::new(total as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix} {bar:40} {pos}/{len} RRT* runs {elapsed_precise} (eta {eta})",
+            )
+            .expect("valid template"),
+        );
+        bar.set_prefix(format!("eval {}", set.name));
+        tracing::info!(set = %set.name, tasks = set.tasks.len(), rrt_star_runs = total, "scoring");
+        let (report, runs) = set_report(set, predicted.clone(), c, &|| bar.inc(1));
+        bar.finish_and_clear();
+        let seconds = t.elapsed().as_secs_f64();
+        tracing::info!(
+            set = %set.name,
+            seconds,
+            connectivity_strict = report.connectivity.get("predicted").map(|c| c.strict),
+            "scored"
+        );
+        clock.insert(format!("{}_score_seconds", set.name), seconds);
         reports.push(report);
         all_runs.push(runs);
         predictions.push(predicted);
     }
     clock.insert("total_seconds".into(), started.elapsed().as_secs_f64());
     let report = EvalReport {
-        format_version: 1,
+        format_version: 2,
         checkpoint: opts.checkpoint.display().to_string(),
         run: meta.as_ref().map(|m| m.run.clone()),
         step: meta.as_ref().map(|m| m.step),
@@ -311,6 +444,13 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         crate::report::append_leaderboard(board, &crate::report::LeaderboardEntry::of(&report, &opts.out))?;
     }
     Ok(report)
+}
+
+/// An upper bound of the RRT* runs scoring a set takes (for the progress bar).
+fn planner_runs(set: &EvalSet, c: &EvaluationConfig) -> usize {
+    let has_truth = set.tasks.iter().all(|t| t.truth.is_some()) && !set.tasks.is_empty();
+    let methods = Method::ALL.iter().filter(|m| m.region() != Some(RegionSource::Oracle) || has_truth).count();
+    set.tasks.len().min(c.rrt_star_tasks) * methods * c.runs as usize
 }
 
 /// The digest of evaluation sets under a config: equal digests give comparable numbers.
@@ -353,6 +493,7 @@ mod tests {
             start: Point::new(5.5, 5.5),
             goal: Point::new(58.5, 58.5),
             truth: Some(truth),
+            map: None,
         }
     }
 
@@ -369,7 +510,7 @@ mod tests {
         let half = RegionMask::from_bits(MODEL_SIZE, half).unwrap();
         let set = EvalSet { name: "s".into(), location: "mem".into(), digest: "d".into(), tasks: vec![task(truth)] };
         let config = EvaluationConfig { runs: 2, rrt_star_tasks: 1, ..Default::default() };
-        let (report, _) = set_report(&set, vec![half], &config);
+        let (report, _) = set_report(&set, vec![half], &config, &|| ());
         let (n, k) = (cells.len() as f64, kept as f64);
         assert!((report.iou.unwrap() - k / n).abs() < 1e-12);
         assert!((report.dice.unwrap() - 2.0 * k / (n + k)).abs() < 1e-12);

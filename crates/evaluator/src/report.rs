@@ -155,7 +155,7 @@ fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("–".to_owned(), |x| format!("{x:.digits$}"))
 }
 
-fn set_markdown(s: &SetReport, md: &mut String) {
+fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
     use std::fmt::Write as _;
     let _ = writeln!(md, "## {} — {} tasks ({})\n", s.name, s.tasks, s.location);
     let _ = writeln!(md, "| region | connectivity (strict) | connectivity (paper) |\n|---|---|---|");
@@ -177,28 +177,61 @@ fn set_markdown(s: &SetReport, md: &mut String) {
     }
     let _ = writeln!(
         md,
-        "\nRRT* on {} tasks (medians; speedup = geometric mean over tasks of uniform ÷ method):\n",
+        "\nRRT* on {} tasks, failure-aware: a run that missed the target counts as slower than every run \
+         that reached it, so medians are over all runs (— where the median run missed). Speedup: geometric \
+         mean over tasks of the strongest uniform planner's median ÷ the method's (a miss counts as what \
+         it spent). The `_paper` rows are the paper's setting (RRT*, step 5); their paper speedup is \
+         against uniform_paper.\n",
         s.rrt_star_tasks
     );
     let _ = writeln!(
         md,
-        "| method | first cost/c* | first time (ms) | first nodes | ε | reached | time (ms) | nodes | iterations | speedup (iterations) | speedup (time) |\n|---|---|---|---|---|---|---|---|---|---|---|"
+        "| method | first found | first cost/c* | ε | reached | time (ms) | nodes | speedup (time) | speedup (nodes) | vs | paper speedup (iterations) |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for (m, st) in &s.rrt_star {
         for (eps, n) in &st.near_optimal {
             let _ = writeln!(
                 md,
-                "| {m} | {} | {} | {} | {eps} | {} | {} | {} | {} | {} | {} |",
+                "| {m} | {} | {} | {eps} | {} | {} | {} | {} | {} | {} | {} |",
+                pct(st.first_found_share),
                 opt(st.first_cost_ratio.map(|q| q.median), 3),
-                opt(st.first_seconds.map(|q| q.median * 1000.0), 2),
-                opt(st.first_nodes.map(|q| q.median), 0),
                 pct(n.reached_share),
-                opt(n.seconds.map(|q| q.median * 1000.0), 2),
-                opt(n.nodes.map(|q| q.median), 0),
-                opt(n.iterations.map(|q| q.median), 0),
-                opt(n.speedup_iterations, 2),
-                opt(n.speedup_seconds, 2),
+                opt(n.seconds.and_then(|q| q.median).map(|v| v * 1000.0), 2),
+                opt(n.nodes.and_then(|q| q.median), 0),
+                opt(n.against_strongest().and_then(|x| x.0.seconds), 2),
+                opt(n.against_strongest().and_then(|x| x.0.nodes), 2),
+                n.against_strongest().map_or("–", |x| x.1),
+                opt(
+                    Method::by_name(m)
+                        .and_then(Method::paper_baseline)
+                        .and_then(|b| n.speedups.get(b.name()))
+                        .and_then(|x| x.iterations),
+                    2
+                ),
             );
+        }
+    }
+    if !s.rrt_star_groups.is_empty() {
+        let eps = tightest;
+        let _ = writeln!(
+            md,
+            "\nBy group, to (1+{eps})·c* (hard: c* / straight line ≥ {}):\n\n| group | tasks | method | reached | time (ms) | speedup (time) | vs |\n|---|---|---|---|---|---|---|",
+            crate::score::HARD_DETOUR
+        );
+        for (g, gr) in &s.rrt_star_groups {
+            for (m, st) in &gr.methods {
+                if let Some(n) = st.near_optimal.get(eps) {
+                    let _ = writeln!(
+                        md,
+                        "| {g} | {} | {m} | {} | {} | {} | {} |",
+                        gr.tasks,
+                        pct(n.reached_share),
+                        opt(n.seconds.and_then(|q| q.median).map(|v| v * 1000.0), 2),
+                        opt(n.against_strongest().and_then(|x| x.0.seconds), 2),
+                        n.against_strongest().map_or("–", |x| x.1),
+                    );
+                }
+            }
         }
     }
     md.push('\n');
@@ -215,7 +248,7 @@ fn markdown(r: &EvalReport) -> String {
         &r.eval_set_digest[..12]
     );
     for s in &r.sets {
-        set_markdown(s, &mut md);
+        set_markdown(s, &format!("{}", r.config.tightest_epsilon()), &mut md);
     }
     md.push_str("Plots: `plots/box_*.png` (the six RRT* metrics), `plots/convergence.png`, `plots/predictions.png` (map · ground truth · prediction).\n");
     md
@@ -234,8 +267,13 @@ pub struct LeaderboardEntry {
     pub connectivity_paper: f64,
     pub iou: Option<f64>,
     pub dice: Option<f64>,
-    /// Heuristic RRT*'s geometric-mean speedup in iterations to (1 + the first ε)·c*.
+    /// Heuristic Informed RRT*'s (`predicted`) failure-aware speedup in time to (1 + the
+    /// tightest ε)·c* against the strongest uniform planner.
     pub speedup: Option<f64>,
+    /// The paper's figure: heuristic RRT* at step 5 against uniform RRT* at step 5, in iterations
+    /// to (1 + the first ε)·c*.
+    #[serde(default)]
+    pub speedup_paper: Option<f64>,
     /// Strict connectivity on the second set (unseen maps), when evaluated.
     pub unseen_connectivity_strict: Option<f64>,
 }
@@ -244,7 +282,8 @@ impl LeaderboardEntry {
     pub fn of(r: &EvalReport, out: &Path) -> Self {
         let head = r.headline();
         let strict = |s: Option<&SetReport>| s.and_then(|s| s.connectivity.get("predicted")).map(|c| c.strict);
-        let eps = r.config.epsilons.first().map(|e| format!("{e}")).unwrap_or_default();
+        let first_eps = r.config.epsilons.first().copied().unwrap_or(0.05);
+
         Self {
             checkpoint: r.checkpoint.clone(),
             run: r.run.clone(),
@@ -256,10 +295,11 @@ impl LeaderboardEntry {
             connectivity_paper: head.and_then(|s| s.connectivity.get("predicted")).map_or(0.0, |c| c.paper),
             iou: head.and_then(|s| s.iou),
             dice: head.and_then(|s| s.dice),
-            speedup: head
-                .and_then(|s| s.rrt_star.get("predicted"))
-                .and_then(|m| m.near_optimal.get(&eps))
-                .and_then(|n| n.speedup_iterations),
+            speedup: head.and_then(|s| s.speedup("predicted", r.config.tightest_epsilon())).map(|s| s.0),
+            speedup_paper: head
+                .and_then(|s| s.near("predicted_paper", first_eps))
+                .and_then(|n| n.speedups.get("uniform_paper"))
+                .and_then(|s| s.iterations),
             unseen_connectivity_strict: strict(r.sets.get(1)),
         }
     }

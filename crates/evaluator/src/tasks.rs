@@ -21,6 +21,8 @@ pub struct EvalTask {
     pub goal: Point,
     /// The ground-truth region (64×64), when the set has one.
     pub truth: Option<RegionMask>,
+    /// The imported map file it was drawn on (imported sets only).
+    pub map: Option<String>,
 }
 
 /// A named set of tasks and the digest that identifies it.
@@ -62,6 +64,7 @@ pub fn from_dataset(
             start: s.start,
             goal: s.goal,
             truth: Some(s.region.clone()),
+            map: None,
         });
     }
     let digest = lodestar_shards::sha256_hex(format!("{}:{}:{max}", dataset.digest(), seed).as_bytes());
@@ -89,8 +92,12 @@ pub fn from_maps(
             message: "no .map, .png or .yaml map in the folder".into(),
         });
     }
+    let families = read_families(dir)?;
     let mut tasks = Vec::new();
     let mut digest_input = Vec::new();
+    if let Some(listed) = &families {
+        digest_input.extend(format!("{listed:?}").into_bytes());
+    }
     for (i, path) in files.iter().enumerate() {
         let grid = load_map(path, PngImport::default())
             .map_err(|e| EvalError::Input { path: path.clone(), message: e.to_string() })?;
@@ -105,15 +112,23 @@ pub fn from_maps(
         let drawn = sample_tasks(&grid, &opts, &mut stream(seed, &[0x4d41_5053, i as u64]))
             .map_err(|e| EvalError::Input { path: path.clone(), message: format!("cannot draw tasks: {e}") })?;
         let grid = Arc::new(grid);
-        let stem = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let file = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let family = match &families {
+            Some(listed) => listed.get(&file).cloned().ok_or_else(|| EvalError::Input {
+                path: dir.join(FAMILIES_FILE),
+                message: format!("no family for {file}: every map of the folder needs an entry"),
+            })?,
+            None => family_of(&file),
+        };
         for (k, t) in drawn.into_iter().enumerate() {
             tasks.push(EvalTask {
-                name: format!("{stem}#{k}"),
-                family: format!("imported:{stem}"),
+                name: format!("{file}#{k}"),
+                family: format!("imported:{family}"),
                 grid: grid.clone(),
                 start: t.start,
                 goal: t.goal,
                 truth: None,
+                map: Some(file.clone()),
             });
         }
     }
@@ -121,4 +136,50 @@ pub fn from_maps(
         &[digest_input, format!(":{per_map}:{min_distance_share}:{seed}").into_bytes()].concat(),
     );
     Ok(EvalSet { name: name.into(), location: dir.display().to_string(), digest, tasks })
+}
+
+/// The file in a maps folder that names each map's family (`"file.map" = "family"` lines).
+pub const FAMILIES_FILE: &str = "families.toml";
+
+/// The family of a map file named `family_NN.ext` (`corridors_07.png` → `corridors`); any other
+/// name is a family of its own (its stem).
+pub fn family_of(file: &str) -> String {
+    let stem = file.rsplit_once('.').map_or(file, |(s, _)| s);
+    match stem.rsplit_once('_') {
+        Some((family, n)) if !family.is_empty() && !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()) => {
+            family.to_owned()
+        }
+        _ => stem.to_owned(),
+    }
+}
+
+/// `families.toml` of a maps folder, if it has one: map file name → family.
+fn read_families(dir: &Path) -> Result<Option<std::collections::BTreeMap<String, String>>, EvalError> {
+    let path = dir.join(FAMILIES_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(EvalError::Io { path, source: e }),
+    };
+    if text.len() > 1 << 20 {
+        return Err(EvalError::Input { path, message: "larger than 1 MiB".into() });
+    }
+    toml::from_str(&text).map(Some).map_err(|e| EvalError::Input {
+        path,
+        message: format!("expected lines of \"map file\" = \"family\": {}", e.message()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::family_of;
+
+    #[test]
+    fn maps_named_family_nn_group_under_their_family() {
+        assert_eq!(family_of("corridors_07.png"), "corridors");
+        assert_eq!(family_of("big_rooms_12.map"), "big_rooms");
+        assert_eq!(family_of("Archipelago.map"), "Archipelago");
+        assert_eq!(family_of("room_a.map"), "room_a");
+        assert_eq!(family_of("_3.map"), "_3");
+    }
 }

@@ -78,12 +78,13 @@ fn main() {
         last_checkpoint = Some(s.latest);
     }
 
-    // Evaluation: the full comparison (uniform and heuristic, 50 runs each) on 100 tasks.
+    // Evaluation: the full comparison (every method, 20 runs each: the 100 × every
+    // method × 20) on 100 tasks, with the config's budgets and early stops.
     if let Some(ck) = last_checkpoint {
         let mut ec = config.evaluation.clone();
         ec.max_tasks = 100;
         ec.rrt_star_tasks = 100;
-        ec.runs = 50;
+        ec.runs = 20;
         let store: SharedStore = Arc::new(LocalDir::new(&data));
         let set = lodestar_evaluator::from_dataset("test", store, ec.max_tasks, ec.seed).unwrap();
         let n = set.tasks.len();
@@ -94,10 +95,11 @@ fn main() {
             config: ec,
             leaderboard: None,
         };
-        lodestar_evaluator::evaluate(&[set], &opts).unwrap();
+        let report = lodestar_evaluator::evaluate(&[set], &opts).unwrap();
         let secs = t.elapsed().as_secs_f64();
+        let methods = report.sets[0].rrt_star.len();
         println!(
-            "eval: {n} tasks (connectivity ×3 regions, RRT* ×4 methods × 50 runs) in {secs:.1} s = {:.1} s per 100 tasks",
+            "eval: {n} tasks (connectivity ×3 regions, RRT* ×{methods} methods × 20 runs) in {secs:.1} s = {:.1} s per 100 tasks",
             secs * 100.0 / n as f64
         );
     }

@@ -29,23 +29,46 @@ fn fixed_tasks() -> Vec<(CollisionChecker, Point, Point)> {
 fn ground_truth_sample(c: &mut Criterion) {
     let tasks = fixed_tasks();
     let opts = GroundTruthOptions::default(); // 50 runs, step 5, goal bias 5%, goal radius 5
-    // The figure is the median per sample: time each of the fixed samples (3 passes).
-    let mut per_sample = Vec::new();
+    // Per family, mean and median per sample (3 passes over the fixed samples): the hardest
+    // families' long runs dominate the mean, which is the throughput a dataset gets.
+    let mut per_family: Vec<(MapFamily, Vec<f64>)> = MapFamily::ALL.iter().map(|&f| (f, Vec::new())).collect();
     for pass in 0..3u64 {
         for (i, (checker, s, g)) in tasks.iter().enumerate() {
             let t = std::time::Instant::now();
             black_box(ground_truth(checker, *s, *g, &opts, 7 + pass, &[i as u64]));
-            per_sample.push(t.elapsed().as_secs_f64());
+            per_family[i / (tasks.len() / MapFamily::ALL.len())].1.push(t.elapsed().as_secs_f64());
         }
     }
-    per_sample.sort_by(f64::total_cmp);
-    let median = per_sample[per_sample.len() / 2];
+    let stats = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        (v.iter().sum::<f64>() / v.len() as f64, v[v.len() / 2], v[v.len() * 9 / 10])
+    };
+    let mut family_means = Vec::new();
+    for (family, v) in &per_family {
+        let (mean, median, p90) = stats(v);
+        family_means.push(mean);
+        println!(
+            "ground_truth {family:>10}: mean {:.3} ms ({:.0} samples/s/core), median {:.3} ms, p90 {:.3} ms per 50-run sample",
+            mean * 1e3,
+            1.0 / mean,
+            median * 1e3,
+            p90 * 1e3
+        );
+    }
+    let all: Vec<f64> = per_family.iter().flat_map(|(_, v)| v.iter().copied()).collect();
+    let (mean, median, p90) = stats(&all);
+    // The mean over the five families weighs each family alike (the target: >= 300/s/core).
+    let family_mean = family_means.iter().sum::<f64>() / family_means.len() as f64;
     println!(
-        "ground_truth: median {:.3} ms per 50-run sample over {} samples of 5 families ({:.0} samples/s/core); p90 {:.3} ms",
+        "ground_truth: mean {:.3} ms per 50-run sample over {} samples of 5 families ({:.0} samples/s/core; mean of family means {:.0}/s/core); median {:.3} ms ({:.0}/s/core); p90 {:.3} ms",
+        mean * 1e3,
+        all.len(),
+        1.0 / mean,
+        1.0 / family_mean,
         median * 1e3,
-        per_sample.len(),
         1.0 / median,
-        per_sample[per_sample.len() * 9 / 10] * 1e3
+        p90 * 1e3
     );
     let mut group = c.benchmark_group("ground_truth");
     group.throughput(Throughput::Elements(tasks.len() as u64));

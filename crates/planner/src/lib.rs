@@ -1,5 +1,6 @@
 //! Planning on occupancy grids: exact segment collision checking, a nearest-neighbour index,
-//! RRT, RRT* and heuristic RRT* (sampling a region with probability 1 − μ), per-run statistics,
+//! RRT, RRT*, Informed RRT* and their heuristic forms (sampling a region with probability
+//! 1 − μ), per-run statistics,
 //! the exact optimal cost of a task (visibility graph), and the ground truth of a task (the union
 //! of many RRT paths).
 //!
@@ -10,6 +11,7 @@ pub mod ground_truth;
 pub mod nn;
 pub mod optimal;
 pub mod rrt;
+pub mod sampling;
 
 pub use collision::CollisionChecker;
 pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks};
@@ -18,3 +20,4 @@ pub use optimal::{Optimum, optimal_path};
 pub use rrt::{
     Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, Sampler, kf_gamma, rrt, rrt_in, rrt_star,
 };
+pub use sampling::{Ellipse, RegionCells, default_range};

@@ -1,7 +1,8 @@
-//! RRT, RRT* and heuristic RRT* on a grid.
+//! RRT, RRT*, Informed RRT* and their heuristic forms (sampling a region) on a grid.
 
 use crate::collision::CollisionChecker;
 use crate::nn::BucketIndex;
+use crate::sampling::{Ellipse, RegionCells, draw_informed, draw_region_informed};
 use lodestar_world::Point;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -11,7 +12,8 @@ use std::time::Instant;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RrtOptions {
-    /// Longest edge the tree grows by, in cells.
+    /// Longest edge the tree grows by, in cells: the RRT step of ground truth (the paper's 5),
+    /// or a planner's range (OMPL's rule, [`crate::default_range`], is the usual choice).
     pub step: f64,
     /// Probability of sampling the goal itself.
     pub goal_bias: f64,
@@ -38,6 +40,18 @@ pub struct RrtStarOptions {
     pub radius_cap: Option<f64>,
     /// Stop as soon as the best cost is at or below this (e.g. 1.01 × the exact optimum).
     pub stop_at_cost: Option<f64>,
+    /// Stop after this many seconds of wall-clock time (with iterations and the target cost,
+    /// whichever comes first). Runs with a time limit are not reproducible to the byte.
+    #[serde(default)]
+    pub time_limit: Option<f64>,
+    /// While no path exists, stop after this many seconds instead of `time_limit` (`None`: the
+    /// same limit), so a hard query can get its first path after the usual budget.
+    #[serde(default)]
+    pub unsolved_time_limit: Option<f64>,
+    /// Informed RRT*: once a path of cost `c` exists, sample only the ellipse
+    /// `{x : |x − s| + |x − g| ≤ c}` (with a region: its cells inside the ellipse).
+    #[serde(default)]
+    pub informed: bool,
 }
 
 /// Where samples come from.
@@ -45,9 +59,9 @@ pub struct RrtStarOptions {
 pub enum Sampler<'a> {
     /// Uniform over the map.
     Uniform,
-    /// With probability `mu` uniform, otherwise a uniform point inside a random cell of
-    /// `cells` (indices `y * width + x` of free region cells at map resolution).
-    Region { cells: &'a [u32], mu: f64 },
+    /// With probability `mu` uniform (or, informed, from the ellipse), otherwise a uniform point
+    /// inside a random cell of the region (informed: a region cell inside the ellipse).
+    Region { region: &'a RegionCells, mu: f64 },
 }
 
 /// The best cost improved at this point of a run.
@@ -171,17 +185,36 @@ fn steer(from: Point, to: Point, step: f64) -> Point {
     Point::new(from.x + (to.x - from.x) * t, from.y + (to.y - from.y) * t)
 }
 
-fn draw(checker: &CollisionChecker, sampler: &Sampler<'_>, goal: Point, goal_bias: f64, rng: &mut impl Rng) -> Point {
+fn uniform(checker: &CollisionChecker, rng: &mut impl Rng) -> Point {
+    Point::new(rng.random::<f64>() * checker.width() as f64, rng.random::<f64>() * checker.height() as f64)
+}
+
+/// The informed set of the best path so far and how many region cells can meet it.
+#[derive(Debug, Clone, Copy)]
+struct Informed {
+    ellipse: Ellipse,
+    prefix: usize,
+}
+
+fn draw(
+    checker: &CollisionChecker,
+    sampler: &Sampler<'_>,
+    informed: Option<&Informed>,
+    goal: Point,
+    goal_bias: f64,
+    rng: &mut impl Rng,
+) -> Point {
     if rng.random::<f64>() < goal_bias {
         return goal;
     }
-    let (w, h) = (checker.width(), checker.height());
-    match *sampler {
-        Sampler::Region { cells, mu } if !cells.is_empty() && rng.random::<f64>() >= mu => {
-            let c = cells[rng.random_range(0..cells.len())];
-            Point::new((c % w) as f64 + rng.random::<f64>(), (c / w) as f64 + rng.random::<f64>())
+    let (w, h) = (checker.width() as f64, checker.height() as f64);
+    match (*sampler, informed) {
+        (Sampler::Region { region, mu }, Some(i)) if rng.random::<f64>() >= mu => {
+            draw_region_informed(region, i.prefix, &i.ellipse, w, h, rng)
         }
-        _ => Point::new(rng.random::<f64>() * w as f64, rng.random::<f64>() * h as f64),
+        (_, Some(i)) => draw_informed(&i.ellipse, w, h, rng),
+        (Sampler::Region { region, mu }, None) if !region.is_empty() && rng.random::<f64>() >= mu => region.draw(rng),
+        (_, None) => uniform(checker, rng),
     }
 }
 
@@ -248,7 +281,7 @@ pub fn rrt_in(
         return result(tree, Some(vec![start, goal]), 0, clock);
     }
     for it in 1..=opts.max_iterations {
-        let sample = draw(checker, &Sampler::Uniform, goal, opts.goal_bias, rng);
+        let sample = draw(checker, &Sampler::Uniform, None, goal, opts.goal_bias, rng);
         let near = tree.index.nearest(sample).expect("tree has its root");
         let from = tree.index.point(near);
         let new = steer(from, sample, opts.step);
@@ -269,8 +302,9 @@ pub fn kf_gamma(free_area: f64) -> f64 {
     2.0 * (1.5 * free_area / std::f64::consts::PI).sqrt()
 }
 
-/// RRT* (and, with a [`Sampler::Region`], heuristic RRT*): runs to the iteration cap or until
-/// `stop_at_cost` is reached, recording every improvement of the best path.
+/// RRT* (and, with a [`Sampler::Region`], heuristic RRT*; with `star.informed`, Informed RRT*):
+/// runs to the iteration cap, the time limit or `stop_at_cost`, whichever comes first, recording
+/// every improvement of the best path.
 #[allow(clippy::too_many_arguments)]
 pub fn rrt_star(
     checker: &CollisionChecker,
@@ -286,6 +320,23 @@ pub fn rrt_star(
     let mut tree = Tree::new(checker, start, true);
     let gamma = star.gamma.unwrap_or_else(|| kf_gamma(checker.free_cells() as f64));
     let cap = star.radius_cap.unwrap_or(opts.step);
+    // A region sorted for another query cannot bound the ellipse: sort a copy for this one.
+    let resorted;
+    let sampler = match *sampler {
+        Sampler::Region { region, mu } if star.informed && region.focus() != (start, goal) => {
+            resorted = RegionCells::new(region.cells().to_vec(), checker.width(), start, goal);
+            Sampler::Region { region: &resorted, mu }
+        }
+        other => other,
+    };
+    let informed_by = |cost: f64| Informed {
+        ellipse: Ellipse::new(start, goal, cost),
+        prefix: match sampler {
+            Sampler::Region { region, .. } => region.prefix_within(cost),
+            Sampler::Uniform => 0,
+        },
+    };
+    let mut informed: Option<Informed> = None;
     let mut goal_links: Vec<u32> = Vec::new();
     let mut best: Option<(f64, u32)> = None;
     let mut history = Vec::new();
@@ -294,6 +345,9 @@ pub fn rrt_star(
         goal_links.push(0);
         best = Some((start.distance(goal), 0));
         history.push(Improvement { iteration: 0, nodes: 1, seconds: 0.0, cost: start.distance(goal) });
+        if star.informed {
+            informed = Some(informed_by(start.distance(goal)));
+        }
     }
     let mut iterations = 0;
     for it in 1..=opts.max_iterations {
@@ -304,7 +358,12 @@ pub fn rrt_star(
             iterations = it - 1;
             break;
         }
-        let sample = draw(checker, sampler, goal, opts.goal_bias, rng);
+        let limit = if best.is_none() { star.unsolved_time_limit.or(star.time_limit) } else { star.time_limit };
+        if limit.is_some_and(|t| clock.elapsed().as_secs_f64() >= t) {
+            iterations = it - 1;
+            break;
+        }
+        let sample = draw(checker, &sampler, informed.as_ref(), goal, opts.goal_bias, rng);
         let nearest = tree.index.nearest(sample).expect("tree has its root");
         let from = tree.index.point(nearest);
         let new = steer(from, sample, opts.step);
@@ -361,6 +420,9 @@ pub fn rrt_star(
                     seconds: clock.elapsed().as_secs_f64(),
                     cost: cand.0,
                 });
+                if star.informed {
+                    informed = Some(informed_by(cand.0));
+                }
             }
             best = Some(cand);
         }

@@ -147,7 +147,7 @@ fn every_planner_path_is_valid_and_never_beats_the_optimum() {
                 g,
                 &RrtOptions { max_iterations: 3000, ..rrt_opts },
                 &star,
-                &Sampler::Region { cells: &region, mu: 0.1 },
+                &Sampler::Region { region: &RegionCells::new(region.clone(), grid.width(), s, g), mu: 0.1 },
                 false,
                 &mut stream(3, &[i as u64]),
             );
@@ -212,4 +212,72 @@ fn ground_truth_is_identical_across_thread_counts() {
         assert!(gt.polylines.len() as u32 + gt.failures == 50);
         assert!(gt.region(201, 201, 64, 1).count() > 0);
     }
+}
+
+/// Planning settings: OMPL's default range, Karaman–Frazzoli radius capped at it.
+fn planning(checker: &CollisionChecker, iterations: u32) -> RrtOptions {
+    RrtOptions {
+        step: default_range(checker.width(), checker.height()),
+        max_iterations: iterations,
+        ..RrtOptions::default()
+    }
+}
+
+#[test]
+fn informed_rrt_star_paths_are_valid_and_converge_on_every_family() {
+    for family in MapFamily::ALL {
+        let (grid, tasks) = tasks_of(family, 21);
+        let c = CollisionChecker::new(&grid);
+        for (i, &(s, g)) in tasks.iter().take(3).enumerate() {
+            let opt = optimal_path(&c, s, g).expect("connected").cost;
+            let free: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
+            let region = RegionCells::new(free, grid.width(), s, g);
+            for sampler in [Sampler::Uniform, Sampler::Region { region: &region, mu: 0.1 }] {
+                let star = RrtStarOptions { informed: true, ..RrtStarOptions::default() };
+                let r = rrt_star(&c, s, g, &planning(&c, 20_000), &star, &sampler, false, &mut stream(8, &[i as u64]));
+                let path = r.path.as_ref().expect("informed RRT* solves at 20k iterations");
+                assert_valid_path(&c, path, s, g);
+                let cost = r.cost.unwrap();
+                assert!(cost >= opt - 1e-9, "{family}: {cost} below the optimum {opt}");
+                // 20k iterations at the default range are far past convergence on 201×201 maps.
+                assert!(cost <= 1.05 * opt, "{family} task {i}: informed cost {cost} vs optimum {opt}");
+                assert!(r.history.windows(2).all(|w| w[1].cost < w[0].cost));
+            }
+        }
+    }
+}
+
+#[test]
+fn informed_rrt_star_grows_inside_the_ellipse_of_its_best_path() {
+    // Samples after the first path lie in its ellipse; a node steered from an older node outside
+    // it can land outside, but rarely. Uniform RRT* keeps filling the whole map.
+    let c = CollisionChecker::new(&Grid::new(201, 201));
+    let (s, g) = (Point::new(20.5, 100.5), Point::new(180.5, 100.5));
+    let outside_share = |informed: bool| {
+        let star = RrtStarOptions { informed, ..RrtStarOptions::default() };
+        let r = rrt_star(&c, s, g, &planning(&c, 3000), &star, &Sampler::Uniform, true, &mut stream(9, &[]));
+        let first = *r.history.first().expect("a path on an open map");
+        let late: Vec<Point> = r.tree.as_ref().unwrap().iter().skip(first.nodes as usize).map(|e| e.1).collect();
+        assert!(late.len() > 1000);
+        late.iter().filter(|p| p.distance(s) + p.distance(g) > first.cost + 1e-9).count() as f64 / late.len() as f64
+    };
+    let (informed, uniform) = (outside_share(true), outside_share(false));
+    assert!(informed < 0.05, "informed: {informed} of late nodes outside the ellipse");
+    assert!(uniform > 0.5, "uniform: {uniform} of late nodes outside the ellipse");
+}
+
+#[test]
+fn a_time_limit_stops_the_run_and_an_unsolved_run_gets_longer() {
+    let (grid, tasks) = tasks_of(MapFamily::Corridors, 4);
+    let c = CollisionChecker::new(&grid);
+    let (s, g) = tasks[0];
+    let star = RrtStarOptions { time_limit: Some(0.02), ..RrtStarOptions::default() };
+    let r = rrt_star(&c, s, g, &planning(&c, u32::MAX), &star, &Sampler::Uniform, false, &mut stream(10, &[]));
+    assert!(r.iterations < u32::MAX, "the time limit ended the run");
+    assert!(r.seconds >= 0.02);
+    // With no time to find a path, the unsolved limit keeps the run going until it has one.
+    let star = RrtStarOptions { time_limit: Some(0.0), unsolved_time_limit: Some(5.0), ..RrtStarOptions::default() };
+    let r = rrt_star(&c, s, g, &planning(&c, u32::MAX), &star, &Sampler::Uniform, false, &mut stream(10, &[]));
+    assert!(r.solved(), "the unsolved limit ran on to a first path");
+    assert_eq!(r.history.len(), 1, "and stopped at it");
 }

@@ -137,16 +137,16 @@ pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
     println!("{} (step {})", r.checkpoint, r.step.map_or("?".into(), |s| s.to_string()));
     for s in &r.sets {
         let c = s.connectivity.get("predicted");
-        let speed =
-            s.rrt_star.get("predicted").and_then(|m| m.near_optimal.values().next()).and_then(|n| n.speedup_iterations);
+        let eps = r.config.tightest_epsilon();
+        let speed = s.speedup("predicted", eps);
         println!(
-            "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  RRT* speedup ×{}",
+            "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  to (1+{eps})·c* ×{}",
             s.name,
             s.tasks,
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.strict)),
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.paper)),
             s.iou.map_or("-".into(), |v| format!("{v:.3}")),
-            speed.map_or("-".into(), |v| format!("{v:.2}")),
+            speed.map_or("-".into(), |(v, base)| format!("{v:.2} vs {base}")),
         );
     }
     println!("  report {}", out.join("report.md").display());

@@ -4,7 +4,8 @@ use crate::exit::bad_input;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use lodestar_planner::{
-    CollisionChecker, PlanResult, RrtOptions, RrtStarOptions, Sampler, optimal_path, rrt, rrt_star,
+    CollisionChecker, PlanResult, RegionCells, RrtOptions, RrtStarOptions, Sampler, default_range, optimal_path, rrt,
+    rrt_star,
 };
 use lodestar_world::picture::{Canvas, GREEN, GREY, ORANGE};
 use lodestar_world::rng::stream;
@@ -13,9 +14,26 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PlannerKind {
+    /// RRT: the first path found.
     Rrt,
+    /// RRT*, uniform samples.
     RrtStar,
+    /// Informed RRT*: after the first path, samples from the ellipse that can still improve it.
+    InformedRrtStar,
+    /// RRT* sampling the region with probability 1 − μ (the paper's planner).
     HeuristicRrtStar,
+    /// Informed RRT* sampling the region's cells inside the ellipse with probability 1 − μ.
+    HeuristicInformedRrtStar,
+}
+
+impl PlannerKind {
+    fn name(self) -> String {
+        self.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default()
+    }
+
+    fn heuristic(self) -> bool {
+        matches!(self, Self::HeuristicRrtStar | Self::HeuristicInformedRrtStar)
+    }
 }
 
 #[derive(Debug, Args)]
@@ -29,7 +47,8 @@ pub struct PlanArgs {
     /// Goal as X,Y in cells.
     #[arg(long, value_parser = super::parse_point, allow_hyphen_values = true)]
     goal: Point,
-    /// Default: heuristic-rrt-star with --checkpoint or --region, rrt-star otherwise.
+    /// Default: heuristic-informed-rrt-star with --checkpoint or --region, informed-rrt-star
+    /// otherwise.
     #[arg(long, value_enum)]
     planner: Option<PlannerKind>,
     /// Region picture for heuristic RRT* (green = region), any resolution.
@@ -45,14 +64,28 @@ pub struct PlanArgs {
     /// PNG map threshold: pixels darker than this are obstacles.
     #[arg(long, default_value_t = 128)]
     threshold: u8,
-    #[arg(long, default_value_t = 5.0)]
-    step: f64,
+    /// Longest edge of the tree, in cells (default: OMPL's rule, a fifth of the map's diagonal,
+    /// 56.85 on 201×201). `--step` is the same setting.
+    #[arg(long, alias = "step")]
+    range: Option<f64>,
+    /// Probability of sampling the goal itself.
     #[arg(long, default_value_t = 0.05)]
     goal_bias: f64,
+    /// A node this close to the goal (with a free segment to it) connects to it.
     #[arg(long, default_value_t = 5.0)]
     goal_radius: f64,
-    #[arg(long, default_value_t = 5000)]
-    max_iterations: u32,
+    /// Seconds the RRT* planners improve the path for.
+    #[arg(long, default_value_t = 0.25)]
+    time: f64,
+    /// Seconds to keep searching while no path is found yet (then the answer is "no path").
+    #[arg(long, default_value_t = 10.0)]
+    give_up: f64,
+    /// Stop at this many iterations, whatever the time (for runs reproducible to the byte).
+    #[arg(long)]
+    max_iterations: Option<u32>,
+    /// Stop as soon as the path costs this much or less.
+    #[arg(long)]
+    target_cost: Option<f64>,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Also compute the exact optimum (visibility graph) and report the cost ratio.
@@ -91,13 +124,12 @@ fn check_point(grid: &Grid, checker: &CollisionChecker, p: Point, flag: &str, ma
     Ok(())
 }
 
-pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
+pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let planner = a.planner.unwrap_or(if a.checkpoint.is_some() || a.region.is_some() {
-        PlannerKind::HeuristicRrtStar
+        PlannerKind::HeuristicInformedRrtStar
     } else {
-        PlannerKind::RrtStar
+        PlannerKind::InformedRrtStar
     });
-    a.planner = Some(planner);
     let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
     let checker = CollisionChecker::new(&grid);
     check_point(&grid, &checker, a.start, "start", &a.map)?;
@@ -112,14 +144,35 @@ pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
             a.map.display()
         )));
     }
-    if !(a.step > 0.0 && a.goal_radius > 0.0 && (0.0..=1.0).contains(&a.goal_bias) && (0.0..=1.0).contains(&a.mu)) {
-        return Err(bad_input("--step and --goal-radius must be positive; --goal-bias and --mu in [0, 1]"));
+    let range = a.range.unwrap_or_else(|| default_range(grid.width(), grid.height()));
+    let positive = |v: f64| v > 0.0 && v.is_finite();
+    if !(positive(range)
+        && positive(a.goal_radius)
+        && (0.0..=1.0).contains(&a.goal_bias)
+        && (0.0..=1.0).contains(&a.mu))
+    {
+        return Err(bad_input("--range and --goal-radius must be positive; --goal-bias and --mu in [0, 1]"));
     }
+    if !(positive(a.time) && a.time <= 3600.0 && positive(a.give_up) && a.give_up <= 3600.0) {
+        return Err(bad_input("--time and --give-up must be positive seconds, at most 3600"));
+    }
+    if a.target_cost.is_some_and(|c| !positive(c)) {
+        return Err(bad_input("--target-cost must be a positive path length in cells"));
+    }
+    // RRT stops at its first path; a cap keeps an unlucky run bounded in memory.
+    let default_cap = if planner == PlannerKind::Rrt { 1_000_000 } else { u32::MAX };
     let opts = RrtOptions {
-        step: a.step,
+        step: range,
         goal_bias: a.goal_bias,
         goal_radius: a.goal_radius,
-        max_iterations: a.max_iterations,
+        max_iterations: a.max_iterations.unwrap_or(default_cap),
+    };
+    let star = RrtStarOptions {
+        stop_at_cost: a.target_cost,
+        time_limit: Some(a.time),
+        unsolved_time_limit: Some(a.give_up.max(a.time)),
+        informed: matches!(planner, PlannerKind::InformedRrtStar | PlannerKind::HeuristicInformedRrtStar),
+        ..RrtStarOptions::default()
     };
     let region = match (&a.region, &a.checkpoint, planner) {
         (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
@@ -133,8 +186,8 @@ pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
             println!("region: {} of 64×64 pixels predicted by {}", predicted.mask.count(), dir.display());
             Some(predicted.mask)
         }
-        (None, None, PlannerKind::HeuristicRrtStar) => {
-            return Err(bad_input("--planner heuristic-rrt-star needs --region FILE or --checkpoint DIR"));
+        (None, None, p) if p.heuristic() => {
+            return Err(bad_input(format!("--planner {} needs --region FILE or --checkpoint DIR", p.name())));
         }
         (None, None, _) => None,
     };
@@ -149,37 +202,31 @@ pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
                 .collect()
         })
         .unwrap_or_default();
+    let region_cells = RegionCells::new(region_cells, grid.width(), a.start, a.goal);
     let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();
     let result = match planner {
         PlannerKind::Rrt => rrt(&checker, a.start, a.goal, &opts, keep_tree, &mut rng),
-        PlannerKind::RrtStar => rrt_star(
-            &checker,
-            a.start,
-            a.goal,
-            &opts,
-            &RrtStarOptions::default(),
-            &Sampler::Uniform,
-            keep_tree,
-            &mut rng,
-        ),
-        PlannerKind::HeuristicRrtStar => {
+        PlannerKind::RrtStar | PlannerKind::InformedRrtStar => {
+            rrt_star(&checker, a.start, a.goal, &opts, &star, &Sampler::Uniform, keep_tree, &mut rng)
+        }
+        PlannerKind::HeuristicRrtStar | PlannerKind::HeuristicInformedRrtStar => {
             if region_cells.is_empty() {
                 tracing::warn!("the region holds no free cell of the map; sampling uniformly");
             }
-            let sampler = Sampler::Region { cells: &region_cells, mu: a.mu };
-            rrt_star(&checker, a.start, a.goal, &opts, &RrtStarOptions::default(), &sampler, keep_tree, &mut rng)
+            let sampler = Sampler::Region { region: &region_cells, mu: a.mu };
+            rrt_star(&checker, a.start, a.goal, &opts, &star, &sampler, keep_tree, &mut rng)
         }
     };
     let optimum = a.optimum.then(|| optimal_path(&checker, a.start, a.goal).map(|o| o.cost)).flatten();
-    report(&a, &result, optimum);
+    report(planner, &result, optimum, &opts);
     if let Some(path) = &a.png {
         draw(&grid, region.as_ref(), &result, a.start, a.goal, path)?;
     }
     if let Some(path) = &a.json {
         let doc = serde_json::json!({
             "map": a.map, "start": a.start, "goal": a.goal,
-            "planner": format!("{:?}", a.planner), "options": opts, "seed": a.seed,
+            "planner": planner.name(), "options": opts, "rrt_star": star, "seed": a.seed,
             "optimum": optimum, "result": result,
         });
         lodestar_world::atomic_write(path, serde_json::to_string_pretty(&doc)?.as_bytes())
@@ -188,8 +235,8 @@ pub fn run(mut a: PlanArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn report(a: &PlanArgs, r: &PlanResult, optimum: Option<f64>) {
-    let planner = a.planner.and_then(|p| p.to_possible_value()).map(|v| v.get_name().to_owned()).unwrap_or_default();
+fn report(planner: PlannerKind, r: &PlanResult, optimum: Option<f64>, opts: &RrtOptions) {
+    let planner = planner.name();
     match r.cost {
         Some(cost) => {
             print!("{planner}: path found, cost {cost:.3}");
@@ -197,27 +244,39 @@ fn report(a: &PlanArgs, r: &PlanResult, optimum: Option<f64>) {
                 print!(" (optimum {o:.3}, ratio {:.4})", cost / o);
             }
             println!();
-            if let Some(first) = r.history.first() {
+            if let (Some(first), Some(last)) = (r.history.first(), r.history.last()) {
                 println!(
-                    "  first path: cost {:.3} after {} iterations, {} nodes, {:.3} ms",
+                    "  first path: cost {:.3} after {:.3} ms, {} iterations, {} nodes",
                     first.cost,
+                    first.seconds * 1e3,
                     first.iteration,
-                    first.nodes,
-                    first.seconds * 1e3
+                    first.nodes
+                );
+                println!(
+                    "  last improvement: cost {:.3} after {:.3} ms, {} iterations, {} nodes",
+                    last.cost,
+                    last.seconds * 1e3,
+                    last.iteration,
+                    last.nodes
                 );
             }
         }
-        None => println!(
+        None if r.iterations >= opts.max_iterations => println!(
             "{planner}: no path within the cap of {} iterations (not an error; raise --max-iterations)",
             r.iterations
         ),
+        None => println!(
+            "{planner}: no path within {:.2} s, {} iterations (not an error; raise --give-up)",
+            r.seconds, r.iterations
+        ),
     }
     println!(
-        "  {} iterations, {} nodes, {:.3} ms, {} improvements",
+        "  {} iterations, {} nodes, {:.3} ms, {} improvements, range {:.2}",
         r.iterations,
         r.nodes,
         r.seconds * 1e3,
-        r.history.len()
+        r.history.len(),
+        opts.step
     );
 }
 

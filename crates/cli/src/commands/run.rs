@@ -84,17 +84,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let manifest = lodestar_shards::Manifest::load(&data)?;
     let head = report.headline().expect("one set");
     let c = head.connectivity.get("predicted");
-    let eps = config.evaluation.epsilons.first().copied().unwrap_or(0.05);
-    let speedup = head
-        .rrt_star
-        .get("predicted")
-        .and_then(|s| s.near_optimal.get(&format!("{eps}")))
-        .and_then(|n| n.speedup_iterations);
-    let oracle = head
-        .rrt_star
-        .get("oracle")
-        .and_then(|s| s.near_optimal.get(&format!("{eps}")))
-        .and_then(|n| n.speedup_iterations);
+    let eps = config.evaluation.tightest_epsilon();
+    let speedup = head.speedup("predicted", eps);
+    let oracle = head.speedup("oracle", eps);
+    let reached = |m: &str| head.near(m, eps).map(|n| n.reached_share);
     let pct = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.1}%", 100.0 * x));
     let times = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("×{x:.2}"));
     println!();
@@ -121,7 +114,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         head.iou.map_or("-".into(), |v| format!("{v:.3}")),
         head.dice.map_or("-".into(), |v| format!("{v:.3}"))
     );
-    println!("| RRT* speedup to (1+{eps})·c*, iterations (oracle) | {} ({}) |", times(speedup), times(oracle));
+    println!(
+        "| heuristic Informed RRT* to (1+{eps})·c*: time speedup vs {} (oracle), reached | {} ({}), {} |",
+        speedup.map_or("-", |s| s.1),
+        times(speedup.map(|s| s.0)),
+        times(oracle.map(|s| s.0)),
+        pct(reached("predicted"))
+    );
     println!("| report | {} |", out.join("report.md").display());
     println!("| plots | {} |", out.join("plots").display());
     println!("| total time | {:.0} s |", started.elapsed().as_secs_f64());
