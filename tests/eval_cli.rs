@@ -36,6 +36,7 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let text = std::fs::read_to_string(TINY)
         .unwrap()
         .replace("rrt_star_iterations = 4000", "rrt_star_iterations = 30000")
+        .replace("paper_iterations = 4000", "paper_iterations = 30000")
         .replace("runs = 4", "runs = 6");
     std::fs::write(&cfg, text).unwrap();
     (data, ck.join("r/step-000001"), cfg)

@@ -14,8 +14,12 @@ pub struct EvaluationConfig {
     pub rrt_star_tasks: usize,
     /// Runs per task and method in the RRT* comparison (the paper: 50).
     pub runs: u32,
-    /// Iteration cap of each RRT* run (every run also stops at the tightest ε).
+    /// Iteration cap of each RRT* run at the range (every run also stops at the tightest ε).
     pub rrt_star_iterations: u32,
+    /// Iteration cap of the paper-setting runs (step 5). Its iterations cost less, so the default
+    /// caps (5,000 at the range, 10,000 at step 5) give both about the same wall time here (~10 ms).
+    #[serde(default = "default_paper_iterations")]
+    pub paper_iterations: u32,
     /// Wall-clock cap of each RRT* run, in seconds (`None`: iterations only, so reruns give the
     /// same numbers; a run cut by this cap is a miss whose iteration count depends on the machine).
     #[serde(default)]
@@ -53,7 +57,8 @@ impl Default for EvaluationConfig {
             max_tasks: 200,
             rrt_star_tasks: 20,
             runs: 50,
-            rrt_star_iterations: 20_000,
+            rrt_star_iterations: 5_000,
+            paper_iterations: default_paper_iterations(),
             rrt_star_seconds: None,
             range: None,
             connectivity_iterations: 20_000,
@@ -71,6 +76,10 @@ impl Default for EvaluationConfig {
     }
 }
 
+fn default_paper_iterations() -> u32 {
+    10_000
+}
+
 impl EvaluationConfig {
     /// The first key out of range: (key, value, what was expected).
     pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
@@ -81,8 +90,14 @@ impl EvaluationConfig {
         if self.runs == 0 || self.runs > 10_000 {
             return Err(("evaluation.runs", self.runs.to_string(), "1..=10000"));
         }
-        if self.rrt_star_iterations == 0 || self.connectivity_iterations == 0 {
-            return Err(("evaluation.rrt_star_iterations", "0".into(), "at least 1 (and connectivity_iterations too)"));
+        for (key, v) in [
+            ("evaluation.rrt_star_iterations", self.rrt_star_iterations),
+            ("evaluation.paper_iterations", self.paper_iterations),
+            ("evaluation.connectivity_iterations", self.connectivity_iterations),
+        ] {
+            if !(1..=10_000_000).contains(&v) {
+                return Err((key, v.to_string(), "1..=10000000 iterations"));
+            }
         }
         if let Some(r) = self.range
             && !(positive(r) && r <= 100_000.0)

@@ -145,7 +145,10 @@ fn rrt_options(c: &EvaluationConfig, iterations: u32) -> RrtOptions {
 
 /// A method's planner settings on a map.
 fn method_options(c: &EvaluationConfig, m: Method, grid: &Grid) -> RrtOptions {
-    let step = if m.paper() { c.step } else { c.range.unwrap_or_else(|| default_range(grid.width(), grid.height())) };
+    if m.paper() {
+        return rrt_options(c, c.paper_iterations);
+    }
+    let step = c.range.unwrap_or_else(|| default_range(grid.width(), grid.height()));
     RrtOptions { step, ..rrt_options(c, c.rrt_star_iterations) }
 }
 

@@ -128,12 +128,39 @@ impl BucketIndex {
 
     /// Ids of all points within `radius` of `q` (inclusive), in increasing id order.
     pub fn within(&self, q: Point, radius: f64, out: &mut Vec<u32>) {
+        self.within_unordered(q, radius, out);
+        out.sort_unstable();
+    }
+
+    /// Ids of all points within `radius` of `q` (inclusive), in a fixed order that depends only
+    /// on the points and their insertion order (buckets row by row, newest first in a bucket):
+    /// deterministic without a sort. Buckets whose box lies wholly outside the disc are skipped.
+    pub fn within_unordered(&self, q: Point, radius: f64, out: &mut Vec<u32>) {
         out.clear();
         let r2 = radius * radius;
         let (x0, y0) = self.bucket_of(Point::new(q.x - radius, q.y - radius));
         let (x1, y1) = self.bucket_of(Point::new(q.x + radius, q.y + radius));
+        let side = 1.0 / self.inv_bucket;
+        // Squared distance from q to the band [lo, lo + side) along one axis.
+        let gap2 = |v: f64, lo: f64| {
+            let d = if v < lo {
+                lo - v
+            } else if v > lo + side {
+                v - lo - side
+            } else {
+                0.0
+            };
+            d * d
+        };
         for y in y0..=y1 {
+            let dy2 = gap2(q.y, y as f64 * side);
+            if dy2 > r2 {
+                continue;
+            }
             for x in x0..=x1 {
+                if dy2 + gap2(q.x, x as f64 * side) > r2 {
+                    continue;
+                }
                 self.for_bucket(x, y, |id| {
                     if self.points[id as usize].distance_squared(q) <= r2 {
                         out.push(id);
@@ -141,7 +168,6 @@ impl BucketIndex {
                 });
             }
         }
-        out.sort_unstable();
     }
 
     pub fn point(&self, id: u32) -> Point {
@@ -206,7 +232,11 @@ mod tests {
             let got = idx.point(idx.nearest(q).unwrap()).distance(q);
             prop_assert!((got - brute).abs() <= 1e-3, "nearest at {} but best is {}", got, brute);
             let mut got = Vec::new();
+            idx.within_unordered(q, radius, &mut got);
+            let mut unordered = got.clone();
+            unordered.sort_unstable();
             idx.within(q, radius, &mut got);
+            prop_assert_eq!(&unordered, &got);
             let want: Vec<u32> = pts.iter().enumerate()
                 .filter(|(_, (x, y))| Point::new(*x, *y).distance_squared(q) <= radius * radius)
                 .map(|(i, _)| i as u32).collect();

@@ -372,7 +372,7 @@ pub fn rrt_star(
         }
         let n = tree.parent.len() as f64;
         let radius = (gamma * ((n + 1.0).ln() / (n + 1.0)).sqrt()).min(cap);
-        tree.index.within(new, radius, &mut near);
+        tree.index.within_unordered(new, radius, &mut near);
         // Choose the parent: cheapest collision-free neighbour (the nearest is always valid).
         let mut parent = nearest;
         let mut parent_cost = tree.cost[nearest as usize] + from.distance(new);
