@@ -45,25 +45,49 @@ fn output_shapes_for_tiny_and_small() {
 
 #[test]
 fn the_inference_path_computes_the_eval_forward() {
-    for preset in [Preset::Tiny, Preset::Small] {
-        let gan = Gan::new(preset, 4, &Device::Cpu).unwrap();
+    // The same networks and inputs in f64 and f32. PReLU slopes are set in sorted name order:
+    // the VarMap is a HashMap, and assigning them in its iteration order (random per process)
+    // made the f32 difference vary between runs (once 1.2e-4 against a 1e-4 limit).
+    let run = |preset: Preset, dtype: DType| {
+        let gan = Gan::new_with_dtype(preset, 4, &Device::Cpu, dtype).unwrap();
         let (map, point, noise, _) = batch(3, 5);
+        let (map, point, noise) = (map.to_dtype(dtype).unwrap(), point.to_dtype(dtype).unwrap(), noise.to_dtype(dtype).unwrap());
         // Train-mode passes move the running statistics off their initial 0 and 1; PReLU
         // slopes get distinct values, so a mixed-up slope or statistic shows.
         for _ in 0..3 {
             gan.generator.model.forward_t(&map, &point, &noise, true).unwrap();
         }
-        for (i, (name, var)) in gan.generator.vars.data().lock().unwrap().iter().enumerate() {
-            if name.ends_with("prelu.weight") {
-                var.set(&Tensor::new(&[0.05f32 + 0.01 * (i % 7) as f32], &Device::Cpu).unwrap()).unwrap();
-            }
+        let vars = gan.generator.vars.data().lock().unwrap();
+        let mut names: Vec<&String> = vars.keys().filter(|n| n.ends_with("prelu.weight")).collect();
+        names.sort();
+        for (i, name) in names.into_iter().enumerate() {
+            let slope = Tensor::new(&[0.05f64 + 0.01 * (i % 7) as f64], &Device::Cpu).unwrap().to_dtype(dtype).unwrap();
+            vars[name].set(&slope).unwrap();
         }
+        drop(vars);
         let eval = gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
         let infer = gan.generator.model.infer(&map, &point, &noise).unwrap();
-        let diff = (&eval - &infer).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap();
-        let diff = diff.to_scalar::<f32>().unwrap();
-        assert!(diff < 1e-4, "{preset}: inference differs from the eval forward by {diff}");
         assert!(!infer.track_op(), "the inference path builds no graph");
+        (eval.to_dtype(DType::F64).unwrap(), infer.to_dtype(DType::F64).unwrap())
+    };
+    let max_abs = |t: Tensor| t.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f64>().unwrap();
+    for preset in [Preset::Tiny, Preset::Small] {
+        let (eval64, infer64) = run(preset, DType::F64);
+        let (eval32, infer32) = run(preset, DType::F32);
+        // In f64 the two paths are the same function: only rounding separates them.
+        let same = max_abs((&eval64 - &infer64).unwrap());
+        assert!(same < 1e-9, "{preset}: f64 inference differs from the eval forward by {same}");
+        // In f32 each path is off the exact (f64) result by its own rounding error. The fused
+        // inference path (folded biases, Winograd) may round differently, but not much worse
+        // than the eval forward does on the same inputs; the two f32 outputs then differ by at
+        // most the sum of the two errors, which is the bound a fixed tolerance stood for.
+        let eval_error = max_abs((&eval32 - &eval64).unwrap());
+        let infer_error = max_abs((&infer32 - &infer64).unwrap());
+        assert!(
+            infer_error <= 4.0 * eval_error + 1e-7,
+            "{preset}: f32 inference is off by {infer_error}, the eval forward by {eval_error}"
+        );
+        eprintln!("{preset}: f64 difference {same:e}; f32 errors: eval {eval_error:e}, inference {infer_error:e}");
     }
 }
 
