@@ -51,7 +51,8 @@ fn the_inference_path_computes_the_eval_forward() {
     let run = |preset: Preset, dtype: DType| {
         let gan = Gan::new_with_dtype(preset, 4, &Device::Cpu, dtype).unwrap();
         let (map, point, noise, _) = batch(3, 5);
-        let (map, point, noise) = (map.to_dtype(dtype).unwrap(), point.to_dtype(dtype).unwrap(), noise.to_dtype(dtype).unwrap());
+        let (map, point, noise) =
+            (map.to_dtype(dtype).unwrap(), point.to_dtype(dtype).unwrap(), noise.to_dtype(dtype).unwrap());
         // Train-mode passes move the running statistics off their initial 0 and 1; PReLU
         // slopes get distinct values, so a mixed-up slope or statistic shows.
         for _ in 0..3 {

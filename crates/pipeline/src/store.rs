@@ -43,7 +43,10 @@ impl Dest {
         if !is_url(location) {
             return Ok(Self::Local(LocalDir(PathBuf::from(location))));
         }
-        let bad = |message: String| StoreError::Url { url: redact(location), message };
+        let options: Vec<(String, String)> = options.into_iter().collect();
+        let secrets = secrets_of(location, &options);
+        // A dependency's error text can quote the raw URL (object_store's does): scrub it too.
+        let bad = |message: String| StoreError::Url { url: redact(location), message: scrub(&message, &secrets) };
         let url = url::Url::parse(location).map_err(|e| bad(e.to_string()))?;
         if url.scheme() == "file" {
             let path = url.to_file_path().map_err(|_| bad("not a local file path".into()))?;
@@ -52,7 +55,7 @@ impl Dest {
         let (store, prefix) = object_store::parse_url_opts(&url, options).map_err(|e| bad(e.to_string()))?;
         let runtime =
             tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| bad(e.to_string()))?;
-        Ok(Self::Object(ObjectDir { store: Arc::from(store), prefix, url: redact(location), runtime }))
+        Ok(Self::Object(ObjectDir { store: Arc::from(store), prefix, url: redact(location), runtime, secrets }))
     }
 
     pub fn store(&self) -> &dyn DatasetStore {
@@ -98,6 +101,72 @@ pub fn redact(location: &str) -> String {
     }
 }
 
+/// Strings that must never be printed: a URL's user name, password and query values (raw and
+/// percent-decoded), and the values of credential options (keys naming a secret, token,
+/// password or key).
+fn secrets_of(location: &str, options: &[(String, String)]) -> Vec<String> {
+    let mut secrets = Vec::new();
+    let mut push = |v: &str| {
+        if v.len() >= 3 {
+            secrets.push(v.to_owned());
+            if let Ok(decoded) = percent_decode(v)
+                && decoded != v
+            {
+                secrets.push(decoded);
+            }
+        }
+    };
+    if let Ok(u) = url::Url::parse(location) {
+        push(u.username());
+        if let Some(p) = u.password() {
+            push(p);
+        }
+        for (_, v) in u.query_pairs() {
+            push(&v);
+        }
+        if let Some(q) = u.query() {
+            for part in q.split('&') {
+                push(part.split_once('=').map_or(part, |(_, v)| v));
+            }
+        }
+    }
+    for (k, v) in options {
+        let k = k.to_ascii_lowercase();
+        if ["secret", "token", "password", "key", "sas", "signature", "credential"].iter().any(|w| k.contains(w)) {
+            push(v);
+        }
+    }
+    // Longest first, so a secret that contains another is replaced whole.
+    secrets.sort_by_key(|s| std::cmp::Reverse(s.len()));
+    secrets.dedup();
+    secrets
+}
+
+fn percent_decode(v: &str) -> Result<String, std::string::FromUtf8Error> {
+    let bytes = v.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = |b: u8| (b as char).to_digit(16);
+        match (bytes[i], bytes.get(i + 1).copied().and_then(hex), bytes.get(i + 2).copied().and_then(hex)) {
+            (b'%', Some(h), Some(l)) => {
+                out.push((h * 16 + l) as u8);
+                i += 3;
+            }
+            (b, _, _) => {
+                out.push(b);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8(out)
+}
+
+/// `text` with every secret replaced by `***`.
+pub fn scrub(text: &str, secrets: &[String]) -> String {
+    secrets.iter().fold(text.to_owned(), |t, s| t.replace(s.as_str(), "***"))
+}
+
 /// A dataset folder in an object store. Calls block on a private runtime, so they must not be
 /// made from inside another tokio runtime.
 pub struct ObjectDir {
@@ -105,6 +174,8 @@ pub struct ObjectDir {
     prefix: ObjectPath,
     url: String,
     runtime: tokio::runtime::Runtime,
+    /// Scrubbed from every error this store returns.
+    secrets: Vec<String>,
 }
 
 impl std::fmt::Debug for ObjectDir {
@@ -113,11 +184,11 @@ impl std::fmt::Debug for ObjectDir {
     }
 }
 
-fn io(e: object_store::Error) -> std::io::Error {
-    std::io::Error::other(e.to_string())
-}
-
 impl ObjectDir {
+    fn io(&self, e: object_store::Error) -> std::io::Error {
+        std::io::Error::other(scrub(&e.to_string(), &self.secrets))
+    }
+
     fn path(&self, name: &str) -> ObjectPath {
         self.prefix.clone().join(name)
     }
@@ -130,7 +201,7 @@ impl ObjectDir {
         match self.runtime.block_on(self.store.put_opts(&self.path(name), payload, opts)) {
             Ok(_) => Ok(Created::Created),
             Err(object_store::Error::AlreadyExists { .. }) => Ok(Created::AlreadyExists),
-            Err(e) => Err(io(e)),
+            Err(e) => Err(self.io(e)),
         }
     }
 }
@@ -141,7 +212,8 @@ impl DatasetStore for ObjectDir {
     }
 
     fn names(&self) -> std::io::Result<Vec<String>> {
-        let listing = self.runtime.block_on(self.store.list_with_delimiter(Some(&self.prefix))).map_err(io)?;
+        let listing =
+            self.runtime.block_on(self.store.list_with_delimiter(Some(&self.prefix))).map_err(|e| self.io(e))?;
         let mut names: Vec<String> =
             listing.objects.into_iter().filter_map(|o| o.location.filename().map(str::to_owned)).collect();
         names.sort();
@@ -156,12 +228,12 @@ impl DatasetStore for ObjectDir {
                 Err(e) => Err(e),
             }
         });
-        got.map(|b| b.map(|b| b.to_vec())).map_err(io)
+        got.map(|b| b.map(|b| b.to_vec())).map_err(|e| self.io(e))
     }
 
     fn write(&self, name: &str, bytes: &[u8]) -> std::io::Result<()> {
         let payload = PutPayload::from(bytes.to_vec());
-        self.runtime.block_on(self.store.put(&self.path(name), payload)).map(|_| ()).map_err(io)
+        self.runtime.block_on(self.store.put(&self.path(name), payload)).map(|_| ()).map_err(|e| self.io(e))
     }
 }
 
@@ -173,5 +245,29 @@ mod tests {
     fn credentials_never_show() {
         assert_eq!(redact("s3://KEY:SECRET@bucket/data?token=abc"), "s3://bucket/data");
         assert!(matches!(Dest::parse("shards/x").unwrap(), Dest::Local(_)));
+    }
+
+    #[test]
+    fn errors_from_the_store_crate_are_scrubbed() {
+        // object_store's own message for an unknown scheme quotes the raw URL.
+        for url in [
+            "minio://AKIAEXAMPLE:SUPERSECRET@host/bucket/x",
+            "s3://bucket/x?X-Amz-Signature=SIGNATURE123&token=TOKEN%2Babc",
+            "az://account/container?sv=2022&sig=SASSIGNATURE",
+        ] {
+            let err = Dest::parse_with(url, [("aws_secret_access_key".to_owned(), "ENVSECRET".to_owned())]);
+            let text = match err {
+                Err(e) => e.to_string(),
+                Ok(d) => format!("{:?} {}", d, d.store().locate("manifest.json")),
+            };
+            for secret in ["AKIAEXAMPLE", "SUPERSECRET", "SIGNATURE123", "TOKEN", "SASSIGNATURE", "ENVSECRET"] {
+                assert!(!text.contains(secret), "{url}: {text}");
+            }
+        }
+        let secrets = secrets_of("s3://alice:p%40ss@b/x?k=val1", &[]);
+        assert_eq!(
+            scrub("user alice, pass p%40ss or p@ss, value val1", &secrets),
+            "user ***, pass *** or ***, value ***"
+        );
     }
 }
