@@ -164,5 +164,34 @@ fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
     );
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("bad.map"), "{}", text(&o));
+    // A checkpoint whose meta.json asks for a point radius of 3·10⁶ pixels (it once looped for
+    // minutes): refused by eval and plan, naming the file and the key.
+    let huge = t.path().join("huge");
+    std::fs::create_dir_all(&huge).unwrap();
+    for f in std::fs::read_dir(&ck).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), huge.join(f.file_name())).unwrap();
+    }
+    let meta_path = huge.join("meta.json");
+    let mut meta = json(&meta_path);
+    meta["model"]["point_radius"] = serde_json::json!(3_000_000);
+    std::fs::write(&meta_path, serde_json::to_vec(&meta).unwrap()).unwrap();
+    let o = eval(&cfg, &huge, &data, &t.path().join("o3"), &["--leaderboard", board.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("meta.json") && text(&o).contains("model.point_radius"), "{}", text(&o));
+    let map = t.path().join("open.png");
+    image_free(&map);
+    let o = lodestar()
+        .args(["plan", "--map", map.to_str().unwrap(), "--start", "2.5,2.5", "--goal", "40.5,40.5"])
+        .args(["--checkpoint", huge.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("model.point_radius"), "{}", text(&o));
     assert!(!board.exists(), "a failed evaluation must not touch the leaderboard");
+}
+
+/// An all-free 48×48 map picture.
+fn image_free(path: &Path) {
+    image::GrayImage::from_pixel(48, 48, image::Luma([255])).save(path).unwrap();
 }

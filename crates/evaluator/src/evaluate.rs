@@ -383,7 +383,13 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     let c = &opts.config;
     let started = Instant::now();
     let mut predictor = RegionPredictor::load(&opts.checkpoint)?;
-    let meta = lodestar_trainer::CheckpointMeta::load(&opts.checkpoint).ok();
+    // A checkpoint without meta.json (a bare generator) is fine; a meta.json that does not load
+    // or breaks a bound is an error, not a silent fallback to defaults.
+    let meta = if opts.checkpoint.join("meta.json").exists() {
+        Some(lodestar_trainer::CheckpointMeta::load(&opts.checkpoint)?)
+    } else {
+        None
+    };
     if let Some(m) = &meta {
         predictor.threshold = m.model.threshold;
         predictor.point_radius = m.model.point_radius;

@@ -81,7 +81,15 @@ impl CheckpointMeta {
     pub fn load(dir: &Path) -> Result<Self, TrainError> {
         let path = dir.join("meta.json");
         let bytes = std::fs::read(&path).map_err(|source| TrainError::Io { path: path.clone(), source })?;
-        serde_json::from_slice(&bytes).map_err(|e| TrainError::Meta { path, message: e.to_string() })
+        let meta: Self = serde_json::from_slice(&bytes)
+            .map_err(|e| TrainError::Meta { path: path.clone(), message: e.to_string() })?;
+        // Inference uses these as given (a point radius of 3·10⁶ once looped for minutes): the
+        // config's bounds hold for a checkpoint's copy too.
+        meta.model.check().map_err(|(key, value, expected)| TrainError::Meta {
+            path,
+            message: format!("`{key}` = {value}: expected {expected}"),
+        })?;
+        Ok(meta)
     }
 }
 

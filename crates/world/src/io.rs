@@ -20,6 +20,32 @@ pub enum MapError {
     UnknownFormat { path: PathBuf },
     #[error("{path}: map has zero width or height")]
     Empty { path: PathBuf },
+    #[error("{path}: {width}×{height} pixels is larger than the {max}×{max} {what} may be")]
+    TooLarge { path: PathBuf, width: u32, height: u32, max: u32, what: &'static str },
+}
+
+/// The largest side of a map (PNG, ROS image or MovingAI `.map`), in cells.
+pub const MAX_MAP_SIDE: u32 = 16_384;
+/// The largest side of a region picture (regions are 64×64; any resolution up to this is read).
+pub const MAX_REGION_SIDE: u32 = 4_096;
+
+/// Decodes an image after checking its header's size against `max`, so no file can make the
+/// decoder allocate more than a `max × max` picture.
+fn open_bounded(path: &Path, max: u32, what: &'static str) -> Result<image::DynamicImage, MapError> {
+    let image_err = |source| MapError::Image { path: path.to_owned(), source };
+    let (width, height) = image::image_dimensions(path).map_err(image_err)?;
+    if width > max || height > max {
+        return Err(MapError::TooLarge { path: path.to_owned(), width, height, max, what });
+    }
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|source| MapError::Io { path: path.to_owned(), source })?
+        .with_guessed_format()
+        .map_err(|source| MapError::Io { path: path.to_owned(), source })?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(max);
+    limits.max_image_height = Some(max);
+    reader.limits(limits);
+    reader.decode().map_err(image_err)
 }
 
 /// How to turn a grayscale PNG into obstacles.
@@ -51,7 +77,7 @@ fn read_to_string(path: &Path) -> Result<String, MapError> {
 
 /// A black/white (or grayscale) PNG: dark pixels are obstacles.
 pub fn load_png(path: &Path, opts: PngImport) -> Result<Grid, MapError> {
-    let img = image::open(path).map_err(|source| MapError::Image { path: path.to_owned(), source })?;
+    let img = open_bounded(path, MAX_MAP_SIDE, "a map")?;
     let gray = img.to_luma8();
     grid_from_gray(&gray, |v| v < opts.threshold).ok_or_else(|| MapError::Empty { path: path.to_owned() })
 }
@@ -85,13 +111,14 @@ pub fn parse_movingai(text: &str, path: &Path) -> Result<Grid, MapError> {
     let dim = |v: String, key: &str, line: usize| -> Result<u32, MapError> {
         v.parse::<u32>()
             .ok()
-            .filter(|&d| (1..=16_384).contains(&d))
-            .ok_or_else(|| err(line, format!("`{key}` must be an integer in 1..=16384, found {v:?}")))
+            .filter(|&d| (1..=MAX_MAP_SIDE).contains(&d))
+            .ok_or_else(|| err(line, format!("`{key}` must be an integer in 1..={MAX_MAP_SIDE}, found {v:?}")))
     };
     let height = dim(header("height")?, "height", 2)?;
     let width = dim(header("width")?, "width", 3)?;
     header("map")?;
-    let mut cells = Vec::with_capacity(width as usize * height as usize);
+    // The header is bounded, but a short file need not get its whole claimed size up front.
+    let mut cells = Vec::with_capacity((width as usize * height as usize).min(text.len()));
     for row in 0..height as usize {
         let (n, line) = lines.next().ok_or_else(|| err(5 + row, format!("expected {height} map rows, found {row}")))?;
         if line.chars().count() != width as usize {
@@ -154,8 +181,17 @@ pub fn load_ros(path: &Path) -> Result<Grid, MapError> {
     {
         return Err(field_err("mode", format!("expected trinary, scale or raw, found {mode:?}")));
     }
-    let image_path = path.parent().unwrap_or(Path::new(".")).join(&image);
-    let img = image::open(&image_path).map_err(|source| MapError::Image { path: image_path.clone(), source })?;
+    // Like map_server's relative `image:`, but never outside the map's folder: a map file from
+    // elsewhere must not make lodestar read an arbitrary file.
+    let relative = Path::new(&image);
+    if relative.is_absolute() || relative.components().any(|c| !matches!(c, std::path::Component::Normal(_))) {
+        return Err(field_err(
+            "image",
+            format!("{image:?} must name a file in the map's own folder (no absolute path, no `..`)"),
+        ));
+    }
+    let image_path = path.parent().unwrap_or(Path::new(".")).join(relative);
+    let img = open_bounded(&image_path, MAX_MAP_SIDE, "a map")?;
     let gray = img.to_luma8();
     grid_from_gray(&gray, |v| {
         let p = if negate { v as f64 / 255.0 } else { (255 - v) as f64 / 255.0 };
@@ -206,15 +242,16 @@ pub fn to_gray_image(grid: &Grid) -> GrayImage {
 /// region images lodestar writes. A non-square picture is resampled (nearest) to a square of its
 /// longer side.
 pub fn load_region_png(path: &Path) -> Result<crate::RegionMask, MapError> {
-    let img = image::open(path).map_err(|source| MapError::Image { path: path.to_owned(), source })?.to_rgb8();
+    let img = open_bounded(path, MAX_REGION_SIDE, "a region picture")?.to_rgb8();
     let (w, h) = img.dimensions();
     let side = w.max(h);
     if side == 0 {
         return Err(MapError::Empty { path: path.to_owned() });
     }
-    let bits = (0..side * side)
+    let side64 = side as u64;
+    let bits = (0..side64 * side64)
         .map(|i| {
-            let (x, y) = ((i % side) as u64 * w as u64 / side as u64, (i / side) as u64 * h as u64 / side as u64);
+            let (x, y) = ((i % side64) * w as u64 / side64, (i / side64) * h as u64 / side64);
             let p = img.get_pixel(x as u32, y as u32).0;
             p[1] >= 128 && p[0] < 128 && p[2] < 128
         })
@@ -284,6 +321,31 @@ mod tests {
         let short = "type octile\nheight 3\nwidth 3\nmap\n...\n";
         let e = parse_movingai(short, Path::new("x.map")).unwrap_err().to_string();
         assert!(e.contains("expected 3 map rows"), "{e}");
+    }
+
+    #[test]
+    fn hostile_pictures_get_named_errors_not_gigabytes_or_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        // 1 × 70,000 pixels: as a region it would expand to 70,000² bits (and overflowed u32).
+        let thin = dir.path().join("thin.png");
+        image::RgbImage::from_pixel(1, 70_000, image::Rgb([0, 255, 0])).save(&thin).unwrap();
+        let e = load_region_png(&thin).unwrap_err().to_string();
+        assert!(e.contains("thin.png") && e.contains("1×70000") && e.contains("4096×4096"), "{e}");
+        // A map wider than any map may be.
+        let wide = dir.path().join("wide.png");
+        GrayImage::from_pixel(20_000, 1, Luma([255])).save(&wide).unwrap();
+        let e = load_map(&wide, PngImport::default()).unwrap_err().to_string();
+        assert!(e.contains("wide.png") && e.contains("20000×1") && e.contains("16384×16384"), "{e}");
+        // A ROS map may not point outside its folder.
+        for image in ["../outside.pgm", "/etc/passwd"] {
+            let yaml = dir.path().join("map.yaml");
+            std::fs::write(&yaml, format!("image: {image}\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")).unwrap();
+            let e = load_map(&yaml, PngImport::default()).unwrap_err().to_string();
+            assert!(e.contains("field `image`") && e.contains("own folder"), "{e}");
+        }
+        // A MovingAI header claiming 16384² cells with no rows: an error, no 256 MB up front.
+        let e = parse_movingai("type octile\nheight 16384\nwidth 16384\nmap\n", Path::new("big.map"));
+        assert!(e.unwrap_err().to_string().contains("expected 16384 map rows"));
     }
 
     #[test]

@@ -52,6 +52,7 @@ fn classify(e: EvalError) -> anyhow::Error {
             VerifyFailed(e.to_string()).into()
         }
         EvalError::Loader(_) | EvalError::Checkpoint(_) | EvalError::Input { .. } => BadInput(e.to_string()).into(),
+        EvalError::Train(t) => super::train::classify(t),
         other => other.into(),
     }
 }

@@ -178,7 +178,8 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
         (None, Some(dir), _) => {
             let mut predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
-            if let Ok(meta) = lodestar_trainer::CheckpointMeta::load(dir) {
+            if dir.join("meta.json").exists() {
+                let meta = lodestar_trainer::CheckpointMeta::load(dir).map_err(|e| bad_input(e.to_string()))?;
                 predictor.threshold = meta.model.threshold;
                 predictor.point_radius = meta.model.point_radius;
             }
