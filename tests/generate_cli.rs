@@ -178,3 +178,26 @@ fn permanent_failures_are_reported_by_shard_and_block_the_manifest() {
     let o = run(&["generate", "--config", TINY, "--out", out.to_str().unwrap(), "--shard-index", "auto"]);
     assert_eq!(o.status.code(), Some(3));
 }
+
+#[test]
+fn files_follow_the_umask_so_other_users_of_a_cluster_folder_can_read_them() {
+    use std::os::unix::fs::PermissionsExt;
+    for (umask, want) in [("022", 0o644), ("077", 0o600)] {
+        let t = tempfile::tempdir().unwrap();
+        let out = t.path().join("d");
+        let o = Command::new("sh")
+            .arg("-c")
+            .arg(format!("umask {umask} && exec \"$0\" generate --config \"$1\" --out \"$2\" --jobs 1"))
+            .args([env!("CARGO_BIN_EXE_lodestar"), TINY, out.to_str().unwrap()])
+            .env("LODESTAR_LOG", "warn")
+            .env_remove("SLURM_ARRAY_TASK_ID")
+            .env_remove("JOB_COMPLETION_INDEX")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        for (name, _) in files(&out) {
+            let mode = std::fs::metadata(out.join(&name)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, want, "umask {umask}: {name} has mode {mode:o}");
+        }
+    }
+}

@@ -97,6 +97,7 @@ impl ShardWriter {
         let temp = tempfile::Builder::new()
             .prefix(&format!(".{}.", shard_file_name(info.shard_index)))
             .suffix(".tmp")
+            .permissions(lodestar_world::io::umask_default())
             .tempfile_in(dir)
             .map_err(io)?;
         let (file, temp) = temp.into_parts();

@@ -152,12 +152,22 @@ impl RunDir {
             let p = entry.map_err(io(&tmp))?.path();
             File::open(&p).and_then(|f| f.sync_all()).map_err(io(&p))?;
         }
+        // The folder's own entries too, before it is renamed into place.
+        File::open(&tmp).and_then(|d| d.sync_all()).map_err(io(&tmp))?;
         let fin = self.root.join(&name);
         if fin.exists() {
-            // A checkpoint of this step from a run killed before `latest` moved: replace it.
-            std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
+            // A checkpoint of this step exists: from a run killed before `latest` moved, or the
+            // very one `latest` names (a warm start reaching its own step). Deleting it first
+            // would leave `latest` naming nothing if the process died before the rename, so the
+            // two folders are swapped in one step and the old one is deleted afterwards.
+            fault_point("commit-before-swap", step);
+            swap_dirs(&tmp, &fin).map_err(io(&fin))?;
+            File::open(&self.root).and_then(|d| d.sync_all()).map_err(io(&self.root))?;
+            fault_point("commit-after-swap", step);
+            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        } else {
+            std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
         }
-        std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
         File::open(&self.root).and_then(|d| d.sync_all()).map_err(io(&self.root))?;
         let latest = self.root.join(LATEST);
         lodestar_world::atomic_write(&latest, format!("{name}\n").as_bytes()).map_err(io(&latest))?;
@@ -177,6 +187,34 @@ impl RunDir {
             }
         }
         Ok(())
+    }
+}
+
+/// Exchanges two folders atomically (`renameat2(RENAME_EXCHANGE)`): at every instant each name
+/// holds one whole folder. Elsewhere than Linux/glibc, the old folder is moved aside first, so a
+/// crash can leave `b` missing with its old contents at `a`.
+fn swap_dirs(a: &Path, b: &Path) -> std::io::Result<()> {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        use nix::fcntl::{AT_FDCWD, RenameFlags, renameat2};
+        match renameat2(AT_FDCWD, a, AT_FDCWD, b, RenameFlags::RENAME_EXCHANGE) {
+            Ok(()) => return Ok(()),
+            // A filesystem without the flag: fall through to the two renames.
+            Err(nix::errno::Errno::EINVAL | nix::errno::Errno::ENOSYS) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let aside = a.with_extension("old");
+    std::fs::rename(b, &aside)?;
+    std::fs::rename(a, b)?;
+    std::fs::rename(&aside, a)
+}
+
+/// Test hook: `LODESTAR_FAULT=abort-in-<point>@<step>` aborts the process there, as a SIGKILL
+/// would.
+fn fault_point(point: &str, step: u64) {
+    if std::env::var("LODESTAR_FAULT").ok().as_deref() == Some(&format!("abort-in-{point}@{step}")) {
+        std::process::abort();
     }
 }
 
@@ -205,6 +243,61 @@ mod tests {
         assert_eq!(failed.unwrap_err(), "disk full");
         assert_eq!(run.latest().unwrap().unwrap(), t.path().join("r/step-000004"));
         assert!(!t.path().join("r/.incomplete-step-000005").exists());
+    }
+
+    /// Run in a child process by the test below (with `LODESTAR_FAULT` set): commits step 1
+    /// again over the one `latest` names.
+    #[test]
+    #[ignore = "a helper process of a_kill_while_replacing_the_latest_checkpoint_keeps_it_whole"]
+    fn replace_step_one() {
+        let root = PathBuf::from(std::env::var("LODESTAR_TEST_ROOT").unwrap());
+        let run = RunDir::open(&root, "r").unwrap();
+        run.commit(1, 3, |d| {
+            std::fs::write(d.join("meta.json"), b"new")
+                .and_then(|_| std::fs::write(d.join("weights"), b"new"))
+                .map_err(|e| e.to_string())
+        })
+        .unwrap()
+        .unwrap();
+    }
+
+    #[test]
+    fn a_kill_while_replacing_the_latest_checkpoint_keeps_it_whole() {
+        for (fault, want) in
+            [("abort-in-commit-before-swap@1", "old"), ("abort-in-commit-after-swap@1", "new"), ("none", "new")]
+        {
+            let t = tempfile::tempdir().unwrap();
+            {
+                let run = RunDir::open(t.path(), "r").unwrap();
+                run.commit(1, 3, |d| {
+                    std::fs::write(d.join("meta.json"), b"old")
+                        .and_then(|_| std::fs::write(d.join("weights"), b"old"))
+                        .map_err(|e| e.to_string())
+                })
+                .unwrap()
+                .unwrap();
+            }
+            let child = std::process::Command::new(std::env::current_exe().unwrap())
+                .args(["--exact", "run_dir::tests::replace_step_one", "--ignored", "--test-threads", "1"])
+                .env("LODESTAR_FAULT", fault)
+                .env("LODESTAR_TEST_ROOT", t.path())
+                .output()
+                .unwrap();
+            assert_eq!(child.status.success(), fault == "none", "{fault}: {}", String::from_utf8_lossy(&child.stderr));
+            // Whatever the moment of the kill, `latest` names a whole checkpoint, and reopening
+            // clears the leftover folder.
+            let run = RunDir::open(t.path(), "r").unwrap();
+            let latest = run.latest().unwrap().expect("latest still names a checkpoint");
+            for f in ["meta.json", "weights"] {
+                assert_eq!(std::fs::read(latest.join(f)).unwrap(), want.as_bytes(), "{fault}: {f}");
+            }
+            let left: Vec<_> = std::fs::read_dir(run.root())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(INCOMPLETE))
+                .collect();
+            assert!(left.is_empty(), "{fault}: {left:?}");
+        }
     }
 
     #[test]

@@ -217,19 +217,35 @@ fn save_image_atomic(img: &image::DynamicImage, path: &Path) -> Result<(), MapEr
     atomic_write(path, bytes.get_ref()).map_err(|source| MapError::Io { path: path.to_owned(), source })
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder, fsynced and renamed,
-/// so a reader never sees a partial file under the final name.
+/// Writes `bytes` to `path` through a temporary file in the same folder, fsynced, renamed and
+/// the folder fsynced, so a reader never sees a partial file under the final name and the new
+/// file survives a crash. The file's mode follows the umask, like `File::create`'s.
 pub fn atomic_write(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let mut tmp = tempfile::Builder::new().prefix(".tmp-").tempfile_in(dir)?;
+    let mut tmp = tempfile::Builder::new().prefix(".tmp-").permissions(umask_default()).tempfile_in(dir)?;
     tmp.write_all(bytes)?;
     tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
-    Ok(())
+    // The rename is durable only once the folder's entry is on disk.
+    std::fs::File::open(dir)?.sync_all()
+}
+
+/// The mode a plain `File::create` gets: 0666 less the process umask (tempfile's own default
+/// is 0600, which locks out the other users of a shared cluster folder).
+pub fn umask_default() -> std::fs::Permissions {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::Permissions::from_mode(0o666)
+    }
+    #[cfg(not(unix))]
+    {
+        std::fs::File::open(".").and_then(|f| f.metadata()).map(|m| m.permissions()).expect("the current folder")
+    }
 }
 
 pub fn to_gray_image(grid: &Grid) -> GrayImage {
