@@ -239,3 +239,27 @@ fn bad_inputs_are_named_and_lose_nothing() {
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(text(&o).contains("/proc/lodestar-cannot-write"), "{}", text(&o));
 }
+
+#[test]
+fn manifest_counts_are_bounded_before_anything_is_allocated() {
+    // maps_per_shard of 2³²−1 in the manifest's config once made train allocate 68 GB; a shard's
+    // sample count of 10¹¹ made eval allocate 1.6 TB. Both are refused by name, exit 3.
+    let t = tempfile::tempdir().unwrap();
+    let data = dataset(t.path());
+    let manifest = data.join("manifest.json");
+    let original: serde_json::Value = serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    let mut maps = original.clone();
+    maps["config"]["dataset"]["maps_per_shard"] = serde_json::json!(u32::MAX);
+    std::fs::write(&manifest, serde_json::to_vec(&maps).unwrap()).unwrap();
+    let o = train(&data, &t.path().join("ck"), "r", &["--steps", "1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("maps_per_shard") && text(&o).contains("manifest.json"), "{}", text(&o));
+    let mut samples = original.clone();
+    samples["shards"][0]["samples"] = serde_json::json!(100_000_000_000u64);
+    let total: u64 = samples["shards"].as_array().unwrap().iter().map(|s| s["samples"].as_u64().unwrap()).sum();
+    samples["total_samples"] = serde_json::json!(total);
+    std::fs::write(&manifest, serde_json::to_vec(&samples).unwrap()).unwrap();
+    let o = run(&["eval", "--checkpoint", t.path().join("none").to_str().unwrap(), "--data", data.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("shards[0].samples"), "{}", text(&o));
+}

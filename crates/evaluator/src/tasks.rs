@@ -43,11 +43,7 @@ pub fn from_dataset(
 ) -> Result<EvalSet, EvalError> {
     let location = store.locate("");
     let dataset = Dataset::open(store)?;
-    let mut ids: Vec<(usize, u64)> =
-        dataset.shards().iter().enumerate().flat_map(|(i, s)| (0..s.entry.samples).map(move |o| (i, o))).collect();
-    ids.shuffle(&mut stream(seed, &[0x4556_414c, 0]));
-    ids.truncate(max);
-    ids.sort();
+    let ids = choose_samples(&dataset, max, seed);
     let mut tasks = Vec::with_capacity(ids.len());
     let mut current: Option<(usize, Vec<lodestar_shards::Sample>)> = None;
     let mut grids: std::collections::HashMap<(u32, u32), Arc<Grid>> = Default::default();
@@ -55,6 +51,7 @@ pub fn from_dataset(
         if current.as_ref().map(|c| c.0) != Some(shard) {
             current = Some((shard, dataset.read_samples(shard)?));
         }
+        // read_samples checked the shard holds as many samples as the manifest says.
         let s = &current.as_ref().expect("loaded").1[ordinal as usize];
         let grid = grids.entry((s.shard_index, s.map_index)).or_insert_with(|| Arc::new(s.grid.clone())).clone();
         tasks.push(EvalTask {
@@ -69,6 +66,46 @@ pub fn from_dataset(
     }
     let digest = lodestar_shards::sha256_hex(format!("{}:{}:{max}", dataset.digest(), seed).as_bytes());
     Ok(EvalSet { name: name.into(), location, digest, tasks })
+}
+
+/// Up to `max` (shard, ordinal) pairs, sorted: a seeded shuffle of every sample while the
+/// dataset is small enough to list (the choice every evaluation so far made), otherwise Floyd's
+/// sampling of `max` distinct ones, so a dataset's declared size never decides the memory used.
+fn choose_samples(dataset: &Dataset, max: usize, seed: u64) -> Vec<(usize, u64)> {
+    const LISTED: u64 = 4_000_000;
+    let shards = dataset.shards();
+    let total: u64 = shards.iter().map(|s| s.entry.samples).sum();
+    let mut rng = stream(seed, &[0x4556_414c, 0]);
+    let mut ids: Vec<(usize, u64)> = if total <= LISTED {
+        let mut all: Vec<(usize, u64)> =
+            shards.iter().enumerate().flat_map(|(i, s)| (0..s.entry.samples).map(move |o| (i, o))).collect();
+        all.shuffle(&mut rng);
+        all.truncate(max);
+        all
+    } else {
+        use rand::Rng;
+        let want = (max as u64).min(total);
+        let mut picked = std::collections::BTreeSet::new();
+        for j in total - want..total {
+            let t = rng.random_range(0..=j);
+            if !picked.insert(t) {
+                picked.insert(j);
+            }
+        }
+        // Global sample numbers to (shard, ordinal), walking the shards once.
+        let mut out = Vec::with_capacity(picked.len());
+        let (mut shard, mut first) = (0usize, 0u64);
+        for g in picked {
+            while g >= first + shards[shard].entry.samples {
+                first += shards[shard].entry.samples;
+                shard += 1;
+            }
+            out.push((shard, g - first));
+        }
+        out
+    };
+    ids.sort();
+    ids
 }
 
 /// Tasks drawn on every map of a folder (sorted by file name), `per_map` each, with a fixed seed.

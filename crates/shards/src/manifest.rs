@@ -12,6 +12,9 @@ pub const MANIFEST_FILE: &str = "manifest.json";
 /// Bounds on untrusted manifests, checked before anything is allocated from them.
 pub const MAX_MANIFEST_BYTES: u64 = 64 * 1024 * 1024;
 pub const MAX_SHARDS: u32 = 1_000_000;
+/// Most samples one shard may declare (a default shard holds about 150; a million is gigabytes).
+/// Readers size per-shard buffers by the declared count, so it is bounded before they allocate.
+pub const MAX_SHARD_SAMPLES: u64 = 1_000_000;
 
 /// One shard's entry.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -234,7 +237,14 @@ impl Manifest {
             if s.sha256.len() != 64 || !s.sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
                 return Err(invalid(format!("shards[{i}].sha256 is not a SHA-256 hex digest")));
             }
+            if s.samples > MAX_SHARD_SAMPLES {
+                return Err(invalid(format!(
+                    "shards[{i}].samples {}: expected at most {MAX_SHARD_SAMPLES}",
+                    s.samples
+                )));
+            }
         }
+        // Bounded by the two checks above, so the sum cannot wrap.
         if m.shards.iter().map(|s| s.samples).sum::<u64>() != m.total_samples {
             return Err(invalid("total_samples is not the sum of the shards' samples".into()));
         }

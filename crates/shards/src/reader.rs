@@ -51,6 +51,9 @@ pub struct ShardReader {
     chunks: Vec<ChunkIndex>,
     sample_channel: u16,
     meta: ShardMeta,
+    /// Largest map side a sample may declare: the dataset's `map_size` from the metadata's
+    /// config when it records one, else the format's own bound.
+    max_map_side: u32,
 }
 
 impl std::fmt::Debug for ShardReader {
@@ -105,9 +108,22 @@ impl ShardReader {
         }
         let record = mcap::read::metadata(&bytes, index).map_err(|e| meta_err(e.to_string()))?;
         let meta = parse_meta(record.metadata).map_err(meta_err)?;
+        let max_map_side = match serde_json::from_str::<serde_json::Value>(&meta.config_json)
+            .ok()
+            .and_then(|c| c.pointer("/dataset/map_size").cloned())
+        {
+            None => crate::sample::MAX_MAP_SIDE,
+            Some(v) => v
+                .as_u64()
+                .filter(|n| (1..=crate::sample::MAX_MAP_SIDE as u64).contains(n))
+                .map(|n| n as u32)
+                .ok_or_else(|| {
+                    meta_err(format!("config dataset.map_size {v}: expected 1..={}", crate::sample::MAX_MAP_SIDE))
+                })?,
+        };
         let mut chunks = summary.chunk_indexes.clone();
         chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-        Ok(Self { name, bytes, chunks, sample_channel, meta })
+        Ok(Self { name, bytes, chunks, sample_channel, meta, max_map_side })
     }
 
     pub fn name(&self) -> &str {
@@ -215,7 +231,7 @@ impl ShardReader {
                 && header.channel_id == self.sample_channel
                 && keep(header.log_time)
             {
-                let sample = Sample::decode(&data).map_err(|source| ShardError::Sample {
+                let sample = Sample::decode_within(&data, self.max_map_side).map_err(|source| ShardError::Sample {
                     shard: self.name.clone(),
                     ordinal: header.log_time,
                     source,

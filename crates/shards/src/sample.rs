@@ -154,10 +154,17 @@ impl Sample {
 
     /// Decodes and validates protobuf bytes; sizes are bounded before anything is allocated.
     pub fn decode(bytes: &[u8]) -> Result<Self, SampleError> {
+        Self::decode_within(bytes, MAX_MAP_SIDE)
+    }
+
+    /// [`Sample::decode`] with maps at most `max_side` a side (a shard's `dataset.map_size`):
+    /// a zero-filled 8192² occupancy compresses to almost nothing but decodes to 67 MB.
+    pub fn decode_within(bytes: &[u8], max_side: u32) -> Result<Self, SampleError> {
         let m = proto::Sample::decode(bytes)?;
         let field = |field: &'static str, message: String| SampleError::Field { field, message };
-        if m.map_width == 0 || m.map_height == 0 || m.map_width > MAX_MAP_SIDE || m.map_height > MAX_MAP_SIDE {
-            return Err(field("map_width", format!("{}×{} is outside 1..={MAX_MAP_SIDE}", m.map_width, m.map_height)));
+        let max_side = max_side.min(MAX_MAP_SIDE);
+        if m.map_width == 0 || m.map_height == 0 || m.map_width > max_side || m.map_height > max_side {
+            return Err(field("map_width", format!("{}×{} is outside 1..={max_side}", m.map_width, m.map_height)));
         }
         let cells = m.map_width as usize * m.map_height as usize;
         if m.occupancy.len() != cells.div_ceil(8) {

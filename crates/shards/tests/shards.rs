@@ -162,3 +162,34 @@ fn manifest_builds_only_whole_datasets_and_rejects_hostile_names() {
         assert_eq!(parse_shard_file_name(name), None, "{name}");
     }
 }
+
+#[test]
+fn a_sample_larger_than_its_datasets_map_size_is_refused_before_it_is_unpacked() {
+    // A few KB on disk: an all-free 4096² occupancy compresses to nothing but would decode to
+    // 16 MB per sample. The shard's config says its maps are 201 a side.
+    let dir = tempfile::tempdir().unwrap();
+    let mut info = common::info(0, 1, "h");
+    info.config_json = r#"{"dataset":{"map_size":201},"generation":{}}"#.into();
+    let mut bomb = common::samples(0, 1, 1).remove(0);
+    bomb.grid = lodestar_world::Grid::new(4096, 4096);
+    let mut w = ShardWriter::create(dir.path(), info, ShardOptions::default()).unwrap();
+    w.write(&bomb).unwrap();
+    let done = w.finish().unwrap();
+    assert!(done.bytes < 64 * 1024, "{} bytes", done.bytes);
+    let reader = ShardReader::open(&dir.path().join("shard-00000.mcap")).unwrap();
+    let e = reader.chunk_samples(0).unwrap_err().to_string();
+    assert!(e.contains("map_width") && e.contains("4096×4096") && e.contains("1..=201"), "{e}");
+}
+
+#[test]
+fn a_manifest_with_absurd_counts_is_refused_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let samples = common::samples(0, 1, 2);
+    write_shard(dir.path(), 0, 1, "h", &samples);
+    let manifest = Manifest::build(dir.path()).unwrap();
+    let mut json: serde_json::Value = serde_json::to_value(&manifest).unwrap();
+    json["shards"][0]["samples"] = serde_json::json!(100_000_000_000u64);
+    json["total_samples"] = serde_json::json!(100_000_000_000u64);
+    let e = Manifest::from_json(&serde_json::to_vec(&json).unwrap(), Path::new("m.json")).unwrap_err().to_string();
+    assert!(e.contains("m.json") && e.contains("shards[0].samples") && e.contains("at most 1000000"), "{e}");
+}

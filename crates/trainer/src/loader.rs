@@ -77,11 +77,24 @@ fn open_part(store: SharedStore) -> Result<Part, LoaderError> {
     let manifest = Manifest::load_from(store.as_ref())?;
     let location = store.locate("manifest.json");
     let field = |pointer: &str| manifest.config.pointer(pointer).and_then(|v| v.as_u64());
-    let maps_per_shard = field("/dataset/maps_per_shard").ok_or_else(|| LoaderError::Invalid {
-        location: location.clone(),
-        field: "config.dataset.maps_per_shard",
-        message: "missing; expected a count of maps per shard".into(),
-    })?;
+    let maps_per_shard =
+        field("/dataset/maps_per_shard").filter(|n| (1..=MAX_MAPS_PER_SHARD).contains(n)).ok_or_else(|| {
+            LoaderError::Invalid {
+                location: location.clone(),
+                field: "config.dataset.maps_per_shard",
+                message: format!(
+                    "missing or out of range; expected a count of maps per shard in 1..={MAX_MAPS_PER_SHARD}"
+                ),
+            }
+        })?;
+    let maps = maps_per_shard * manifest.shards.len() as u64;
+    if maps > MAX_DATASET_MAPS {
+        return Err(LoaderError::Invalid {
+            location,
+            field: "config.dataset.maps_per_shard",
+            message: format!("{maps} maps in all; a dataset part may hold at most {MAX_DATASET_MAPS}"),
+        });
+    }
     let region = field("/generation/region_size");
     if region != Some(MODEL_SIZE as u64) {
         return Err(LoaderError::Invalid {
@@ -90,8 +103,13 @@ fn open_part(store: SharedStore) -> Result<Part, LoaderError> {
             message: format!("is {region:?}; the model needs {MODEL_SIZE}"),
         });
     }
-    Ok(Part { store, manifest, maps_per_shard: maps_per_shard.min(u32::MAX as u64) as u32 })
+    Ok(Part { store, manifest, maps_per_shard: maps_per_shard as u32 })
 }
+
+/// The config's own bound on `dataset.maps_per_shard`, enforced on what a manifest says too.
+pub const MAX_MAPS_PER_SHARD: u64 = 100_000;
+/// Most maps of one dataset part: the split visits every map once when a run starts.
+pub const MAX_DATASET_MAPS: u64 = 100_000_000;
 
 impl Dataset {
     /// Loads and checks the manifest (it must describe model-sized regions).
@@ -190,6 +208,14 @@ impl Dataset {
         let chunks: Vec<Vec<Sample>> =
             (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
         let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
+        // Callers index by the manifest's count: a shard holding fewer is corrupt, not a panic.
+        let declared = self.shards[i].entry.samples;
+        if samples.len() as u64 != declared {
+            return Err(LoaderError::Corrupt {
+                location: reader.name().to_owned(),
+                message: format!("holds {} samples, the manifest says {declared}", samples.len()),
+            });
+        }
         for (i, s) in samples.iter().enumerate() {
             if s.ordinal != i as u64 || s.region.size() != MODEL_SIZE {
                 return Err(LoaderError::Corrupt {
@@ -218,16 +244,19 @@ impl Split {
     pub fn new(dataset: &Dataset, fraction: f64, seed: u64) -> Self {
         let threshold = (fraction.clamp(0.0, 1.0) * u64::MAX as f64) as u64;
         let mut split = Self { seed, threshold, forced_in: None, forced_out: None };
-        let maps: Vec<(usize, u32, u32)> = dataset
-            .shards
-            .iter()
-            .flat_map(|s| (0..dataset.maps_per_shard(s.part)).map(move |m| (s.part, s.entry.index, m)))
-            .collect();
-        let held = maps.iter().filter(|&&(p, s, m)| split.hash(p, s, m) < threshold).count();
+        // Streamed, not collected: a part may hold up to MAX_DATASET_MAPS maps.
+        let maps = || {
+            dataset
+                .shards
+                .iter()
+                .flat_map(|s| (0..dataset.maps_per_shard(s.part)).map(move |m| (s.part, s.entry.index, m)))
+        };
+        let (total, held) =
+            maps().fold((0usize, 0usize), |(n, h), (p, s, m)| (n + 1, h + (split.hash(p, s, m) < threshold) as usize));
         if held == 0 {
-            split.forced_in = maps.iter().copied().min_by_key(|&(p, s, m)| split.hash(p, s, m));
-        } else if held == maps.len() && maps.len() > 1 {
-            split.forced_out = maps.iter().copied().max_by_key(|&(p, s, m)| split.hash(p, s, m));
+            split.forced_in = maps().min_by_key(|&(p, s, m)| split.hash(p, s, m));
+        } else if held == total && total > 1 {
+            split.forced_out = maps().max_by_key(|&(p, s, m)| split.hash(p, s, m));
         }
         split
     }
