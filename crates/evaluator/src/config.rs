@@ -84,8 +84,11 @@ impl EvaluationConfig {
     /// The first key out of range: (key, value, what was expected).
     pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
         let positive = |v: f64| v > 0.0 && v.is_finite();
-        if self.max_tasks == 0 {
-            return Err(("evaluation.max_tasks", "0".into(), "at least 1"));
+        if !(1..=1_000_000).contains(&self.max_tasks) {
+            return Err(("evaluation.max_tasks", self.max_tasks.to_string(), "1..=1000000"));
+        }
+        if self.rrt_star_tasks > 1_000_000 {
+            return Err(("evaluation.rrt_star_tasks", self.rrt_star_tasks.to_string(), "0..=1000000"));
         }
         if self.runs == 0 || self.runs > 10_000 {
             return Err(("evaluation.runs", self.runs.to_string(), "1..=10000"));
@@ -126,6 +129,12 @@ impl EvaluationConfig {
         }
         if !(0.0..1.0).contains(&self.min_distance_share) {
             return Err(("evaluation.min_distance_share", self.min_distance_share.to_string(), "a share in [0, 1)"));
+        }
+        if self.examples > 64 {
+            return Err(("evaluation.examples", self.examples.to_string(), "0..=64 rows"));
+        }
+        if !(1..=1_000).contains(&self.tasks_per_map) {
+            return Err(("evaluation.tasks_per_map", self.tasks_per_map.to_string(), "1..=1000"));
         }
         if !(1..=100_000).contains(&self.eval_shards) {
             return Err(("evaluation.eval_shards", self.eval_shards.to_string(), "1..=100000"));

@@ -246,7 +246,14 @@ pub fn rrt_star_comparison(
 ) -> Vec<TaskRuns> {
     let optima: Vec<Option<f64>> = chosen
         .par_iter()
-        .map(|&t| optimal_path(&CollisionChecker::new(&tasks[t].grid), tasks[t].start, tasks[t].goal).map(|o| o.cost))
+        .map(|&t| match optimal_path(&CollisionChecker::new(&tasks[t].grid), tasks[t].start, tasks[t].goal) {
+            Ok(o) => o.map(|o| o.cost),
+            Err(e) => {
+                // Without c* the task has no near-optimal target: it leaves the comparison.
+                tracing::warn!(task = %tasks[t].name, "left out of the RRT* comparison: {e}");
+                None
+            }
+        })
         .collect();
     // Each region is rasterised and sorted for its task once, outside every run's clock.
     let sources: Vec<RegionSource> = {

@@ -113,8 +113,16 @@ impl Config {
             expected,
         };
         let (d, g) = (&self.dataset, &self.generation);
-        if d.name.is_empty() || !d.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
-            return Err(range("dataset.name", format!("{:?}", d.name), "a non-empty name of letters, digits, - _ ."));
+        // The name is a folder under shards/: "." and ".." would land elsewhere.
+        if d.name.is_empty()
+            || d.name.starts_with('.')
+            || !d.name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(range(
+                "dataset.name",
+                format!("{:?}", d.name),
+                "a non-empty name of letters, digits, - _ . not starting with .",
+            ));
         }
         if !(1..=lodestar_shards::manifest::MAX_SHARDS).contains(&d.num_shards) {
             return Err(range("dataset.num_shards", d.num_shards.to_string(), "1..=1000000"));
@@ -138,14 +146,14 @@ impl Config {
         if !(g.min_distance >= 0.0 && g.min_distance < d.map_size as f64) {
             return Err(range("generation.min_distance", g.min_distance.to_string(), "0 ≤ min_distance < map_size"));
         }
-        if g.max_attempts_per_task == 0 {
-            return Err(range("generation.max_attempts_per_task", "0".into(), "at least 1"));
+        if !(1..=1_000_000).contains(&g.max_attempts_per_task) {
+            return Err(range("generation.max_attempts_per_task", g.max_attempts_per_task.to_string(), "1..=1000000"));
         }
         if !(1..=10_000).contains(&g.runs) {
             return Err(range("generation.runs", g.runs.to_string(), "1..=10000"));
         }
-        if !(g.step > 0.0 && g.step.is_finite()) {
-            return Err(range("generation.step", g.step.to_string(), "a positive number of cells"));
+        if !(g.step >= 0.01 && g.step <= d.map_size as f64) {
+            return Err(range("generation.step", g.step.to_string(), "0.01 ≤ step ≤ map_size cells"));
         }
         if !(0.0..=1.0).contains(&g.goal_bias) {
             return Err(range("generation.goal_bias", g.goal_bias.to_string(), "a probability in [0, 1]"));
@@ -153,8 +161,9 @@ impl Config {
         if !(g.goal_radius > 0.0 && g.goal_radius.is_finite()) {
             return Err(range("generation.goal_radius", g.goal_radius.to_string(), "a positive number of cells"));
         }
-        if g.max_iterations == 0 {
-            return Err(range("generation.max_iterations", "0".into(), "at least 1"));
+        // With the step, this bounds a run's time (a step of 1e-9 once ran for ever).
+        if !(1..=10_000_000).contains(&g.max_iterations) {
+            return Err(range("generation.max_iterations", g.max_iterations.to_string(), "1..=10000000"));
         }
         if !(8..=lodestar_shards::sample::MAX_REGION_SIDE).contains(&g.region_size) {
             return Err(range("generation.region_size", g.region_size.to_string(), "8..=1024"));
@@ -215,5 +224,19 @@ mod tests {
         let bad = DEFAULT_TOML.replace("\"rooms\", ", "\"caves\", ");
         let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
         assert!(e.contains("caves") && e.contains("families"), "{e}");
+        // Keys that once let a config run for ever, allocate without bound, or name a folder
+        // outside checkpoints/.
+        for (from, to, key) in [
+            ("max_iterations = 20000", "max_iterations = 4294967295", "generation.max_iterations"),
+            ("step = 5.0", "step = 1e-9", "generation.step"),
+            ("examples = 6", "examples = 1000000", "evaluation.examples"),
+            ("run = \"retrain\"", "run = \"..\"", "retrain.run"),
+            ("name = \"default\"", "name = \"..\"", "dataset.name"),
+        ] {
+            let bad = DEFAULT_TOML.replacen(from, to, 1);
+            assert_ne!(bad, DEFAULT_TOML, "{from}");
+            let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
+            assert!(e.contains("x.toml") && e.contains(key), "{key}: {e}");
+        }
     }
 }

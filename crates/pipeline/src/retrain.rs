@@ -48,8 +48,16 @@ impl Default for RetrainConfig {
 
 impl RetrainConfig {
     pub fn check(&self) -> Result<(), (&'static str, String, &'static str)> {
-        if self.run.is_empty() || !self.run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
-            return Err(("retrain.run", format!("{:?}", self.run), "a run name of letters, digits, - _ ."));
+        // As RunDir::open requires, checked here before the cycle takes its lock under the name.
+        if self.run.is_empty()
+            || self.run.starts_with('.')
+            || !self.run.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err((
+                "retrain.run",
+                format!("{:?}", self.run),
+                "a run name of letters, digits, - _ . not starting with .",
+            ));
         }
         if !(1..=10_000).contains(&self.shards_per_cycle) {
             return Err(("retrain.shards_per_cycle", self.shards_per_cycle.to_string(), "1..=10000"));

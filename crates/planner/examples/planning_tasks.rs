@@ -46,7 +46,8 @@ fn write(path: &str, maps_per_family: u64, tasks_per_map: u32) {
             };
             let checker = CollisionChecker::new(&grid);
             for t in sample_tasks(&grid, &opts, &mut stream(4242, &[family as u64, m, 1])).expect("tasks") {
-                let optimum = optimal_path(&checker, t.start, t.goal).expect("tasks are connected").cost;
+                let optimum =
+                    optimal_path(&checker, t.start, t.goal).expect("within budget").expect("tasks are connected").cost;
                 tasks.push((maps.len(), t.start, t.goal, optimum));
             }
             maps.push((family, grid));

@@ -16,7 +16,7 @@ pub mod sampling;
 pub use collision::CollisionChecker;
 pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks};
 pub use nn::BucketIndex;
-pub use optimal::{Optimum, optimal_path};
+pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, optimal_path, optimal_path_within};
 pub use rrt::{
     Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, Sampler, kf_gamma, rrt, rrt_in, rrt_star,
 };

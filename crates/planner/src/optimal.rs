@@ -66,15 +66,43 @@ impl Ord for Open {
     }
 }
 
-/// The exact optimum from `start` to `goal`, or `None` when no path exists.
+/// Node pairs the search may examine before it gives up ([`optimal_path`]'s budget): about a
+/// second here. A 201×201 map needs well under 1% of it; a large map with tens of thousands of
+/// convex corners could otherwise run for hours.
+pub const OPTIMUM_WORK: u64 = 1_000_000_000;
+
+/// The search would take more than its budget.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("the exact optimum needs more than {limit} visibility tests on this map ({corners} convex corners)")]
+pub struct OptimumTooCostly {
+    pub corners: usize,
+    pub limit: u64,
+}
+
+/// The exact optimum from `start` to `goal`, `Ok(None)` when no path exists, or an error when
+/// the search exceeds [`OPTIMUM_WORK`].
+pub fn optimal_path(
+    checker: &CollisionChecker,
+    start: Point,
+    goal: Point,
+) -> Result<Option<Optimum>, OptimumTooCostly> {
+    optimal_path_within(checker, start, goal, OPTIMUM_WORK)
+}
+
+/// The exact optimum with a budget of `max_work` node pairs examined.
 ///
 /// Shortest paths among polygonal obstacles bend only at convex corners, so the visibility graph
 /// over the start, the goal and the convex corners holds an optimal path. Edges are tested lazily
 /// (only when they would improve a node) and only between mutual tangents, which keeps the
 /// search fast on cluttered maps.
-pub fn optimal_path(checker: &CollisionChecker, start: Point, goal: Point) -> Option<Optimum> {
+pub fn optimal_path_within(
+    checker: &CollisionChecker,
+    start: Point,
+    goal: Point,
+    max_work: u64,
+) -> Result<Option<Optimum>, OptimumTooCostly> {
     if !checker.point_free(start) || !checker.point_free(goal) {
-        return None;
+        return Ok(None);
     }
     let mut nodes: Vec<(Point, Option<Corner>)> = vec![(start, None), (goal, None)];
     nodes.extend(corners(checker).into_iter().map(|c| (c.p, Some(c))));
@@ -85,12 +113,17 @@ pub fn optimal_path(checker: &CollisionChecker, start: Point, goal: Point) -> Op
     let mut open = BinaryHeap::new();
     g[0] = 0.0;
     open.push(Open { f: start.distance(goal), node: 0 });
+    let mut work = 0u64;
     while let Some(Open { node: u, .. }) = open.pop() {
         let u = u as usize;
         if closed[u] {
             continue;
         }
         closed[u] = true;
+        work += n as u64;
+        if work > max_work {
+            return Err(OptimumTooCostly { corners: n - 2, limit: max_work });
+        }
         if u == 1 {
             let mut path = vec![goal];
             let mut at = 1usize;
@@ -99,7 +132,7 @@ pub fn optimal_path(checker: &CollisionChecker, start: Point, goal: Point) -> Op
                 path.push(nodes[at].0);
             }
             path.reverse();
-            return Some(Optimum { cost: g[1], path });
+            return Ok(Some(Optimum { cost: g[1], path }));
         }
         let (pu, cu) = nodes[u];
         for v in 1..n {
@@ -119,7 +152,7 @@ pub fn optimal_path(checker: &CollisionChecker, start: Point, goal: Point) -> Op
             }
         }
     }
-    None
+    Ok(None)
 }
 
 #[cfg(test)]
@@ -130,7 +163,7 @@ mod tests {
     #[test]
     fn open_map_is_straight_line() {
         let c = CollisionChecker::new(&Grid::new(50, 50));
-        let o = optimal_path(&c, Point::new(1.5, 1.5), Point::new(40.5, 30.5)).unwrap();
+        let o = optimal_path(&c, Point::new(1.5, 1.5), Point::new(40.5, 30.5)).unwrap().unwrap();
         assert!((o.cost - Point::new(1.5, 1.5).distance(Point::new(40.5, 30.5))).abs() < 1e-9);
         assert_eq!(o.path.len(), 2);
     }
@@ -142,7 +175,7 @@ mod tests {
         g.fill_rect(10, 0, 12, 40, true);
         let c = CollisionChecker::new(&g);
         let (s, t) = (Point::new(5.0, 5.0), Point::new(20.0, 5.0));
-        let o = optimal_path(&c, s, t).unwrap();
+        let o = optimal_path(&c, s, t).unwrap().unwrap();
         let want = s.distance(Point::new(10.0, 40.0)) + 2.0 + Point::new(12.0, 40.0).distance(t);
         assert!((o.cost - want).abs() < 1e-9, "{} vs {want}", o.cost);
     }
@@ -152,6 +185,22 @@ mod tests {
         let mut g = Grid::new(20, 20);
         g.fill_rect(10, 0, 11, 20, true);
         let c = CollisionChecker::new(&g);
-        assert!(optimal_path(&c, Point::new(2.5, 2.5), Point::new(15.5, 2.5)).is_none());
+        assert!(optimal_path(&c, Point::new(2.5, 2.5), Point::new(15.5, 2.5)).unwrap().is_none());
+    }
+
+    #[test]
+    fn a_map_of_many_corners_stops_at_the_budget() {
+        // Every other cell of every other row an obstacle: 4 convex corners each (fewer on the
+        // map's edge, which is obstacle too), about 40,000 in all.
+        let mut g = Grid::new(200, 200);
+        for y in (1..200).step_by(2) {
+            for x in (1..200).step_by(2) {
+                g.set(x, y, true);
+            }
+        }
+        let c = CollisionChecker::new(&g);
+        let e = optimal_path_within(&c, Point::new(0.5, 0.5), Point::new(198.5, 198.5), 1_000_000).unwrap_err();
+        assert_eq!(e, OptimumTooCostly { corners: 39_601, limit: 1_000_000 });
+        assert!(e.to_string().contains("39601 convex corners"), "{e}");
     }
 }

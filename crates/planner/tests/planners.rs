@@ -110,7 +110,7 @@ fn every_planner_path_is_valid_and_never_beats_the_optimum() {
         let (grid, tasks) = tasks_of(family, 3);
         let c = CollisionChecker::new(&grid);
         for (i, &(s, g)) in tasks.iter().enumerate() {
-            let opt = optimal_path(&c, s, g).expect("tasks are connected");
+            let opt = optimal_path(&c, s, g).unwrap().expect("tasks are connected");
             assert_valid_path(&c, &opt.path, s, g);
             let rrt_opts = RrtOptions { max_iterations: 50_000, ..RrtOptions::default() };
             let r = rrt(&c, s, g, &rrt_opts, false, &mut stream(1, &[i as u64]));
@@ -164,7 +164,7 @@ fn rrt_star_approaches_the_optimum_on_open_maps() {
     let grid = Grid::new(201, 201);
     let c = CollisionChecker::new(&grid);
     let (s, g) = (Point::new(10.5, 20.5), Point::new(180.5, 170.5));
-    let opt = optimal_path(&c, s, g).unwrap().cost;
+    let opt = optimal_path(&c, s, g).unwrap().unwrap().cost;
     let opts = RrtOptions { max_iterations: 60_000, ..RrtOptions::default() };
     let star = RrtStarOptions { radius_cap: Some(20.0), ..RrtStarOptions::default() };
     let r = rrt_star(&c, s, g, &opts, &star, &Sampler::Uniform, false, &mut stream(5, &[]));
@@ -229,7 +229,7 @@ fn informed_rrt_star_paths_are_valid_and_converge_on_every_family() {
         let (grid, tasks) = tasks_of(family, 21);
         let c = CollisionChecker::new(&grid);
         for (i, &(s, g)) in tasks.iter().take(3).enumerate() {
-            let opt = optimal_path(&c, s, g).expect("connected").cost;
+            let opt = optimal_path(&c, s, g).unwrap().expect("connected").cost;
             let free: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
             let region = RegionCells::new(free, grid.width(), s, g);
             for sampler in [Sampler::Uniform, Sampler::Region { region: &region, mu: 0.1 }] {

@@ -219,7 +219,14 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             rrt_star(&checker, a.start, a.goal, &opts, &star, &sampler, keep_tree, &mut rng)
         }
     };
-    let optimum = a.optimum.then(|| optimal_path(&checker, a.start, a.goal).map(|o| o.cost)).flatten();
+    let optimum = match a.optimum.then(|| optimal_path(&checker, a.start, a.goal)) {
+        Some(Ok(o)) => o.map(|o| o.cost),
+        Some(Err(e)) => {
+            tracing::warn!("no exact optimum to compare with: {e}");
+            None
+        }
+        None => None,
+    };
     report(planner, &result, optimum, &opts);
     if let Some(path) = &a.png {
         draw(&grid, region.as_ref(), &result, a.start, a.goal, path)?;
