@@ -64,7 +64,8 @@ fn cycles_promote_only_better_candidates_and_a_second_cycle_is_locked_out() {
     let lock = std::fs::File::options().write(true).open(w.join("checkpoints/retrain/retrain.lock")).unwrap();
     lock.try_lock().unwrap();
     let o = retrain(&w, Path::new(TINY), None);
-    assert!(!o.status.success() && text(&o).contains("another retrain cycle"), "{}", text(&o));
+    assert_eq!(o.status.code(), Some(75), "EX_TEMPFAIL for a scheduler: {}", text(&o));
+    assert!(text(&o).contains("another retrain cycle"), "{}", text(&o));
     assert_eq!(state(&w), s);
 }
 

@@ -263,3 +263,14 @@ fn manifest_counts_are_bounded_before_anything_is_allocated() {
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("shards[0].samples"), "{}", text(&o));
 }
+
+#[test]
+fn a_bad_run_name_is_bad_input_not_a_retryable_failure() {
+    let t = tempfile::tempdir().unwrap();
+    let data = dataset(t.path());
+    for name in ["../x", ".hidden", "a/b"] {
+        let o = train(&data, &t.path().join("ck"), name, &["--steps", "1"]);
+        assert_eq!(o.status.code(), Some(3), "{name}: {}", text(&o));
+        assert!(text(&o).contains("run name"), "{name}: {}", text(&o));
+    }
+}

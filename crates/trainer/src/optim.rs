@@ -59,7 +59,8 @@ impl Adam {
         out
     }
 
-    /// Restores [`Adam::state`]; every moment must be present with its parameter's shape.
+    /// Restores [`Adam::state`]; every moment must be present with its parameter's shape and
+    /// float type (an f64 moment for an f32 parameter once loaded and failed at the first step).
     pub fn restore(
         &mut self,
         prefix: &str,
@@ -72,6 +73,13 @@ impl Adam {
                 let t = tensors.get(&key).ok_or_else(|| format!("tensor `{key}` is missing"))?;
                 if t.dims() != var.dims() {
                     return Err(format!("tensor `{key}` has shape {:?}, expected {:?}", t.dims(), var.dims()));
+                }
+                if t.dtype() != var.dtype() {
+                    return Err(format!(
+                        "tensor `{key}` is {:?}, expected {:?} like its parameter",
+                        t.dtype(),
+                        var.dtype()
+                    ));
                 }
                 *slot = t.to_device(var.device()).map_err(|e| format!("tensor `{key}`: {e}"))?;
             }
@@ -103,6 +111,18 @@ mod tests {
         assert!(d < 1e-6, "{d}");
         let moved = (a.as_tensor() - &init).unwrap().abs().unwrap().min_all().unwrap().to_scalar::<f32>().unwrap();
         assert!(moved > 1e-3);
+    }
+
+    #[test]
+    fn moments_of_another_float_type_are_refused_at_load() {
+        let dev = Device::Cpu;
+        let w = Var::from_tensor(&Tensor::new(&[1.0f32, 2.0], &dev).unwrap()).unwrap();
+        let mut adam = Adam::new(vec![("w".into(), w)], 0.5, 0.99, 1e-8).unwrap();
+        let f64s = Tensor::new(&[0.0f64, 0.0], &dev).unwrap();
+        let tensors: HashMap<String, Tensor> =
+            [("g.w.exp_avg".to_owned(), f64s.clone()), ("g.w.exp_avg_sq".to_owned(), f64s)].into_iter().collect();
+        let e = adam.restore("g", &tensors, 3).unwrap_err();
+        assert!(e.contains("g.w.exp_avg") && e.contains("F64") && e.contains("F32"), "{e}");
     }
 
     #[test]

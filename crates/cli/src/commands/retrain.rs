@@ -29,7 +29,10 @@ pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
         exe: std::env::current_exe()?,
         jobs,
     };
-    let o = retrain_cycle(&opts)?;
+    let o = retrain_cycle(&opts).map_err(|e| match e {
+        e @ lodestar_pipeline::RetrainError::Locked { .. } => anyhow::Error::from(crate::exit::TempFail(e.to_string())),
+        e => e.into(),
+    })?;
     let best = o.previous_best.map_or("none".to_owned(), |b| format!("{b:.4}"));
     println!(
         "cycle {}: {} parts, {} samples; candidate {} has {} {:.4} (promoted: {best}) → {}",

@@ -118,9 +118,12 @@ fn classify_loader(e: LoaderError) -> anyhow::Error {
 pub fn classify(e: TrainError) -> anyhow::Error {
     match e {
         TrainError::Loader(l) => classify_loader(l),
-        TrainError::Mismatch { .. } | TrainError::Exists { .. } | TrainError::Meta { .. } => {
-            BadInput(e.to_string()).into()
-        }
+        TrainError::Mismatch { .. }
+        | TrainError::Exists { .. }
+        | TrainError::Meta { .. }
+        | TrainError::RunDir(
+            lodestar_trainer::RunDirError::BadName(_) | lodestar_trainer::RunDirError::BadPointer { .. },
+        ) => BadInput(e.to_string()).into(),
         other => other.into(),
     }
 }
