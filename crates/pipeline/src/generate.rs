@@ -157,6 +157,9 @@ pub fn generate_shard(
     match dest {
         Dest::Local(dir) => {
             std::fs::create_dir_all(&dir.0).map_err(io(&location))?;
+            // A killed attempt at this shard (a Slurm or Kubernetes worker) left its temporary
+            // file; a concurrent live attempt keeps its own (it holds the file's lock).
+            lodestar_shards::remove_stale_temps(&dir.0, Some(index)).map_err(io(&location))?;
             let (samples, bytes) = write_shard(config, index, &dir.0, &hash, progress)?;
             Ok(Outcome::Written { location, samples, bytes })
         }

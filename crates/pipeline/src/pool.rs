@@ -60,15 +60,11 @@ pub struct PoolReport {
     pub seconds: f64,
 }
 
-/// Deletes temporary files left by killed writers (they never carry a final shard name).
+/// Deletes temporary files left by killed writers (they never carry a final shard name; a live
+/// writer's is never touched).
 pub fn remove_stale_temp_files(dir: &Path) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
-    for e in entries.flatten() {
-        let name = e.file_name();
-        let name = name.to_string_lossy();
-        if name.starts_with(".shard-") && name.ends_with(".tmp") {
-            let _ = std::fs::remove_file(e.path());
-        }
+    if let Err(e) = lodestar_shards::remove_stale_temps(dir, None) {
+        tracing::warn!(dir = %dir.display(), error = %e, "could not clear stale temporary shards");
     }
 }
 

@@ -26,7 +26,7 @@ pub use manifest::{
 pub use reader::{ShardMeta, ShardReader, ShardStats};
 pub use sample::{GenerationParams, PATH_SCALE, Sample};
 pub use store::{DatasetStore, LocalDir};
-pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter};
+pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter, remove_stale_temps};
 
 /// Version of the shard and manifest format.
 pub const FORMAT_VERSION: u32 = 1;

@@ -89,6 +89,28 @@ impl std::fmt::Debug for ShardWriter {
     }
 }
 
+/// Deletes the temporary files killed writers left in `dir` (of shard `index` only, or of every
+/// shard), never a live writer's: each writer holds an exclusive lock on its file until the
+/// rename, and a file is removed only when its lock can be taken. Returns how many went.
+pub fn remove_stale_temps(dir: &Path, index: Option<u32>) -> std::io::Result<usize> {
+    let prefix = index.map_or_else(|| ".shard-".to_owned(), |i| format!(".{}.", shard_file_name(i)));
+    let mut removed = 0;
+    for entry in std::fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(&prefix) && name.ends_with(".tmp")) {
+            continue;
+        }
+        let Ok(file) = File::options().read(true).write(true).open(entry.path()) else { continue };
+        if file.try_lock().is_ok() {
+            std::fs::remove_file(entry.path())?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 impl ShardWriter {
     /// Starts `dir/shard-{index:05}.mcap` (under a temporary name in `dir`).
     pub fn create(dir: &Path, info: ShardInfo, opts: ShardOptions) -> Result<Self, ShardError> {
@@ -101,6 +123,9 @@ impl ShardWriter {
             .tempfile_in(dir)
             .map_err(io)?;
         let (file, temp) = temp.into_parts();
+        // Held until the shard is renamed into place: a cleaner that can take this lock knows
+        // the writer is dead (see `remove_stale_temps`).
+        file.try_lock().map_err(|e| io(std::io::Error::other(e.to_string())))?;
         let name = final_path.display().to_string();
         let mcap_err = |e| ShardError::mcap(&name, e);
         let mut writer = mcap::WriteOptions::new()

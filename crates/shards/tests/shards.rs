@@ -193,3 +193,33 @@ fn a_manifest_with_absurd_counts_is_refused_before_anything_is_allocated() {
     let e = Manifest::from_json(&serde_json::to_vec(&json).unwrap(), Path::new("m.json")).unwrap_err().to_string();
     assert!(e.contains("m.json") && e.contains("shards[0].samples") && e.contains("at most 1000000"), "{e}");
 }
+
+#[test]
+fn stale_temporary_shards_are_removed_but_never_a_live_writers() {
+    let dir = tempfile::tempdir().unwrap();
+    let samples = common::samples(0, 1, 2);
+    // A live writer of shard 0, mid-way.
+    let mut live = ShardWriter::create(dir.path(), common::info(0, 2, "h"), ShardOptions::default()).unwrap();
+    live.write(&samples[0]).unwrap();
+    // What killed writers of shards 0 and 1 left behind.
+    std::fs::write(dir.path().join(".shard-00000.mcap.dead0.tmp"), b"partial").unwrap();
+    std::fs::write(dir.path().join(".shard-00001.mcap.dead1.tmp"), b"partial").unwrap();
+    let temps = || {
+        let mut v: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(temps().len(), 3);
+    // A worker of shard 0 clears only its own shard's dead file.
+    assert_eq!(remove_stale_temps(dir.path(), Some(0)).unwrap(), 1);
+    assert!(temps().contains(&".shard-00001.mcap.dead1.tmp".to_owned()), "{:?}", temps());
+    // The manifest job (all shards) clears the rest, and still not the live one.
+    assert_eq!(remove_stale_temps(dir.path(), None).unwrap(), 1);
+    assert_eq!(temps().len(), 1, "{:?}", temps());
+    live.write(&samples[1]).unwrap();
+    live.finish().unwrap();
+    assert_eq!(temps(), vec!["shard-00000.mcap".to_owned()]);
+}

@@ -67,9 +67,16 @@ impl RunDir {
         let dir = Self { root, _lock: lock };
         for entry in std::fs::read_dir(&dir.root).map_err(io(&dir.root))? {
             let entry = entry.map_err(io(&dir.root))?;
-            if entry.file_name().to_string_lossy().starts_with(INCOMPLETE) {
+            let name = entry.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(INCOMPLETE) {
                 let p = entry.path();
                 std::fs::remove_dir_all(&p).map_err(io(&p))?;
+            } else if name.starts_with(".tmp-") && stale(&entry) {
+                // An atomic_write a kill interrupted (`latest`, `best`, plots). Such a file lives
+                // for milliseconds; one ten minutes old belongs to no live writer.
+                let p = entry.path();
+                std::fs::remove_file(&p).map_err(io(&p))?;
             }
         }
         Ok(dir)
@@ -190,6 +197,14 @@ impl RunDir {
     }
 }
 
+/// Untouched for ten minutes.
+fn stale(entry: &std::fs::DirEntry) -> bool {
+    entry
+        .metadata()
+        .and_then(|m| m.modified())
+        .is_ok_and(|t| t.elapsed().is_ok_and(|age| age > std::time::Duration::from_secs(600)))
+}
+
 /// Exchanges two folders atomically (`renameat2(RENAME_EXCHANGE)`): at every instant each name
 /// holds one whole folder. Elsewhere than Linux/glibc, the old folder is moved aside first, so a
 /// crash can leave `b` missing with its old contents at `a`.
@@ -298,6 +313,20 @@ mod tests {
                 .collect();
             assert!(left.is_empty(), "{fault}: {left:?}");
         }
+    }
+
+    #[test]
+    fn stale_temporary_files_go_when_the_run_opens_fresh_ones_stay() {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path().join("r");
+        std::fs::create_dir_all(&root).unwrap();
+        let (old, fresh) = (root.join(".tmp-old"), root.join(".tmp-fresh"));
+        std::fs::write(&old, b"x").unwrap();
+        std::fs::write(&fresh, b"x").unwrap();
+        let hour_ago = std::time::SystemTime::now() - std::time::Duration::from_secs(3600);
+        File::options().write(true).open(&old).unwrap().set_modified(hour_ago).unwrap();
+        let _run = RunDir::open(t.path(), "r").unwrap();
+        assert!(!old.exists() && fresh.exists());
     }
 
     #[test]

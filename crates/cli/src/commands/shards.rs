@@ -41,6 +41,10 @@ pub fn run(cmd: ShardsCommand) -> anyhow::Result<()> {
         ShardsCommand::Index { dir } => {
             let dest = Dest::parse(&dir).map_err(|e| bad_input(e.to_string()))?;
             let manifest = Manifest::build_in(dest.store())?;
+            // The manifest job runs after every worker: what killed workers left can go.
+            if let Some(local) = dest.local() {
+                lodestar_pipeline::pool::remove_stale_temp_files(local);
+            }
             let path = manifest.write_to(dest.store())?;
             println!(
                 "{}: {} shards, {} samples, config {}",
