@@ -1,17 +1,24 @@
 #!/usr/bin/env bash
-# Runs the fuzz targets briefly (default 20 s each), seeded with a real shard.
+# Runs every fuzz target briefly (default 20 s each), seeded from fuzz/seeds/ (committed inputs:
+# real files and every crash found so far, kept as regression inputs) plus a freshly written shard.
 # cargo-fuzz needs nightly features; RUSTC_BOOTSTRAP lets the stable toolchain build them,
 # and `-s none` skips the sanitizer runtime that only nightly ships.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-20}
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
-mkdir -p fuzz/corpus/shard_reader fuzz/corpus/manifest
-# Seed corpus: a real shard and manifest written by the test suite's generator.
+targets="shard_reader manifest sample_decoder map_movingai map_ros_yaml map_png region_png"
+for target in $targets; do mkdir -p "fuzz/corpus/$target"; done
+# Seed corpus: a real shard and manifest written by the test suite's generator, and the
+# committed seeds (fixtures and regression inputs) of every target.
 cargo run -q --release -p lodestar-cli -- generate --out target/fuzz-seed --shard-index 0 --num-shards 1 \
     --config pipeline/tiny.toml >/dev/null 2>&1 || true
 cp target/fuzz-seed/shard-00000.mcap fuzz/corpus/shard_reader/ 2>/dev/null || true
 cp target/fuzz-seed/manifest.json fuzz/corpus/manifest/ 2>/dev/null || true
-for target in shard_reader manifest; do
-    RUSTC_BOOTSTRAP=1 cargo fuzz run -s none "$target" -- -max_total_time="$seconds" -rss_limit_mb=2048 -max_len=2000000
+for target in $targets; do
+    if [ -d "fuzz/seeds/$target" ]; then cp fuzz/seeds/"$target"/* "fuzz/corpus/$target/"; fi
+done
+for target in $targets; do
+    RUSTC_BOOTSTRAP=1 cargo fuzz run -s none "$target" "fuzz/corpus/$target" -- \
+        -max_total_time="$seconds" -rss_limit_mb=2048 -max_len=2000000
 done

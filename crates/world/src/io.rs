@@ -29,18 +29,38 @@ pub const MAX_MAP_SIDE: u32 = 16_384;
 /// The largest side of a region picture (regions are 64×64; any resolution up to this is read).
 pub const MAX_REGION_SIDE: u32 = 4_096;
 
-/// Decodes an image after checking its header's size against `max`, so no file can make the
-/// decoder allocate more than a `max × max` picture.
+/// The largest image file read (a 16384² 8-bit PNG of noise is about 270 MB).
+pub const MAX_IMAGE_FILE_BYTES: u64 = 512 << 20;
+
+/// Reads an image file (at most [`MAX_IMAGE_FILE_BYTES`]) and decodes it with [`decode_bounded`].
 fn open_bounded(path: &Path, max: u32, what: &'static str) -> Result<image::DynamicImage, MapError> {
+    let io = |source| MapError::Io { path: path.to_owned(), source };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > MAX_IMAGE_FILE_BYTES {
+        return Err(io(std::io::Error::other(format!("{len} bytes; an image may be at most {MAX_IMAGE_FILE_BYTES}"))));
+    }
+    decode_bounded(&std::fs::read(path).map_err(io)?, path, max, what)
+}
+
+/// Decodes an image after checking its header's size against `max`, so no file can make the
+/// decoder allocate more than a `max × max` picture. `path` names it in errors.
+pub fn decode_bounded(
+    bytes: &[u8],
+    path: &Path,
+    max: u32,
+    what: &'static str,
+) -> Result<image::DynamicImage, MapError> {
     let image_err = |source| MapError::Image { path: path.to_owned(), source };
-    let (width, height) = image::image_dimensions(path).map_err(image_err)?;
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|source| MapError::Io { path: path.to_owned(), source })
+    };
+    let (width, height) = reader()?.into_dimensions().map_err(image_err)?;
     if width > max || height > max {
         return Err(MapError::TooLarge { path: path.to_owned(), width, height, max, what });
     }
-    let mut reader = image::ImageReader::open(path)
-        .map_err(|source| MapError::Io { path: path.to_owned(), source })?
-        .with_guessed_format()
-        .map_err(|source| MapError::Io { path: path.to_owned(), source })?;
+    let mut reader = reader()?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(max);
     limits.max_image_height = Some(max);
@@ -71,13 +91,27 @@ pub fn load_map(path: &Path, png: PngImport) -> Result<Grid, MapError> {
     }
 }
 
-fn read_to_string(path: &Path) -> Result<String, MapError> {
-    std::fs::read_to_string(path).map_err(|source| MapError::Io { path: path.to_owned(), source })
+/// A text map file's bytes, at most `max` of them (a `.map` of the largest side is about 270 MB).
+fn read_to_string(path: &Path, max: u64) -> Result<String, MapError> {
+    let io = |source| MapError::Io { path: path.to_owned(), source };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > max {
+        return Err(io(std::io::Error::other(format!("{len} bytes; expected at most {max}"))));
+    }
+    std::fs::read_to_string(path).map_err(io)
 }
 
 /// A black/white (or grayscale) PNG: dark pixels are obstacles.
 pub fn load_png(path: &Path, opts: PngImport) -> Result<Grid, MapError> {
-    let img = open_bounded(path, MAX_MAP_SIDE, "a map")?;
+    png_grid(open_bounded(path, MAX_MAP_SIDE, "a map")?, path, opts)
+}
+
+/// [`load_png`] on a picture's bytes (`path` names it in errors).
+pub fn decode_png_map(bytes: &[u8], path: &Path, opts: PngImport) -> Result<Grid, MapError> {
+    png_grid(decode_bounded(bytes, path, MAX_MAP_SIDE, "a map")?, path, opts)
+}
+
+fn png_grid(img: image::DynamicImage, path: &Path, opts: PngImport) -> Result<Grid, MapError> {
     let gray = img.to_luma8();
     grid_from_gray(&gray, |v| v < opts.threshold).ok_or_else(|| MapError::Empty { path: path.to_owned() })
 }
@@ -89,7 +123,7 @@ fn grid_from_gray(gray: &GrayImage, obstacle: impl Fn(u8) -> bool) -> Option<Gri
 
 /// A MovingAI benchmark map (octile format). `.`, `G`, `S` are free; `@`, `O`, `T`, `W` are not.
 pub fn load_movingai(path: &Path) -> Result<Grid, MapError> {
-    parse_movingai(&read_to_string(path)?, path)
+    parse_movingai(&read_to_string(path, (MAX_MAP_SIDE as u64 + 2) * (MAX_MAP_SIDE as u64 + 2) + 4096)?, path)
 }
 
 /// Parses MovingAI text; `path` is only used in errors.
@@ -155,10 +189,32 @@ struct RosMapYaml {
 /// obstacle, `p < free_thresh` is free, and cells in between (unknown) count as obstacles, so a
 /// plan never crosses unexplored space.
 pub fn load_ros(path: &Path) -> Result<Grid, MapError> {
-    let text = read_to_string(path)?;
+    let spec = parse_ros_yaml(&read_to_string(path, 1 << 20)?, path)?;
+    let image_path = path.parent().unwrap_or(Path::new(".")).join(&spec.image);
+    let img = open_bounded(&image_path, MAX_MAP_SIDE, "a map")?;
+    let gray = img.to_luma8();
+    grid_from_gray(&gray, |v| {
+        let p = if spec.negate { v as f64 / 255.0 } else { (255 - v) as f64 / 255.0 };
+        p >= spec.free_thresh // occupied (p > occupied_thresh) and unknown are both obstacles
+    })
+    .ok_or(MapError::Empty { path: image_path })
+}
+
+/// What a ROS map_server YAML says, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RosMapSpec {
+    /// The image, relative to the YAML's folder and inside it.
+    pub image: PathBuf,
+    pub free_thresh: f64,
+    pub occupied_thresh: f64,
+    pub negate: bool,
+}
+
+/// Parses and checks a ROS map_server YAML (`path` names it in errors).
+pub fn parse_ros_yaml(text: &str, path: &Path) -> Result<RosMapSpec, MapError> {
     let field_err =
         |field: &str, message: String| MapError::RosYaml { path: path.to_owned(), field: field.to_owned(), message };
-    let y: RosMapYaml = serde_yaml_ng::from_str(&text).map_err(|e| field_err("(document)", e.to_string()))?;
+    let y: RosMapYaml = serde_yaml_ng::from_str(text).map_err(|e| field_err("(document)", e.to_string()))?;
     let image = y.image.ok_or_else(|| field_err("image", "missing; expected the image file name".into()))?;
     let occupied =
         y.occupied_thresh.ok_or_else(|| field_err("occupied_thresh", "missing; expected a number in [0, 1]".into()))?;
@@ -190,14 +246,7 @@ pub fn load_ros(path: &Path) -> Result<Grid, MapError> {
             format!("{image:?} must name a file in the map's own folder (no absolute path, no `..`)"),
         ));
     }
-    let image_path = path.parent().unwrap_or(Path::new(".")).join(relative);
-    let img = open_bounded(&image_path, MAX_MAP_SIDE, "a map")?;
-    let gray = img.to_luma8();
-    grid_from_gray(&gray, |v| {
-        let p = if negate { v as f64 / 255.0 } else { (255 - v) as f64 / 255.0 };
-        p >= free // occupied (p > occupied_thresh) and unknown are both obstacles
-    })
-    .ok_or(MapError::Empty { path: image_path })
+    Ok(RosMapSpec { image: relative.to_owned(), free_thresh: free, occupied_thresh: occupied, negate })
 }
 
 /// Writes the map as a PNG (obstacles black, free white); the file appears complete or not at all.
@@ -258,7 +307,16 @@ pub fn to_gray_image(grid: &Grid) -> GrayImage {
 /// region images lodestar writes. A non-square picture is resampled (nearest) to a square of its
 /// longer side.
 pub fn load_region_png(path: &Path) -> Result<crate::RegionMask, MapError> {
-    let img = open_bounded(path, MAX_REGION_SIDE, "a region picture")?.to_rgb8();
+    region_of(open_bounded(path, MAX_REGION_SIDE, "a region picture")?, path)
+}
+
+/// [`load_region_png`] on a picture's bytes (`path` names it in errors).
+pub fn decode_region_png(bytes: &[u8], path: &Path) -> Result<crate::RegionMask, MapError> {
+    region_of(decode_bounded(bytes, path, MAX_REGION_SIDE, "a region picture")?, path)
+}
+
+fn region_of(img: image::DynamicImage, path: &Path) -> Result<crate::RegionMask, MapError> {
+    let img = img.to_rgb8();
     let (w, h) = img.dimensions();
     let side = w.max(h);
     if side == 0 {

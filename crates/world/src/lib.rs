@@ -18,7 +18,8 @@ pub use families::{FamilyMix, MapFamily};
 pub use geometry::Point;
 pub use grid::{Components, DEFAULT_SIZE, Grid};
 pub use io::{
-    MapError, PngImport, ResizeRule, atomic_write, load_map, load_region_png, resize, save_png, save_region_png,
+    MapError, PngImport, ResizeRule, RosMapSpec, atomic_write, decode_png_map, decode_region_png, load_map,
+    load_region_png, parse_movingai, parse_ros_yaml, resize, save_png, save_region_png,
 };
 pub use picture::Canvas;
 pub use raster::{MODEL_SIZE, ModelImage, RegionMask};
