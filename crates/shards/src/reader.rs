@@ -130,6 +130,11 @@ impl ShardReader {
         &self.name
     }
 
+    /// The largest map side a sample of this shard may declare (its dataset's `map_size`).
+    pub fn max_map_side(&self) -> u32 {
+        self.max_map_side
+    }
+
     pub fn meta(&self) -> &ShardMeta {
         &self.meta
     }

@@ -110,6 +110,8 @@ fn open_part(store: SharedStore) -> Result<Part, LoaderError> {
 pub const MAX_MAPS_PER_SHARD: u64 = 100_000;
 /// Most maps of one dataset part: the split visits every map once when a run starts.
 pub const MAX_DATASET_MAPS: u64 = 100_000_000;
+/// Most map cells one shard may decode to (1 byte each): 2 GiB. A default shard is about 6M.
+pub const MAX_SHARD_DECODED_CELLS: u64 = 1 << 31;
 
 impl Dataset {
     /// Loads and checks the manifest (it must describe model-sized regions).
@@ -205,6 +207,20 @@ impl Dataset {
     /// Every sample of a shard, in ordinal order, chunks decoded in parallel (CRC-checked).
     pub fn read_samples(&self, i: usize) -> Result<Vec<Sample>, LoaderError> {
         let reader = self.read_shard(i)?;
+        // What decoding the whole shard can cost, before any of it: samples × the largest map
+        // its metadata allows (a million tiny-on-disk copies of one map would be 40 GB).
+        let side = reader.max_map_side() as u64;
+        let cells = self.shards[i].entry.samples.saturating_mul(side * side);
+        if cells > MAX_SHARD_DECODED_CELLS {
+            return Err(LoaderError::Invalid {
+                location: reader.name().to_owned(),
+                field: "samples",
+                message: format!(
+                    "{} samples of maps up to {side}² decode to {cells} cells; a shard may hold at most {MAX_SHARD_DECODED_CELLS}",
+                    self.shards[i].entry.samples
+                ),
+            });
+        }
         let chunks: Vec<Vec<Sample>> =
             (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
         let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
