@@ -133,6 +133,7 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
     // A shard of 4096² all-free maps: a few KB on disk that passed verify and decoded to
     // gigabytes in the loader. Rewritten with the dataset's own metadata (map_size 201).
     let shard = Path::new(&data).join("shard-00000.mcap");
+    let shard0 = std::fs::read(&shard).unwrap();
     let reader = ShardReader::open(&shard).unwrap();
     let meta = reader.meta().clone();
     let samples: Vec<_> = reader.samples().map(|s| s.unwrap()).collect();
@@ -173,6 +174,19 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
         4,
         &["shard-00000.mcap", "map_width"],
     );
+    // A shard whose metadata claims one sample more than it holds (eval and the loader indexed
+    // out of bounds): the same records rewritten without the last sample message.
+    std::fs::write(&shard, &shard0).unwrap();
+    let shard1 = Path::new(&data).join("shard-00001.mcap");
+    let bytes = std::fs::read(&shard1).unwrap();
+    std::fs::write(&shard1, drop_last_sample(&bytes)).unwrap();
+    Manifest::build(Path::new(&data)).unwrap().write(Path::new(&data)).unwrap();
+    run(
+        "short shard: eval",
+        vec!["eval".into(), "--checkpoint".into(), ck.clone(), "--data".into(), data.clone()],
+        4,
+        &["shard-00001.mcap", "the manifest says"],
+    );
     // A config that would run for ever (step 1e-9 with an unbounded iteration cap).
     let cfg = p("forever.toml");
     std::fs::write(
@@ -186,4 +200,29 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
         3,
         &["forever.toml", "generation.max_iterations"],
     );
+}
+
+/// The shard's MCAP records again, less the last message of the sample channel, with the
+/// metadata record (and so its sample count) unchanged.
+fn drop_last_sample(bytes: &[u8]) -> Vec<u8> {
+    let messages: Vec<mcap::Message> = mcap::MessageStream::new(bytes).unwrap().map(|m| m.unwrap()).collect();
+    let last = messages.iter().rposition(|m| m.channel.topic == lodestar_shards::SAMPLE_TOPIC).unwrap();
+    let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+    let mut out = Vec::new();
+    {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .create(std::io::Cursor::new(&mut out))
+            .unwrap();
+        for (i, m) in messages.iter().enumerate() {
+            if i != last {
+                w.write(m).unwrap();
+            }
+        }
+        for index in &summary.metadata_indexes {
+            w.write_metadata(&mcap::read::metadata(bytes, index).unwrap()).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    out
 }
