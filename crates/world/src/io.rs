@@ -319,7 +319,8 @@ fn region_of(img: image::DynamicImage, path: &Path) -> Result<crate::RegionMask,
     let img = img.to_rgb8();
     let (w, h) = img.dimensions();
     let side = w.max(h);
-    if side == 0 {
+    // Either side zero (a 3×0 PNM, found by the fuzzer) has no pixel to resample.
+    if w == 0 || h == 0 {
         return Err(MapError::Empty { path: path.to_owned() });
     }
     let side64 = side as u64;
@@ -417,6 +418,11 @@ mod tests {
             let e = load_map(&yaml, PngImport::default()).unwrap_err().to_string();
             assert!(e.contains("field `image`") && e.contains("own folder"), "{e}");
         }
+        // A 3×0 picture (the fuzzer's first find: it indexed a pixel of a zero-height image).
+        let flat = dir.path().join("flat.pnm");
+        std::fs::write(&flat, b"P5\n3 0\n255\n").unwrap();
+        let e = decode_region_png(&std::fs::read(&flat).unwrap(), &flat).unwrap_err().to_string();
+        assert!(e.contains("flat.pnm"), "{e}");
         // A MovingAI header claiming 16384² cells with no rows: an error, no 256 MB up front.
         let e = parse_movingai("type octile\nheight 16384\nwidth 16384\nmap\n", Path::new("big.map"));
         assert!(e.unwrap_err().to_string().contains("expected 16384 map rows"));
