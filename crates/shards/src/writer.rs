@@ -103,6 +103,7 @@ pub fn remove_stale_temps(dir: &Path, index: Option<u32>) -> std::io::Result<usi
             continue;
         }
         let Ok(file) = File::options().read(true).write(true).open(entry.path()) else { continue };
+        // Only a lock actually taken proves the writer gone; an error (no locks here) keeps it.
         if file.try_lock().is_ok() {
             std::fs::remove_file(entry.path())?;
             removed += 1;
@@ -124,8 +125,11 @@ impl ShardWriter {
             .map_err(io)?;
         let (file, temp) = temp.into_parts();
         // Held until the shard is renamed into place: a cleaner that can take this lock knows
-        // the writer is dead (see `remove_stale_temps`).
-        file.try_lock().map_err(|e| io(std::io::Error::other(e.to_string())))?;
+        // the writer is dead (see `remove_stale_temps`). A filesystem without locks (some
+        // network mounts) leaves the file unlocked, and cleaners then keep their hands off it.
+        if let Err(std::fs::TryLockError::WouldBlock) = file.try_lock() {
+            return Err(io(std::io::Error::other("a fresh temporary file is locked by another process")));
+        }
         let name = final_path.display().to_string();
         let mcap_err = |e| ShardError::mcap(&name, e);
         let mut writer = mcap::WriteOptions::new()
