@@ -75,8 +75,8 @@ impl NearOptimal {
 }
 
 /// Geometric mean over tasks of (baseline's median ÷ this method's median), each median over
-/// all runs of the task with a miss counted as what the run spent (a lower bound of what
-/// reaching would have cost, and more than any run that reached).
+/// all runs of the task with a miss counted as the most any run of any method spent on that
+/// task (more than any run that reached, by any method).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Speedup {
     pub seconds: Option<f64>,
@@ -322,8 +322,11 @@ fn all_runs(runs: &[TaskRuns], m: Method) -> impl Iterator<Item = &RunOutcome> {
 
 /// Geometric mean over tasks of baseline ÷ method, medians per task with misses counted as spent.
 fn speedup(runs: &[TaskRuns], m: Method, baseline: Method, k: usize) -> Speedup {
+    // A miss counts as the most any run of any method spent on the task: more than every run
+    // that reached, so a method that gives up fast (a cheap cap) cannot look fast.
     let task_median = |tr: &TaskRuns, m: Method, f: &dyn Fn(&crate::score::Reach) -> f64| {
-        quartiles(&tr.of(m).iter().map(|o| f(&o.near_optimal[k].unwrap_or(o.spent))).collect::<Vec<_>>())
+        let worst = tr.runs.iter().flat_map(|r| r.1.iter()).map(|o| f(&o.spent)).fold(0.0f64, f64::max);
+        quartiles(&tr.of(m).iter().map(|o| o.near_optimal[k].map_or(worst, |r| f(&r))).collect::<Vec<_>>())
             .map(|q| q.median)
     };
     let ratios = |f: &dyn Fn(&crate::score::Reach) -> f64| -> Vec<f64> {

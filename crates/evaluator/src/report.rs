@@ -179,8 +179,8 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
         md,
         "\nRRT* on {} tasks, failure-aware: a run that missed the target counts as slower than every run \
          that reached it, so medians are over all runs (— where the median run missed). Speedup: geometric \
-         mean over tasks of the strongest uniform planner's median ÷ the method's (a miss counts as what \
-         it spent). The `_paper` rows are the paper's setting (RRT*, step 5); their paper speedup is \
+         mean over tasks of the strongest uniform planner's median ÷ the method's (a miss counts as the \
+         most any run of any method spent on the task). The `_paper` rows are the paper's setting (RRT*, step 5); their paper speedup is \
          against uniform_paper.\n",
         s.rrt_star_tasks
     );
