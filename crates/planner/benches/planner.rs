@@ -70,6 +70,23 @@ fn ground_truth_sample(c: &mut Criterion) {
         1.0 / median,
         p90 * 1e3
     );
+    // The near-optimal band (two fast-marching fields) on the same samples, per family: the
+    // cost of the `near-optimal` target against the 50-run union above.
+    let mut band_per_family: Vec<Vec<f64>> = vec![Vec::new(); MapFamily::ALL.len()];
+    let grids: Vec<lodestar_world::Grid> = MapFamily::ALL
+        .iter()
+        .flat_map(|&family| (0..4u64).map(move |m| family.generate(201, 201, &mut stream(2024, &[m, family as u64]))))
+        .collect();
+    for (i, (_, s, g)) in tasks.iter().enumerate() {
+        let grid = &grids[i / 5];
+        let t = std::time::Instant::now();
+        black_box(near_optimal_band(grid, *s, *g, 0.05));
+        band_per_family[i / (tasks.len() / MapFamily::ALL.len())].push(t.elapsed().as_secs_f64());
+    }
+    for (family, v) in MapFamily::ALL.iter().zip(&band_per_family) {
+        let (mean, median, _) = stats(v);
+        println!("near_optimal_band {family:>10}: mean {:.3} ms, median {:.3} ms per sample", mean * 1e3, median * 1e3);
+    }
     let mut group = c.benchmark_group("ground_truth");
     group.throughput(Throughput::Elements(tasks.len() as u64));
     group.sample_size(10);

@@ -8,6 +8,7 @@
 
 pub mod collision;
 pub mod ground_truth;
+pub mod near_optimal;
 pub mod nn;
 pub mod optimal;
 pub mod rrt;
@@ -15,6 +16,7 @@ pub mod sampling;
 
 pub use collision::CollisionChecker;
 pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks};
+pub use near_optimal::{NearOptimalBand, distance_field, near_optimal_band};
 pub use nn::BucketIndex;
 pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, optimal_path, optimal_path_within};
 pub use rrt::{
