@@ -139,12 +139,7 @@ fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
     let (data, ck, cfg) = setup(t.path());
     let board = t.path().join("board.jsonl");
     // A checkpoint with a tensor missing.
-    let broken = t.path().join("broken");
-    std::fs::create_dir_all(&broken).unwrap();
-    for f in std::fs::read_dir(&ck).unwrap() {
-        let f = f.unwrap();
-        std::fs::copy(f.path(), broken.join(f.file_name())).unwrap();
-    }
+    let broken = copy_checkpoint(&ck, &t.path().join("broken"));
     let g = broken.join("generator.safetensors");
     let len = std::fs::metadata(&g).unwrap().len();
     std::fs::write(&g, &std::fs::read(&g).unwrap()[..(len / 2) as usize]).unwrap();
@@ -166,12 +161,7 @@ fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
     assert!(text(&o).contains("bad.map"), "{}", text(&o));
     // A checkpoint whose meta.json asks for a point radius of 3·10⁶ pixels (it once looped for
     // minutes): refused by eval and plan, naming the file and the key.
-    let huge = t.path().join("huge");
-    std::fs::create_dir_all(&huge).unwrap();
-    for f in std::fs::read_dir(&ck).unwrap() {
-        let f = f.unwrap();
-        std::fs::copy(f.path(), huge.join(f.file_name())).unwrap();
-    }
+    let huge = copy_checkpoint(&ck, &t.path().join("huge"));
     let meta_path = huge.join("meta.json");
     let mut meta = json(&meta_path);
     meta["model"]["point_radius"] = serde_json::json!(3_000_000);
@@ -189,6 +179,16 @@ fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("model.point_radius"), "{}", text(&o));
     assert!(!board.exists(), "a failed evaluation must not touch the leaderboard");
+}
+
+/// A copy of a checkpoint folder, to spoil.
+fn copy_checkpoint(ck: &Path, to: &Path) -> PathBuf {
+    std::fs::create_dir_all(to).unwrap();
+    for f in std::fs::read_dir(ck).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), to.join(f.file_name())).unwrap();
+    }
+    to.to_owned()
 }
 
 /// An all-free 48×48 map picture.

@@ -7,7 +7,11 @@ use std::time::{Duration, Instant};
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 fn lodestar() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
+    quiet(Command::new(env!("CARGO_BIN_EXE_lodestar")))
+}
+
+/// Quiet logs, and no scheduler variables from the test's own environment.
+fn quiet(mut c: Command) -> Command {
     c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
     c
 }
@@ -185,13 +189,10 @@ fn files_follow_the_umask_so_other_users_of_a_cluster_folder_can_read_them() {
     for (umask, want) in [("022", 0o644), ("077", 0o600)] {
         let t = tempfile::tempdir().unwrap();
         let out = t.path().join("d");
-        let o = Command::new("sh")
+        let o = quiet(Command::new("sh"))
             .arg("-c")
             .arg(format!("umask {umask} && exec \"$0\" generate --config \"$1\" --out \"$2\" --jobs 1"))
             .args([env!("CARGO_BIN_EXE_lodestar"), TINY, out.to_str().unwrap()])
-            .env("LODESTAR_LOG", "warn")
-            .env_remove("SLURM_ARRAY_TASK_ID")
-            .env_remove("JOB_COMPLETION_INDEX")
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", text(&o));

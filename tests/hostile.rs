@@ -13,18 +13,21 @@ const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.tom
 /// `lodestar ARGS` with at most 2 GiB of address space and 60 s.
 fn limited(args: &[&str]) -> (Output, Duration) {
     let t = Instant::now();
-    let o = Command::new("bash")
+    let o = quiet(Command::new("bash"))
         .arg("-c")
         .arg("ulimit -v 2097152 && exec timeout 60 \"$@\"")
         .arg("bash")
         .arg(env!("CARGO_BIN_EXE_lodestar"))
         .args(args)
-        .env("LODESTAR_LOG", "warn")
-        .env_remove("SLURM_ARRAY_TASK_ID")
-        .env_remove("JOB_COMPLETION_INDEX")
         .output()
         .unwrap();
     (o, t.elapsed())
+}
+
+/// Quiet logs, and no scheduler variables from the test's own environment.
+fn quiet(mut c: Command) -> Command {
+    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
+    c
 }
 
 fn text(o: &Output) -> String {
@@ -85,11 +88,8 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
 
     // Datasets: a real tiny one, then hostile copies of its manifest and shards.
     let data = p("data");
-    let o = Command::new(env!("CARGO_BIN_EXE_lodestar"))
+    let o = quiet(Command::new(env!("CARGO_BIN_EXE_lodestar")))
         .args(["generate", "--config", TINY, "--out", &data])
-        .env("LODESTAR_LOG", "warn")
-        .env_remove("SLURM_ARRAY_TASK_ID")
-        .env_remove("JOB_COMPLETION_INDEX")
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
@@ -101,6 +101,8 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
         std::fs::write(&manifest_path, serde_json::to_vec(&m).unwrap()).unwrap();
     };
     let ck = p("ck");
+    let train_one: Vec<String> =
+        ["train", "--data", &data, "--checkpoints", &ck, "--steps", "1"].iter().map(|a| a.to_string()).collect();
     // A shard claiming 10¹¹ samples (eval allocated 1.6 TB).
     edit(&|m| {
         m["shards"][0]["samples"] = serde_json::json!(100_000_000_000u64);
@@ -115,20 +117,7 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
     );
     // maps_per_shard of 2³²−1 (train allocated 68 GB).
     edit(&|m| m["config"]["dataset"]["maps_per_shard"] = serde_json::json!(u32::MAX));
-    run(
-        "maps_per_shard",
-        vec![
-            "train".into(),
-            "--data".into(),
-            data.clone(),
-            "--checkpoints".into(),
-            ck.clone(),
-            "--steps".into(),
-            "1".into(),
-        ],
-        3,
-        &["maps_per_shard"],
-    );
+    run("maps_per_shard", train_one.clone(), 3, &["maps_per_shard"]);
     std::fs::write(&manifest_path, &original).unwrap();
     // A shard of 4096² all-free maps: a few KB on disk that passed verify and decoded to
     // gigabytes in the loader. Rewritten with the dataset's own metadata (map_size 201).
@@ -160,20 +149,7 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
         4,
         &["shard-00000.mcap", "map_width"],
     );
-    run(
-        "map bomb: train",
-        vec![
-            "train".into(),
-            "--data".into(),
-            data.clone(),
-            "--checkpoints".into(),
-            ck.clone(),
-            "--steps".into(),
-            "1".into(),
-        ],
-        4,
-        &["shard-00000.mcap", "map_width"],
-    );
+    run("map bomb: train", train_one.clone(), 4, &["shard-00000.mcap", "map_width"]);
     // A shard whose metadata claims one sample more than it holds (eval and the loader indexed
     // out of bounds): the same records rewritten without the last sample message.
     std::fs::write(&shard, &shard0).unwrap();

@@ -185,9 +185,8 @@ pub fn set_report(
 ) -> (SetReport, Vec<TaskRuns>) {
     let regions =
         Regions { corridor: set.tasks.iter().map(|t| corridor(t, MODEL_SIZE, c.corridor_width)).collect(), predicted };
-    let has_truth = set.tasks.iter().all(|t| t.truth.is_some()) && !set.tasks.is_empty();
     let mut sources = vec![RegionSource::Predicted, RegionSource::Corridor];
-    if has_truth {
+    if has_truth(set) {
         sources.push(RegionSource::Oracle);
     }
     let region_of = |t: usize, m: RegionSource| -> Option<RegionMask> {
@@ -251,8 +250,7 @@ pub fn set_report(
     chosen.shuffle(&mut stream(c.seed, &[0x5355_4253, set.tasks.len() as u64]));
     chosen.truncate(c.rrt_star_tasks);
     chosen.sort();
-    let methods: Vec<Method> =
-        Method::ALL.into_iter().filter(|m| m.region() != Some(RegionSource::Oracle) || has_truth).collect();
+    let methods = methods_for(set);
     let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, c, progress);
     let rrt_star = comparison(&runs, &methods, c);
     let mut groups: BTreeMap<String, Vec<TaskRuns>> = BTreeMap::new();
@@ -455,11 +453,20 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     Ok(report)
 }
 
+/// Whether every task of the set carries its ground-truth region (the oracle's).
+fn has_truth(set: &EvalSet) -> bool {
+    !set.tasks.is_empty() && set.tasks.iter().all(|t| t.truth.is_some())
+}
+
+/// The methods of a set's RRT* comparison: all, less the oracles where there is no ground truth.
+fn methods_for(set: &EvalSet) -> Vec<Method> {
+    let truth = has_truth(set);
+    Method::ALL.into_iter().filter(|m| m.region() != Some(RegionSource::Oracle) || truth).collect()
+}
+
 /// An upper bound of the RRT* runs scoring a set takes (for the progress bar).
 fn planner_runs(set: &EvalSet, c: &EvaluationConfig) -> usize {
-    let has_truth = set.tasks.iter().all(|t| t.truth.is_some()) && !set.tasks.is_empty();
-    let methods = Method::ALL.iter().filter(|m| m.region() != Some(RegionSource::Oracle) || has_truth).count();
-    set.tasks.len().min(c.rrt_star_tasks) * methods * c.runs as usize
+    set.tasks.len().min(c.rrt_star_tasks) * methods_for(set).len() * c.runs as usize
 }
 
 /// The digest of evaluation sets under a config: equal digests give comparable numbers.

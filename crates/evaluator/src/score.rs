@@ -244,9 +244,12 @@ pub fn rrt_star_comparison(
     c: &EvaluationConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<TaskRuns> {
+    // One checker per task, shared by its optimum and every method's runs.
+    let checkers: Vec<CollisionChecker> = chosen.par_iter().map(|&t| CollisionChecker::new(&tasks[t].grid)).collect();
     let optima: Vec<Option<f64>> = chosen
         .par_iter()
-        .map(|&t| match optimal_path(&CollisionChecker::new(&tasks[t].grid), tasks[t].start, tasks[t].goal) {
+        .zip(&checkers)
+        .map(|(&t, checker)| match optimal_path(checker, tasks[t].start, tasks[t].goal) {
             Ok(o) => o.map(|o| o.cost),
             Err(e) => {
                 // Without c* the task has no near-optimal target: it leaves the comparison.
@@ -304,7 +307,7 @@ pub fn rrt_star_comparison(
             let t = chosen[i];
             let task = &tasks[t];
             let optimum = optima[i].expect("filtered");
-            let checker = CollisionChecker::new(&task.grid);
+            let checker = &checkers[i];
             let region = m.region().and_then(|src| cells[i].iter().find(|(s, _)| *s == src)).and_then(|r| r.1.as_ref());
             let sampler = match region {
                 // An empty region leaves heuristic RRT* uniform.
@@ -322,7 +325,7 @@ pub fn rrt_star_comparison(
                 .into_par_iter()
                 .map(|r| {
                     let mut rng = stream(c.seed, &[0x5252_5453, t as u64, m as u64, r as u64]);
-                    let res = rrt_star(&checker, task.start, task.goal, &opts, &star, &sampler, false, &mut rng);
+                    let res = rrt_star(checker, task.start, task.goal, &opts, &star, &sampler, false, &mut rng);
                     progress();
                     outcome(&res, optimum, &c.epsilons)
                 })

@@ -109,10 +109,8 @@ fn secrets_of(location: &str, options: &[(String, String)]) -> Vec<String> {
     let mut push = |v: &str| {
         if v.len() >= 3 {
             secrets.push(v.to_owned());
-            if let Ok(decoded) = percent_decode(v)
-                && decoded != v
-            {
-                secrets.push(decoded);
+            if let Ok(decoded) = percent_encoding::percent_decode_str(v).decode_utf8() {
+                secrets.push(decoded.into_owned());
             }
         }
     };
@@ -121,13 +119,9 @@ fn secrets_of(location: &str, options: &[(String, String)]) -> Vec<String> {
         if let Some(p) = u.password() {
             push(p);
         }
-        for (_, v) in u.query_pairs() {
-            push(&v);
-        }
-        if let Some(q) = u.query() {
-            for part in q.split('&') {
-                push(part.split_once('=').map_or(part, |(_, v)| v));
-            }
+        // Raw query values (each also percent-decoded by `push`).
+        for part in u.query().unwrap_or_default().split('&') {
+            push(part.split_once('=').map_or(part, |(_, v)| v));
         }
     }
     for (k, v) in options {
@@ -137,29 +131,9 @@ fn secrets_of(location: &str, options: &[(String, String)]) -> Vec<String> {
         }
     }
     // Longest first, so a secret that contains another is replaced whole.
-    secrets.sort_by_key(|s| std::cmp::Reverse(s.len()));
+    secrets.sort_by(|a, b| b.len().cmp(&a.len()).then_with(|| a.cmp(b)));
     secrets.dedup();
     secrets
-}
-
-fn percent_decode(v: &str) -> Result<String, std::string::FromUtf8Error> {
-    let bytes = v.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        let hex = |b: u8| (b as char).to_digit(16);
-        match (bytes[i], bytes.get(i + 1).copied().and_then(hex), bytes.get(i + 2).copied().and_then(hex)) {
-            (b'%', Some(h), Some(l)) => {
-                out.push((h * 16 + l) as u8);
-                i += 3;
-            }
-            (b, _, _) => {
-                out.push(b);
-                i += 1;
-            }
-        }
-    }
-    String::from_utf8(out)
 }
 
 /// `text` with every secret replaced by `***`.

@@ -10,8 +10,8 @@
 //! `d_s + d_g`, so its error cancels to first order; `tests` measure the fields against the exact
 //! optimum.
 
+use crate::optimal::Open;
 use lodestar_world::{Grid, Point, RegionMask};
-use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 /// Distances from a point to every free cell's centre through the free space (`f64::INFINITY`
@@ -28,9 +28,9 @@ pub fn distance_field(grid: &Grid, source: Point) -> Vec<f64> {
     let centre = |i: usize| Point::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
     // The source cell and its free 4-neighbours start from their exact straight-line distance.
     let s = sy as usize * w + sx as usize;
-    let mut seed = |i: usize, heap: &mut BinaryHeap<Trial>| {
+    let mut seed = |i: usize, heap: &mut BinaryHeap<Open>| {
         dist[i] = centre(i).distance(source);
-        heap.push(Trial { d: dist[i], i: i as u32 });
+        heap.push(Open { f: dist[i], node: i as u32 });
     };
     seed(s, &mut heap);
     for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
@@ -39,7 +39,7 @@ pub fn distance_field(grid: &Grid, source: Point) -> Vec<f64> {
             seed(y as usize * w + x as usize, &mut heap);
         }
     }
-    while let Some(Trial { d, i }) = heap.pop() {
+    while let Some(Open { f: d, node: i }) = heap.pop() {
         let i = i as usize;
         if known[i] || d > dist[i] {
             continue;
@@ -58,7 +58,7 @@ pub fn distance_field(grid: &Grid, source: Point) -> Vec<f64> {
             let t = solve(grid, &dist, &known, w, h, nx as usize, ny as usize);
             if t < dist[n] {
                 dist[n] = t;
-                heap.push(Trial { d: t, i: n as u32 });
+                heap.push(Open { f: t, node: n as u32 });
             }
         }
     }
@@ -92,23 +92,6 @@ fn solve(grid: &Grid, dist: &[f64], known: &[bool], w: usize, h: usize, x: usize
     let axes = quadratic(at(-1, 0).min(at(1, 0)), at(0, -1).min(at(0, 1)), 1.0);
     let diagonals = quadratic(at(-1, -1).min(at(1, 1)), at(-1, 1).min(at(1, -1)), std::f64::consts::SQRT_2);
     axes.min(diagonals)
-}
-
-#[derive(PartialEq)]
-struct Trial {
-    d: f64,
-    i: u32,
-}
-impl Eq for Trial {}
-impl PartialOrd for Trial {
-    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
-        Some(self.cmp(o))
-    }
-}
-impl Ord for Trial {
-    fn cmp(&self, o: &Self) -> Ordering {
-        o.d.total_cmp(&self.d).then_with(|| o.i.cmp(&self.i))
-    }
 }
 
 /// A task's near-optimal band at map resolution, and the fields' own optimal cost.

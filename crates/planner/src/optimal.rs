@@ -49,10 +49,12 @@ fn corners(checker: &CollisionChecker) -> Vec<Corner> {
     out
 }
 
+/// A min-heap entry of `BinaryHeap`: the lowest `f` first, ties by the lowest node (the
+/// visibility graph's A* and the fast-marching fields share it).
 #[derive(PartialEq)]
-struct Open {
-    f: f64,
-    node: u32,
+pub(crate) struct Open {
+    pub(crate) f: f64,
+    pub(crate) node: u32,
 }
 impl Eq for Open {}
 impl PartialOrd for Open {

@@ -226,8 +226,8 @@ fn swap_dirs(a: &Path, b: &Path) -> std::io::Result<()> {
 }
 
 /// Test hook: `LODESTAR_FAULT=abort-in-<point>@<step>` aborts the process there, as a SIGKILL
-/// would.
-fn fault_point(point: &str, step: u64) {
+/// would (the trainer's checkpoint and this folder's swap share it).
+pub(crate) fn fault_point(point: &str, step: u64) {
     if std::env::var("LODESTAR_FAULT").ok().as_deref() == Some(&format!("abort-in-{point}@{step}")) {
         std::process::abort();
     }
@@ -260,6 +260,14 @@ mod tests {
         assert!(!t.path().join("r/.incomplete-step-000005").exists());
     }
 
+    /// A checkpoint of two files with the same contents.
+    fn two_files(dir: &Path, contents: &[u8]) -> Result<(), String> {
+        ["meta.json", "weights"]
+            .iter()
+            .try_for_each(|f| std::fs::write(dir.join(f), contents))
+            .map_err(|e| e.to_string())
+    }
+
     /// Run in a child process by the test below (with `LODESTAR_FAULT` set): commits step 1
     /// again over the one `latest` names.
     #[test]
@@ -267,13 +275,7 @@ mod tests {
     fn replace_step_one() {
         let root = PathBuf::from(std::env::var("LODESTAR_TEST_ROOT").unwrap());
         let run = RunDir::open(&root, "r").unwrap();
-        run.commit(1, 3, |d| {
-            std::fs::write(d.join("meta.json"), b"new")
-                .and_then(|_| std::fs::write(d.join("weights"), b"new"))
-                .map_err(|e| e.to_string())
-        })
-        .unwrap()
-        .unwrap();
+        run.commit(1, 3, |d| two_files(d, b"new")).unwrap().unwrap();
     }
 
     #[test]
@@ -284,13 +286,7 @@ mod tests {
             let t = tempfile::tempdir().unwrap();
             {
                 let run = RunDir::open(t.path(), "r").unwrap();
-                run.commit(1, 3, |d| {
-                    std::fs::write(d.join("meta.json"), b"old")
-                        .and_then(|_| std::fs::write(d.join("weights"), b"old"))
-                        .map_err(|e| e.to_string())
-                })
-                .unwrap()
-                .unwrap();
+                run.commit(1, 3, |d| two_files(d, b"old")).unwrap().unwrap();
             }
             let child = std::process::Command::new(std::env::current_exe().unwrap())
                 .args(["--exact", "run_dir::tests::replace_step_one", "--ignored", "--test-threads", "1"])

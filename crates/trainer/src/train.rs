@@ -7,7 +7,7 @@ use crate::loader::{
 };
 use crate::metrics::{MetricsLog, TrainRecord, ValRecord};
 use crate::optim::Adam;
-use crate::run_dir::{RunDir, RunDirError, step_name};
+use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
 use candle_core::{Device, Tensor};
 use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss, named_trainable};
 use lodestar_world::RegionMask;
@@ -525,14 +525,6 @@ fn diff(section: &str, a: &serde_json::Value, b: &serde_json::Value) -> Option<(
         let (x, y) = (a.get(k).cloned().unwrap_or_default(), b.get(k).cloned().unwrap_or_default());
         (x != y).then(|| (format!("{section}.{k}"), x.to_string(), y.to_string()))
     })
-}
-
-/// Test hook: `LODESTAR_FAULT=abort-in-<point>@<step>` aborts the process there, as a SIGKILL would,
-/// so tests can check that a kill at the worst moment loses nothing.
-fn fault_point(point: &str, step: u64) {
-    if std::env::var("LODESTAR_FAULT").ok().as_deref() == Some(&format!("abort-in-{point}@{step}")) {
-        std::process::abort();
-    }
 }
 
 fn progress_bar(show: bool, start: u64, total: u64) -> indicatif::ProgressBar {
