@@ -42,7 +42,16 @@ fn open(data: &Path) -> Arc<Dataset> {
 
 fn batches(ds: &Arc<Dataset>, threads: usize, from: Position, n: usize) -> Vec<Batch> {
     let split = Arc::new(Split::new(ds, 0.2, 3));
-    let opts = LoaderOptions { batch_size: 3, seed: 11, shuffle_window: 2, prefetch: 2, point_radius: 1, threads };
+    let opts = LoaderOptions {
+        batch_size: 3,
+        seed: 11,
+        shuffle_window: 2,
+        prefetch: 2,
+        point_radius: 1,
+        threads,
+        target: Default::default(),
+        augment: false,
+    };
     let mut loader = Loader::start(ds.clone(), split, opts, from);
     (0..n).map(|_| loader.next_batch().unwrap()).collect()
 }

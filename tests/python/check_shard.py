@@ -33,6 +33,7 @@ def main(shard_path: str, expected_path: str) -> None:
                 assert schema.name == "foxglove.ImageAnnotations" and len(decoded.circles) == 2
     assert len(samples) == len(expected["samples"]), (len(samples), len(expected["samples"]))
     assert counts.get("/lodestar/preview") == len(samples), counts
+    banded = 0
     for got, want in zip(samples, expected["samples"]):
         assert got.ordinal == want["ordinal"]
         assert got.map_family == want["map_family"], (got.map_family, want["map_family"])
@@ -48,7 +49,11 @@ def main(shard_path: str, expected_path: str) -> None:
         assert bits == want["region_cells"], (bits, want["region_cells"])
         obstacles = sum(bin(b).count("1") for b in got.occupancy)
         assert obstacles == want["obstacle_cells"], (obstacles, want["obstacle_cells"])
-    print(f"python mcap client: {len(samples)} samples decoded and matched; channels {counts}")
+        band = sum(bin(b).count("1") for b in got.near_optimal_region)
+        assert band == want["near_optimal_cells"], (band, want["near_optimal_cells"])
+        assert got.near_optimal_delta == want["near_optimal_delta"]
+        banded += band > 0
+    print(f"python mcap client: {len(samples)} samples decoded and matched, {banded} with the near-optimal band; channels {counts}")
 
 
 if __name__ == "__main__":

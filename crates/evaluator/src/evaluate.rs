@@ -6,9 +6,11 @@ use crate::score::{
     Censored, Method, Quartiles, RegionSource, RunOutcome, TaskRuns, censored, connectivity, corridor, geometric_mean,
     quartiles, rrt_star_comparison,
 };
-use crate::tasks::EvalSet;
+use crate::tasks::{EvalSet, EvalTask};
 use lodestar_gan::RegionPredictor;
+use lodestar_shards::RegionKind;
 use lodestar_world::RegionMask;
+use lodestar_world::Repair;
 use lodestar_world::raster::MODEL_SIZE;
 use lodestar_world::rng::stream;
 use rand::seq::SliceRandom;
@@ -101,8 +103,15 @@ pub struct SetReport {
     pub tasks: usize,
     /// Connectivity of each region source (predicted, oracle, corridor).
     pub connectivity: BTreeMap<String, Connectivity>,
+    /// Against the checkpoint's own target (`target`).
     pub iou: Option<f64>,
     pub dice: Option<f64>,
+    /// The region the checkpoint learned (`rrt-union` for checkpoints from before the choice).
+    #[serde(default)]
+    pub target: RegionKind,
+    /// IoU and Dice of the prediction against every target the set has.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub overlap: BTreeMap<String, Overlap>,
     pub per_family: BTreeMap<String, FamilyReport>,
     pub rrt_star_tasks: usize,
     pub rrt_star: BTreeMap<String, MethodStats>,
@@ -127,6 +136,12 @@ impl SetReport {
         let (s, name) = self.near(method, eps)?.against_strongest()?;
         Some((s.seconds?, name))
     }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Overlap {
+    pub iou: f64,
+    pub dice: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -166,6 +181,41 @@ struct Regions {
     corridor: Vec<RegionMask>,
 }
 
+/// The predictions of one set: what planners sample (`regions`, after the checkpoint's repair)
+/// and the thresholded output before it (`raw`, only when a repair is configured).
+#[derive(Debug, Clone)]
+pub struct Predictions {
+    pub regions: Vec<RegionMask>,
+    pub raw: Option<Vec<RegionMask>>,
+    /// The region the checkpoint learned: the oracle, IoU and Dice use this ground truth.
+    pub target: RegionKind,
+}
+
+impl Predictions {
+    /// Predictions of a checkpoint with no repair, scored against the paper's target.
+    pub fn plain(regions: Vec<RegionMask>) -> Self {
+        Self { regions, raw: None, target: RegionKind::RrtUnion }
+    }
+}
+
+/// A task's ground truth of a kind, if it has it.
+fn truth_of(t: &EvalTask, kind: RegionKind) -> Option<&RegionMask> {
+    match kind {
+        RegionKind::RrtUnion => t.truth.as_ref(),
+        RegionKind::NearOptimal => t.near_optimal.as_ref(),
+    }
+}
+
+/// The set with every task's near-optimal band (δ = `delta`), computed in parallel.
+pub fn with_near_optimal(set: &EvalSet, delta: f64) -> EvalSet {
+    let mut out = set.clone();
+    out.tasks.par_iter_mut().for_each(|t| {
+        let band = lodestar_planner::near_optimal_band(&t.grid, t.start, t.goal, delta);
+        t.near_optimal = Some(band.region(&t.grid, MODEL_SIZE));
+    });
+    out
+}
+
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     (n > 0).then(|| s / n as f64)
@@ -179,23 +229,34 @@ fn share(v: impl Iterator<Item = bool>) -> f64 {
 /// Scores one set with the given predictions. `progress` is called once per RRT* run.
 pub fn set_report(
     set: &EvalSet,
-    predicted: Vec<RegionMask>,
+    predictions: Predictions,
     c: &EvaluationConfig,
     progress: &(dyn Fn() + Sync),
 ) -> (SetReport, Vec<TaskRuns>) {
+    let Predictions { regions: predicted, raw, target } = predictions;
     let regions =
         Regions { corridor: set.tasks.iter().map(|t| corridor(t, MODEL_SIZE, c.corridor_width)).collect(), predicted };
     let mut sources = vec![RegionSource::Predicted, RegionSource::Corridor];
-    if has_truth(set) {
+    if has_truth(set, target) {
         sources.push(RegionSource::Oracle);
     }
     let region_of = |t: usize, m: RegionSource| -> Option<RegionMask> {
         match m {
             RegionSource::Predicted => Some(regions.predicted[t].clone()),
             RegionSource::Corridor => Some(regions.corridor[t].clone()),
-            RegionSource::Oracle => set.tasks[t].truth.clone(),
+            RegionSource::Oracle => truth_of(&set.tasks[t], target).cloned(),
         }
     };
+    // Connectivity of the prediction before the repair, seeded like the predicted source's.
+    let raw_conn: Option<Vec<(bool, bool)>> = raw.as_ref().map(|raw| {
+        (0..set.tasks.len())
+            .into_par_iter()
+            .map(|t| {
+                let key = connectivity_key(RegionSource::Predicted);
+                connectivity(&raw[t], &set.tasks[t], c, &[0x434f_4e4e, t as u64, key])
+            })
+            .collect()
+    });
     // Connectivity of every (task, source), in parallel, each run seeded by its indices.
     let conn: Vec<Vec<(bool, bool)>> = (0..set.tasks.len())
         .into_par_iter()
@@ -217,13 +278,29 @@ pub fn set_report(
         .tasks
         .iter()
         .zip(&regions.predicted)
-        .map(|(t, p)| t.truth.as_ref().map(|g| (p.iou(g), p.dice(g))))
+        .map(|(t, p)| truth_of(t, target).map(|g| (p.iou(g), p.dice(g))))
+        .collect();
+    let overlap_by_target: BTreeMap<String, Overlap> = RegionKind::ALL
+        .into_iter()
+        .filter(|&k| has_truth(set, k))
+        .filter_map(|k| {
+            let of = |f: &dyn Fn(&RegionMask, &RegionMask) -> f64| {
+                mean(set.tasks.iter().zip(&regions.predicted).map(|(t, p)| f(p, truth_of(t, k).expect("has truth"))))
+            };
+            Some((k.name().to_owned(), Overlap { iou: of(&|p, g| p.iou(g))?, dice: of(&|p, g| p.dice(g))? }))
+        })
         .collect();
     let mut connectivity_map = BTreeMap::new();
     for (k, src) in sources.iter().enumerate() {
         connectivity_map.insert(
             src.name().to_owned(),
             Connectivity { paper: share(conn.iter().map(|c| c[k].0)), strict: share(conn.iter().map(|c| c[k].1)) },
+        );
+    }
+    if let Some(raw) = &raw_conn {
+        connectivity_map.insert(
+            "predicted_raw".to_owned(),
+            Connectivity { paper: share(raw.iter().map(|c| c.0)), strict: share(raw.iter().map(|c| c.1)) },
         );
     }
     let group_report = |idx: &[usize]| FamilyReport {
@@ -250,7 +327,7 @@ pub fn set_report(
     chosen.shuffle(&mut stream(c.seed, &[0x5355_4253, set.tasks.len() as u64]));
     chosen.truncate(c.rrt_star_tasks);
     chosen.sort();
-    let methods = methods_for(set);
+    let methods = methods_for(set, target);
     let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, c, progress);
     let rrt_star = comparison(&runs, &methods, c);
     let mut groups: BTreeMap<String, Vec<TaskRuns>> = BTreeMap::new();
@@ -271,6 +348,8 @@ pub fn set_report(
         connectivity: connectivity_map,
         iou: mean(overlap.iter().filter_map(|o| o.map(|o| o.0))),
         dice: mean(overlap.iter().filter_map(|o| o.map(|o| o.1))),
+        target,
+        overlap: overlap_by_target,
         per_family,
         rrt_star_tasks: runs.len(),
         rrt_star,
@@ -394,22 +473,30 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     if let Some(m) = &meta {
         predictor.threshold = m.model.threshold;
         predictor.point_radius = m.model.point_radius;
+        predictor.repair = m.model.repair;
     }
+    let target = meta.as_ref().map(|m| m.training.target).unwrap_or_default();
+    let delta = meta.as_ref().map_or(DEFAULT_DELTA, near_optimal_delta);
+    let sets: Vec<EvalSet> = sets.iter().map(|s| with_near_optimal(s, delta)).collect();
+    let repaired = predictor.repair != Repair::None;
     let mut clock = BTreeMap::new();
     let mut reports = Vec::new();
     let mut all_runs = Vec::new();
     let mut predictions = Vec::new();
     for (k, set) in sets.iter().enumerate() {
         let t = Instant::now();
-        let mut predicted = Vec::with_capacity(set.tasks.len());
+        let (mut predicted, mut raw) = (Vec::with_capacity(set.tasks.len()), Vec::new());
         for (b, chunk) in set.tasks.chunks(32).enumerate() {
             let queries: Vec<_> = chunk.iter().map(|t| (t.grid.as_ref(), t.start, t.goal)).collect();
             let seed = lodestar_world::rng::mix64(c.seed ^ ((k as u64) << 32 | b as u64));
-            predicted.extend(predictor.predict_batch(&queries, seed)?.into_iter().map(|r| r.mask));
+            for r in predictor.predict_batch(&queries, seed)? {
+                predicted.push(r.mask);
+                raw.push(r.raw);
+            }
         }
         clock.insert(format!("{}_predict_seconds", set.name), t.elapsed().as_secs_f64());
         let t = Instant::now();
-        let total = planner_runs(set, c);
+        let total = planner_runs(set, c, target);
         let bar = indicatif::ProgressBar::new(total as u64).with_style(
             indicatif::ProgressStyle::with_template(
                 "{prefix} {bar:40} {pos}/{len} RRT* runs {elapsed_precise} (eta {eta})",
@@ -418,7 +505,8 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         );
         bar.set_prefix(format!("eval {}", set.name));
         tracing::info!(set = %set.name, tasks = set.tasks.len(), rrt_star_runs = total, "scoring");
-        let (report, runs) = set_report(set, predicted.clone(), c, &|| bar.inc(1));
+        let scored = Predictions { regions: predicted.clone(), raw: repaired.then_some(raw), target };
+        let (report, runs) = set_report(set, scored, c, &|| bar.inc(1));
         bar.finish_and_clear();
         let seconds = t.elapsed().as_secs_f64();
         tracing::info!(
@@ -440,33 +528,45 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         step: meta.as_ref().map(|m| m.step),
         preset: predictor.preset().name().to_owned(),
         seed: c.seed,
-        eval_set_digest: digest_of(sets, c),
+        eval_set_digest: digest_of(&sets, c),
         config: c.clone(),
         sets: reports,
         wall_clock_seconds: clock,
     };
     std::fs::create_dir_all(&opts.out).map_err(|e| EvalError::Io { path: opts.out.clone(), source: e })?;
-    crate::report::write_outputs(&opts.out, &report, sets, &predictions, &all_runs)?;
+    crate::report::write_outputs(&opts.out, &report, &sets, &predictions, &all_runs)?;
     if let Some(board) = &opts.leaderboard {
         crate::report::append_leaderboard(board, &crate::report::LeaderboardEntry::of(&report, &opts.out))?;
     }
     Ok(report)
 }
 
-/// Whether every task of the set carries its ground-truth region (the oracle's).
-fn has_truth(set: &EvalSet) -> bool {
-    !set.tasks.is_empty() && set.tasks.iter().all(|t| t.truth.is_some())
+/// Whether every task of the set carries its ground-truth region of a kind (the oracle's).
+fn has_truth(set: &EvalSet, kind: RegionKind) -> bool {
+    !set.tasks.is_empty() && set.tasks.iter().all(|t| truth_of(t, kind).is_some())
 }
 
 /// The methods of a set's RRT* comparison: all, less the oracles where there is no ground truth.
-fn methods_for(set: &EvalSet) -> Vec<Method> {
-    let truth = has_truth(set);
+fn methods_for(set: &EvalSet, target: RegionKind) -> Vec<Method> {
+    let truth = has_truth(set, target);
     Method::ALL.into_iter().filter(|m| m.region() != Some(RegionSource::Oracle) || truth).collect()
 }
 
 /// An upper bound of the RRT* runs scoring a set takes (for the progress bar).
-fn planner_runs(set: &EvalSet, c: &EvaluationConfig) -> usize {
-    set.tasks.len().min(c.rrt_star_tasks) * methods_for(set).len() * c.runs as usize
+fn planner_runs(set: &EvalSet, c: &EvaluationConfig, target: RegionKind) -> usize {
+    set.tasks.len().min(c.rrt_star_tasks) * methods_for(set, target).len() * c.runs as usize
+}
+
+/// δ of the band when a checkpoint does not say (`generation.near_optimal_delta`'s default).
+const DEFAULT_DELTA: f64 = 0.05;
+
+/// The δ a checkpoint's dataset made its band with.
+fn near_optimal_delta(meta: &lodestar_trainer::CheckpointMeta) -> f64 {
+    meta.config
+        .pointer("/generation/near_optimal_delta")
+        .and_then(|v| v.as_f64())
+        .filter(|d| *d > 0.0 && *d <= 1.0)
+        .unwrap_or(DEFAULT_DELTA)
 }
 
 /// The digest of evaluation sets under a config: equal digests give comparable numbers.
@@ -509,6 +609,7 @@ mod tests {
             start: Point::new(5.5, 5.5),
             goal: Point::new(58.5, 58.5),
             truth: Some(truth),
+            near_optimal: None,
             map: None,
         }
     }
@@ -526,7 +627,7 @@ mod tests {
         let half = RegionMask::from_bits(MODEL_SIZE, half).unwrap();
         let set = EvalSet { name: "s".into(), location: "mem".into(), digest: "d".into(), tasks: vec![task(truth)] };
         let config = EvaluationConfig { runs: 2, rrt_star_tasks: 1, ..Default::default() };
-        let (report, _) = set_report(&set, vec![half], &config, &|| ());
+        let (report, _) = set_report(&set, Predictions::plain(vec![half]), &config, &|| ());
         let (n, k) = (cells.len() as f64, kept as f64);
         assert!((report.iou.unwrap() - k / n).abs() < 1e-12);
         assert!((report.dice.unwrap() - 2.0 * k / (n + k)).abs() < 1e-12);

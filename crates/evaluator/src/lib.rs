@@ -13,7 +13,9 @@ pub mod score;
 pub mod tasks;
 
 pub use config::EvaluationConfig;
-pub use evaluate::{EvalOptions, EvalReport, SetReport, evaluate, evaluate_unless_done, set_report};
+pub use evaluate::{
+    EvalOptions, EvalReport, Predictions, SetReport, evaluate, evaluate_unless_done, set_report, with_near_optimal,
+};
 pub use report::{LeaderboardEntry, append_leaderboard, read_leaderboard};
 pub use score::{Method, Quartiles, geometric_mean, quartiles};
 pub use tasks::{EvalSet, EvalTask, from_dataset, from_maps};

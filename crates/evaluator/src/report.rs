@@ -162,7 +162,18 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
     for (name, c) in &s.connectivity {
         let _ = writeln!(md, "| {name} | {} | {} |", pct(c.strict), pct(c.paper));
     }
-    let _ = writeln!(md, "\nIoU {} · Dice {}\n", opt(s.iou, 3), opt(s.dice, 3));
+    if s.connectivity.contains_key("predicted_raw") {
+        let _ = writeln!(
+            md,
+            "\n`predicted` is after the checkpoint's repair (start and goal bridged, stray parts dropped); \
+             `predicted_raw` is the thresholded output before it."
+        );
+    }
+    let _ = writeln!(md, "\nTarget `{}`: IoU {} · Dice {}\n", s.target, opt(s.iou, 3), opt(s.dice, 3));
+    for (kind, o) in &s.overlap {
+        let _ = writeln!(md, "- against `{kind}`: IoU {:.3} · Dice {:.3}", o.iou, o.dice);
+    }
+    let _ = writeln!(md);
     let _ = writeln!(md, "| family | tasks | strict | paper | IoU | Dice |\n|---|---|---|---|---|---|");
     for (f, r) in &s.per_family {
         let _ = writeln!(

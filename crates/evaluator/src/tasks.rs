@@ -19,8 +19,10 @@ pub struct EvalTask {
     pub grid: Arc<Grid>,
     pub start: Point,
     pub goal: Point,
-    /// The ground-truth region (64×64), when the set has one.
+    /// The paper's ground-truth region (64×64, the RRT union), when the set has one.
     pub truth: Option<RegionMask>,
+    /// The near-optimal band (64×64): the evaluator computes it with the checkpoint's δ.
+    pub near_optimal: Option<RegionMask>,
     /// The imported map file it was drawn on (imported sets only).
     pub map: Option<String>,
 }
@@ -61,6 +63,7 @@ pub fn from_dataset(
             start: s.start,
             goal: s.goal,
             truth: Some(s.region.clone()),
+            near_optimal: None,
             map: None,
         });
     }
@@ -165,6 +168,7 @@ pub fn from_maps(
                 start: t.start,
                 goal: t.goal,
                 truth: None,
+                near_optimal: None,
                 map: Some(file.clone()),
             });
         }

@@ -5,7 +5,7 @@ use crate::gan::Gan;
 use crate::preset::Preset;
 use candle_core::{Device, Tensor};
 use lodestar_world::raster::{MODEL_SIZE, map_image, points_image};
-use lodestar_world::{Grid, Point, RegionMask};
+use lodestar_world::{Grid, Point, RegionMask, Repair};
 use rand::Rng;
 use std::path::Path;
 
@@ -15,6 +15,8 @@ pub struct Region {
     pub mask: RegionMask,
     /// Indices `y * width + x` of free map cells in the region (what heuristic RRT* samples).
     pub cells: Vec<u32>,
+    /// The thresholded region before the predictor's repair (equal to `mask` without one).
+    pub raw: RegionMask,
 }
 
 /// The seeded 1×64×64 noise image of a sample: U[0, 1), as the paper's implementation draws it.
@@ -31,6 +33,8 @@ pub struct RegionPredictor {
     /// Pixels with (R + B)/2 below this (in [-1, 1]) are in the region.
     pub threshold: f32,
     pub point_radius: u32,
+    /// Applied after thresholding; `Region::raw` keeps the region before it.
+    pub repair: Repair,
 }
 
 impl RegionPredictor {
@@ -46,12 +50,12 @@ impl RegionPredictor {
         let gan =
             Gan::new(preset, 0, &device).map_err(|source| CheckpointError::Candle { path: path.clone(), source })?;
         load(&gan.generator.vars, &path, preset)?;
-        Ok(Self { gan, device, threshold: 0.0, point_radius: 1 })
+        Ok(Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None })
     }
 
     /// From networks already in memory (e.g. during training).
     pub fn from_gan(gan: Gan) -> Self {
-        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1 }
+        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1, repair: Repair::None }
     }
 
     pub fn preset(&self) -> Preset {
@@ -74,12 +78,13 @@ impl RegionPredictor {
         Ok(queries
             .iter()
             .enumerate()
-            .map(|(i, (grid, _, _))| {
+            .map(|(i, (grid, start, goal))| {
                 let image = &out[i * 3 * s * s..(i + 1) * 3 * s * s];
-                let mask = RegionMask::from_model_image(image, MODEL_SIZE, self.threshold);
+                let raw = RegionMask::from_model_image(image, MODEL_SIZE, self.threshold);
+                let mask = self.repair.apply(&raw, grid, *start, *goal);
                 let cells =
                     mask.to_map_cells(grid).iter().enumerate().filter(|(_, b)| **b).map(|(k, _)| k as u32).collect();
-                Region { mask, cells }
+                Region { mask, cells, raw }
             })
             .collect())
     }

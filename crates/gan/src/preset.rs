@@ -53,6 +53,8 @@ impl FromStr for Preset {
     }
 }
 
+use lodestar_world::Repair;
+
 /// `[model]` of the pipeline config: which network, and how its images are drawn and read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -62,11 +64,14 @@ pub struct ModelConfig {
     pub point_radius: u32,
     /// A generated pixel is in the region when its mean red and blue is below this (in [-1, 1]).
     pub threshold: f32,
+    /// Post-processing of the thresholded region before a planner samples it.
+    #[serde(default)]
+    pub repair: Repair,
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        Self { preset: Preset::Small, point_radius: 1, threshold: 0.0 }
+        Self { preset: Preset::Small, point_radius: 1, threshold: 0.0, repair: Repair::None }
     }
 }
 

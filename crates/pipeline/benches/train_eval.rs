@@ -33,7 +33,16 @@ fn main() {
 
     // Loader: batches of 16 model images, three epochs.
     let split = Arc::new(Split::new(&dataset, 0.1, 1));
-    let opts = LoaderOptions { batch_size: 16, seed: 1, shuffle_window: 4, prefetch: 8, point_radius: 1, threads: 0 };
+    let opts = LoaderOptions {
+        batch_size: 16,
+        seed: 1,
+        shuffle_window: 4,
+        prefetch: 8,
+        point_radius: 1,
+        threads: 0,
+        target: Default::default(),
+        augment: false,
+    };
     let mut loader = Loader::start(dataset.clone(), split, opts, Position::default());
     let t = Instant::now();
     let mut samples = 0;

@@ -50,6 +50,20 @@ pub struct GenerationConfig {
     pub chunk_size: u64,
     /// Write Foxglove preview channels.
     pub preview: bool,
+    /// Also store each task's near-optimal band ([`RegionKind::NearOptimal`]) beside the paper's
+    /// RRT union, so one dataset trains either target.
+    ///
+    /// [`RegionKind::NearOptimal`]: lodestar_shards::RegionKind::NearOptimal
+    #[serde(default)]
+    pub near_optimal: bool,
+    /// δ of the band: the cells some start–goal path of cost ≤ (1 + δ)·c* crosses.
+    #[serde(default = "default_near_optimal_delta")]
+    pub near_optimal_delta: f64,
+}
+
+/// TransPath's path-probability cut: paths within 5% of the optimum.
+fn default_near_optimal_delta() -> f64 {
+    0.05
 }
 
 /// The whole pipeline config.
@@ -174,6 +188,9 @@ impl Config {
         if !(4096..=lodestar_shards::reader::MAX_CHUNK_BYTES / 2).contains(&g.chunk_size) {
             return Err(range("generation.chunk_size", g.chunk_size.to_string(), "4096..=33554432 bytes"));
         }
+        if !(g.near_optimal_delta > 0.0 && g.near_optimal_delta <= 1.0) {
+            return Err(range("generation.near_optimal_delta", g.near_optimal_delta.to_string(), "a share in (0, 1]"));
+        }
         let checks = [self.model.check(), self.training.check(), self.evaluation.check(), self.retrain.check()];
         if let Some(Err((key, value, expected))) = checks.into_iter().find(|c| c.is_err()) {
             return Err(range(key, value, expected));
@@ -183,7 +200,14 @@ impl Config {
 
     /// The sections that decide a dataset's bytes, as canonical JSON.
     pub fn generation_json(&self) -> String {
-        serde_json::to_string(&serde_json::json!({ "dataset": self.dataset, "generation": self.generation }))
+        let mut generation = serde_json::to_value(&self.generation).expect("config serialises");
+        if !self.generation.near_optimal {
+            // Datasets without the band keep the hash they had before the band existed.
+            let keys = generation.as_object_mut().expect("a struct serialises to an object");
+            keys.remove("near_optimal");
+            keys.remove("near_optimal_delta");
+        }
+        serde_json::to_string(&serde_json::json!({ "dataset": self.dataset, "generation": generation }))
             .expect("config serialises")
     }
 
@@ -211,6 +235,24 @@ mod tests {
         let d = Config::default_pipeline();
         assert_eq!(d.dataset.map_size, 201);
         Config::from_toml(include_str!("../../../pipeline/tiny.toml"), "tiny.toml").unwrap();
+    }
+
+    #[test]
+    fn the_band_changes_the_dataset_hash_only_when_it_is_made() {
+        let tiny = include_str!("../../../pipeline/tiny.toml");
+        let plain = Config::from_toml(tiny, "tiny.toml").unwrap();
+        // Without the band, the canonical JSON is what it was before the band existed.
+        assert!(!plain.generation_json().contains("near_optimal"));
+        let banded =
+            Config::from_toml(&tiny.replace("preview = true", "preview = true\nnear_optimal = true"), "b").unwrap();
+        assert!(banded.generation_json().contains("\"near_optimal_delta\":0.05"));
+        assert_ne!(plain.generation_hash(), banded.generation_hash());
+        // A δ alone (without the band) decides nothing.
+        let delta_only = tiny.replace("preview = true", "preview = true\nnear_optimal_delta = 0.2");
+        assert_eq!(Config::from_toml(&delta_only, "d").unwrap().generation_hash(), plain.generation_hash());
+        let bad = tiny.replace("preview = true", "preview = true\nnear_optimal_delta = 0");
+        let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("generation.near_optimal_delta"), "{e}");
     }
 
     #[test]

@@ -2,9 +2,10 @@
 
 use crate::config::Config;
 use crate::store::{Created, Dest};
-use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks};
+use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks, near_optimal_bands};
 use lodestar_shards::{
-    GenerationParams, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter, shard_file_name,
+    GenerationParams, NearOptimalRegion, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter,
+    shard_file_name,
 };
 use lodestar_world::rng::stream;
 use lodestar_world::{FamilyMix, Grid, MapFamily, Task, TaskOptions, sample_tasks};
@@ -225,6 +226,9 @@ fn write_shard(
         let checker = CollisionChecker::new(&map.grid);
         let pairs: Vec<_> = map.tasks.iter().map(|t| (t.start, t.goal)).collect();
         let truths = ground_truth_tasks(&checker, &pairs, &gt, d.seed, &[index as u64, m as u64, RUNS]);
+        let mut bands =
+            if g.near_optimal { near_optimal_bands(&map.grid, &pairs, g.near_optimal_delta) } else { Vec::new() }
+                .into_iter();
         for (t, (task, truth)) in map.tasks.iter().zip(truths).enumerate() {
             let sample = Sample {
                 dataset_id: d.name.clone(),
@@ -241,6 +245,11 @@ fn write_shard(
                 runs_failed: truth.failures,
                 paths: truth.polylines,
                 params,
+                near_optimal: bands.next().map(|band| NearOptimalRegion {
+                    region: band.region(&map.grid, g.region_size),
+                    delta: g.near_optimal_delta,
+                    cost: band.cost,
+                }),
             };
             writer.write(&sample)?;
             ordinal += 1;

@@ -14,84 +14,142 @@ use crate::optimal::Open;
 use lodestar_world::{Grid, Point, RegionMask};
 use std::collections::BinaryHeap;
 
+/// The map with a one-cell obstacle border, so neighbour lookups need no bounds checks.
+struct Padded {
+    /// Padded width (map width + 2).
+    pw: usize,
+    w: usize,
+    h: usize,
+    blocked: Vec<bool>,
+}
+
+impl Padded {
+    fn new(grid: &Grid) -> Self {
+        let (w, h) = (grid.width() as usize, grid.height() as usize);
+        let pw = w + 2;
+        let mut blocked = vec![true; pw * (h + 2)];
+        for y in 0..h {
+            for x in 0..w {
+                blocked[(y + 1) * pw + x + 1] = grid.is_obstacle(x as i64, y as i64);
+            }
+        }
+        Self { pw, w, h, blocked }
+    }
+
+    /// The padded index of a free map cell, if `p` lies in one.
+    fn cell_of(&self, p: Point) -> Option<usize> {
+        let (x, y) = p.cell();
+        let inside = x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h;
+        let i = inside.then(|| (y as usize + 1) * self.pw + x as usize + 1)?;
+        (!self.blocked[i]).then_some(i)
+    }
+
+    fn centre(&self, i: usize) -> Point {
+        Point::new((i % self.pw) as f64 - 0.5, (i / self.pw) as f64 - 0.5)
+    }
+
+    /// A padded field as a row-major map field.
+    fn unpad(&self, field: &[f64]) -> Vec<f64> {
+        (0..self.h).flat_map(|y| field[(y + 1) * self.pw + 1..][..self.w].iter().copied()).collect()
+    }
+}
+
+/// One fast-marching front: tentative and final distances from a source.
+struct Front {
+    dist: Vec<f64>,
+    known: Vec<bool>,
+    heap: BinaryHeap<Open>,
+}
+
+impl Front {
+    /// The source cell and its free 4-neighbours start from their exact straight-line distance.
+    fn new(map: &Padded, source: Point) -> Self {
+        let n = map.blocked.len();
+        let mut front = Self { dist: vec![f64::INFINITY; n], known: vec![false; n], heap: BinaryHeap::new() };
+        if let Some(s) = map.cell_of(source) {
+            for i in [s, s - 1, s + 1, s - map.pw, s + map.pw] {
+                if !map.blocked[i] {
+                    front.dist[i] = map.centre(i).distance(source);
+                    front.heap.push(Open { f: front.dist[i], node: i as u32 });
+                }
+            }
+        }
+        front
+    }
+
+    /// The smallest tentative distance not yet final (∞ when the front is exhausted).
+    fn top(&mut self) -> f64 {
+        while let Some(o) = self.heap.peek() {
+            let i = o.node as usize;
+            if self.known[i] || o.f > self.dist[i] {
+                self.heap.pop();
+            } else {
+                return o.f;
+            }
+        }
+        f64::INFINITY
+    }
+
+    /// Makes the nearest tentative cell final and, when `expand(cell, distance)` allows,
+    /// updates its neighbours; returns the cell.
+    fn step(&mut self, map: &Padded, expand: impl Fn(usize, f64) -> bool) -> Option<usize> {
+        self.top();
+        let Open { f: d, node } = self.heap.pop()?;
+        let i = node as usize;
+        self.known[i] = true;
+        if !expand(i, d) {
+            return Some(i);
+        }
+        let pw = map.pw as isize;
+        for off in [-1, 1, -pw, pw, -pw - 1, pw + 1, pw - 1, -pw + 1] {
+            let n = (i as isize + off) as usize;
+            if map.blocked[n] || self.known[n] {
+                continue;
+            }
+            let t = self.solve(map, n);
+            if t < self.dist[n] {
+                self.dist[n] = t;
+                self.heap.push(Open { f: t, node: n as u32 });
+            }
+        }
+        Some(i)
+    }
+
+    /// The upwind solution of |∇T| = 1 at cell `i` from its final neighbours: the smaller of
+    /// the axis stencil's and the diagonal stencil's (spacing √2), which together cut
+    /// first-order marching's worst overestimate on an open map from 4.1% (along the diagonals)
+    /// to 1.8%. A diagonal neighbour counts only when the step to it does not squeeze between
+    /// two obstacle cells, as no path may.
+    fn solve(&self, map: &Padded, i: usize) -> f64 {
+        let pw = map.pw as isize;
+        let at = |dx: isize, dy: isize| {
+            let n = (i as isize + dx + dy * pw) as usize;
+            let squeezed = dx != 0
+                && dy != 0
+                && map.blocked[(i as isize + dx) as usize]
+                && map.blocked[(i as isize + dy * pw) as usize];
+            if self.known[n] && !squeezed { self.dist[n] } else { f64::INFINITY }
+        };
+        let quadratic = |a: f64, b: f64, step: f64| {
+            if !a.is_finite() || !b.is_finite() || (a - b).abs() >= step {
+                a.min(b) + step
+            } else {
+                (a + b + (2.0 * step * step - (a - b) * (a - b)).sqrt()) / 2.0
+            }
+        };
+        let axes = quadratic(at(-1, 0).min(at(1, 0)), at(0, -1).min(at(0, 1)), 1.0);
+        let diagonals = quadratic(at(-1, -1).min(at(1, 1)), at(-1, 1).min(at(1, -1)), std::f64::consts::SQRT_2);
+        axes.min(diagonals)
+    }
+}
+
 /// Distances from a point to every free cell's centre through the free space (`f64::INFINITY`
 /// for obstacle cells and cells not connected to it), row-major.
 pub fn distance_field(grid: &Grid, source: Point) -> Vec<f64> {
-    let (w, h) = (grid.width() as usize, grid.height() as usize);
-    let mut dist = vec![f64::INFINITY; w * h];
-    let mut known = vec![false; w * h];
-    let mut heap = BinaryHeap::new();
-    let (sx, sy) = source.cell();
-    if sx < 0 || sy < 0 || sx as usize >= w || sy as usize >= h || grid.is_obstacle(sx, sy) {
-        return dist;
-    }
-    let centre = |i: usize| Point::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
-    // The source cell and its free 4-neighbours start from their exact straight-line distance.
-    let s = sy as usize * w + sx as usize;
-    let mut seed = |i: usize, heap: &mut BinaryHeap<Open>| {
-        dist[i] = centre(i).distance(source);
-        heap.push(Open { f: dist[i], node: i as u32 });
-    };
-    seed(s, &mut heap);
-    for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
-        let (x, y) = (sx + dx, sy + dy);
-        if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h && !grid.is_obstacle(x, y) {
-            seed(y as usize * w + x as usize, &mut heap);
-        }
-    }
-    while let Some(Open { f: d, node: i }) = heap.pop() {
-        let i = i as usize;
-        if known[i] || d > dist[i] {
-            continue;
-        }
-        known[i] = true;
-        let (x, y) = ((i % w) as i64, (i / w) as i64);
-        for (dx, dy) in NEIGHBOURS {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h || grid.is_obstacle(nx, ny) {
-                continue;
-            }
-            let n = ny as usize * w + nx as usize;
-            if known[n] {
-                continue;
-            }
-            let t = solve(grid, &dist, &known, w, h, nx as usize, ny as usize);
-            if t < dist[n] {
-                dist[n] = t;
-                heap.push(Open { f: t, node: n as u32 });
-            }
-        }
-    }
-    dist
-}
-
-const NEIGHBOURS: [(i64, i64); 8] = [(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (1, 1), (-1, 1), (1, -1)];
-
-/// The upwind solution of |∇T| = 1 at (x, y) from its known neighbours: the smaller of the
-/// axis stencil's and the diagonal stencil's (spacing √2), which together cut first-order
-/// marching's worst overestimate on an open map from 4.1% (along the diagonals) to 1.8%. A diagonal
-/// neighbour counts only when the step to it does not squeeze between two obstacle cells, as no
-/// path may.
-fn solve(grid: &Grid, dist: &[f64], known: &[bool], w: usize, h: usize, x: usize, y: usize) -> f64 {
-    let at = |dx: i64, dy: i64| {
-        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-        if nx < 0 || ny < 0 || nx as usize >= w || ny as usize >= h {
-            return f64::INFINITY;
-        }
-        let i = ny as usize * w + nx as usize;
-        let squeezed = dx != 0 && dy != 0 && grid.is_obstacle(nx, y as i64) && grid.is_obstacle(x as i64, ny);
-        if known[i] && !squeezed { dist[i] } else { f64::INFINITY }
-    };
-    let quadratic = |a: f64, b: f64, step: f64| {
-        if !a.is_finite() || !b.is_finite() || (a - b).abs() >= step {
-            a.min(b) + step
-        } else {
-            (a + b + (2.0 * step * step - (a - b) * (a - b)).sqrt()) / 2.0
-        }
-    };
-    let axes = quadratic(at(-1, 0).min(at(1, 0)), at(0, -1).min(at(0, 1)), 1.0);
-    let diagonals = quadratic(at(-1, -1).min(at(1, 1)), at(-1, 1).min(at(1, -1)), std::f64::consts::SQRT_2);
-    axes.min(diagonals)
+    let map = Padded::new(grid);
+    let mut front = Front::new(&map, source);
+    while front.step(&map, |_, _| true).is_some() {}
+    map.unpad(&front.dist)
 }
 
 /// A task's near-optimal band at map resolution, and the fields' own optimal cost.
@@ -117,11 +175,46 @@ impl NearOptimalBand {
     }
 }
 
+/// [`near_optimal_band`] for many tasks of one map on the rayon pool, in task order.
+pub fn near_optimal_bands(grid: &Grid, tasks: &[(Point, Point)], delta: f64) -> Vec<NearOptimalBand> {
+    use rayon::prelude::*;
+    tasks.par_iter().map(|&(s, g)| near_optimal_band(grid, s, g, delta)).collect()
+}
+
+/// Fast marching's overestimate is below this share of a distance (1.8% measured on an open
+/// map); the pruning bound leaves this much room so no band cell is cut off.
+const MARCHING_SLACK: f64 = 0.05;
+
 /// The cells through which a start–goal path costs at most (1 + δ)·c*.
+///
+/// The two fronts march towards each other until they meet, which bounds c* from above; each
+/// then goes on only through cells `x` with `d(x) + |x − other end| ≤ (1 + δ)·bound` (with
+/// slack for marching's error): no cell beyond can be in the band, since the other field is at
+/// least the straight-line distance. On a 201×201 map that leaves a third to a half of the work
+/// of two full fields.
 pub fn near_optimal_band(grid: &Grid, start: Point, goal: Point, delta: f64) -> NearOptimalBand {
-    let from_start = distance_field(grid, start);
-    let from_goal = distance_field(grid, goal);
-    let through: Vec<f64> = from_start.iter().zip(&from_goal).map(|(a, b)| a + b).collect();
+    let map = Padded::new(grid);
+    let mut from_start = Front::new(&map, start);
+    let mut from_goal = Front::new(&map, goal);
+    let mut bound = f64::INFINITY;
+    loop {
+        let (ts, tg) = (from_start.top(), from_goal.top());
+        if ts + tg >= bound || (ts.is_infinite() && tg.is_infinite()) {
+            break;
+        }
+        let (this, other) = if ts <= tg { (&mut from_start, &from_goal) } else { (&mut from_goal, &from_start) };
+        if let Some(i) = this.step(&map, |_, _| true)
+            && other.known[i]
+        {
+            bound = bound.min(this.dist[i] + other.dist[i]);
+        }
+    }
+    let limit = (1.0 + delta) * bound * (1.0 + MARCHING_SLACK);
+    for (front, end) in [(&mut from_start, goal), (&mut from_goal, start)] {
+        while front.step(&map, |i, d| d + map.centre(i).distance(end) <= limit).is_some() {}
+    }
+    let through: Vec<f64> =
+        map.unpad(&from_start.dist).iter().zip(map.unpad(&from_goal.dist)).map(|(a, b)| a + b).collect();
     let cost = through.iter().copied().fold(f64::INFINITY, f64::min);
     let limit = (1.0 + delta) * cost;
     NearOptimalBand { cells: through.iter().map(|&t| t.is_finite() && t <= limit).collect(), cost }
@@ -150,6 +243,41 @@ mod tests {
             }
         }
         assert!(worst < 0.02, "marching overestimates by {worst}");
+    }
+
+    /// The band from two complete fields, as the first version computed it.
+    fn full_band(grid: &Grid, start: Point, goal: Point, delta: f64) -> Vec<bool> {
+        let (a, b) = (distance_field(grid, start), distance_field(grid, goal));
+        let through: Vec<f64> = a.iter().zip(&b).map(|(a, b)| a + b).collect();
+        let cost = through.iter().copied().fold(f64::INFINITY, f64::min);
+        through.iter().map(|&t| t.is_finite() && t <= (1.0 + delta) * cost).collect()
+    }
+
+    #[test]
+    fn the_pruned_band_equals_the_band_of_two_full_fields() {
+        for family in MapFamily::ALL {
+            let grid = family.generate(201, 201, &mut stream(32, &[family as u64]));
+            let opts = TaskOptions { min_tasks: 4, max_tasks: 4, ..TaskOptions::default() };
+            for t in sample_tasks(&grid, &opts, &mut stream(32, &[family as u64, 1])).unwrap() {
+                for delta in [0.05, 0.2] {
+                    let pruned = near_optimal_band(&grid, t.start, t.goal, delta);
+                    let full = full_band(&grid, t.start, t.goal, delta);
+                    let differ = pruned.cells.iter().zip(&full).filter(|(a, b)| a != b).count();
+                    assert_eq!(differ, 0, "{family}, δ = {delta}: {differ} cells differ");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn apart_start_and_goal_give_an_empty_band() {
+        let mut grid = Grid::new(40, 40);
+        for y in 0..40 {
+            grid.set(20, y, true);
+        }
+        let band = near_optimal_band(&grid, Point::new(5.5, 5.5), Point::new(35.5, 5.5), 0.05);
+        assert!(band.cost.is_infinite());
+        assert!(band.cells.iter().all(|b| !b));
     }
 
     #[test]

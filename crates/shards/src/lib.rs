@@ -24,7 +24,7 @@ pub use manifest::{
     parse_shard_file_name, sha256_hex, shard_file_name, shard_names, verify_dataset, verify_store,
 };
 pub use reader::{ShardMeta, ShardReader, ShardStats};
-pub use sample::{GenerationParams, PATH_SCALE, Sample};
+pub use sample::{GenerationParams, NearOptimalRegion, PATH_SCALE, RegionKind, Sample};
 pub use store::{DatasetStore, LocalDir};
 pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter, remove_stale_temps};
 

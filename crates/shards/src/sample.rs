@@ -25,6 +25,43 @@ pub struct GenerationParams {
     pub line_width: u32,
 }
 
+/// Which ground-truth region a model learns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RegionKind {
+    /// The paper's: the union of the successful RRT paths (`Sample::region`).
+    #[default]
+    RrtUnion,
+    /// The cells some path within (1 + δ)·c* crosses (`Sample::near_optimal`).
+    NearOptimal,
+}
+
+impl RegionKind {
+    pub const ALL: [RegionKind; 2] = [RegionKind::RrtUnion, RegionKind::NearOptimal];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::RrtUnion => "rrt-union",
+            Self::NearOptimal => "near-optimal",
+        }
+    }
+}
+
+impl std::fmt::Display for RegionKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A sample's near-optimal band (see [`RegionKind::NearOptimal`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NearOptimalRegion {
+    pub region: RegionMask,
+    pub delta: f64,
+    /// The distance fields' shortest start–goal cost.
+    pub cost: f64,
+}
+
 /// One ground-truth sample: a task on a map, its successful RRT paths and the region.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
@@ -44,6 +81,8 @@ pub struct Sample {
     pub runs_failed: u32,
     pub region: RegionMask,
     pub params: GenerationParams,
+    /// The near-optimal band, when the dataset makes it (same side as `region`).
+    pub near_optimal: Option<NearOptimalRegion>,
 }
 
 fn pack_bits(bits: impl ExactSizeIterator<Item = bool>) -> Vec<u8> {
@@ -108,6 +147,14 @@ fn decode_polyline(p: &proto::Polyline) -> Result<Vec<Point>, SampleError> {
 }
 
 impl Sample {
+    /// The region of a kind, if the sample carries it.
+    pub fn target(&self, kind: RegionKind) -> Option<&RegionMask> {
+        match kind {
+            RegionKind::RrtUnion => Some(&self.region),
+            RegionKind::NearOptimal => self.near_optimal.as_ref().map(|n| &n.region),
+        }
+    }
+
     /// The sample as it reads back: paths rounded to the stored fixed point.
     pub fn quantized(mut self) -> Self {
         let s = PATH_SCALE as f64;
@@ -148,6 +195,12 @@ impl Sample {
                 max_iterations: self.params.max_iterations,
                 line_width: self.params.line_width,
             }),
+            near_optimal_region: self
+                .near_optimal
+                .as_ref()
+                .map_or_else(Vec::new, |n| pack_bits(n.region.bits().iter().copied())),
+            near_optimal_delta: self.near_optimal.as_ref().map_or(0.0, |n| n.delta),
+            near_optimal_cost: self.near_optimal.as_ref().map_or(0.0, |n| n.cost),
         }
         .encode_to_vec()
     }
@@ -186,6 +239,26 @@ impl Sample {
         let params = m.params.ok_or_else(|| field("params", "missing".into()))?;
         let grid = Grid::from_cells(m.map_width, m.map_height, unpack_bits(&m.occupancy, cells)).expect("sized above");
         let region = RegionMask::from_bits(m.region_size, unpack_bits(&m.region, rcells)).expect("sized above");
+        let near_optimal = if m.near_optimal_region.is_empty() {
+            None
+        } else {
+            if m.near_optimal_region.len() != rcells.div_ceil(8) {
+                let (found, expected) = (m.near_optimal_region.len(), rcells.div_ceil(8));
+                return Err(field("near_optimal_region", format!("{found} bytes, expected {expected}")));
+            }
+            if !(m.near_optimal_delta > 0.0 && m.near_optimal_delta <= 10.0) {
+                return Err(field("near_optimal_delta", format!("{} is outside (0, 10]", m.near_optimal_delta)));
+            }
+            if !(m.near_optimal_cost.is_finite() && m.near_optimal_cost >= 0.0) {
+                return Err(field("near_optimal_cost", format!("{} is not a finite cost", m.near_optimal_cost)));
+            }
+            let bits = unpack_bits(&m.near_optimal_region, rcells);
+            Some(NearOptimalRegion {
+                region: RegionMask::from_bits(m.region_size, bits).expect("sized above"),
+                delta: m.near_optimal_delta,
+                cost: m.near_optimal_cost,
+            })
+        };
         Ok(Self {
             dataset_id: m.dataset_id,
             shard_index: m.shard_index,
@@ -208,6 +281,7 @@ impl Sample {
                 max_iterations: params.max_iterations,
                 line_width: params.line_width,
             },
+            near_optimal,
         })
     }
 }

@@ -27,6 +27,8 @@ fn python_mcap_decodes_every_sample() {
                 "runs_attempted": s.runs_attempted, "runs_failed": s.runs_failed,
                 "paths": s.paths.len(), "first_point": [s.paths[0][0].x, s.paths[0][0].y],
                 "region_cells": s.region.count(), "obstacle_cells": s.grid.cells().iter().filter(|c| **c).count(),
+                "near_optimal_cells": s.near_optimal.as_ref().map_or(0, |n| n.region.count()),
+                "near_optimal_delta": s.near_optimal.as_ref().map_or(0.0, |n| n.delta),
             })
         })
         .collect();
@@ -40,4 +42,5 @@ fn python_mcap_decodes_every_sample() {
         "the Python MCAP client failed (CI installs it: pip install mcap mcap-protobuf-support):\n{text}"
     );
     assert!(text.contains("6 samples decoded and matched"), "{text}");
+    assert!(text.contains("3 with the near-optimal band"), "{text}");
 }

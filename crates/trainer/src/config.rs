@@ -1,6 +1,7 @@
 //! `[training]` of the pipeline config.
 
 use lodestar_gan::PixelLoss;
+use lodestar_shards::RegionKind;
 use serde::{Deserialize, Serialize};
 
 /// How the learning rates change over the run.
@@ -50,6 +51,19 @@ pub struct TrainingConfig {
     pub checkpoint_every: u64,
     /// Checkpoints kept besides the one marked best.
     pub keep_checkpoints: usize,
+    /// The region the generator learns: the paper's `rrt-union` or the `near-optimal` band
+    /// (the dataset must carry it: `generation.near_optimal`).
+    #[serde(default)]
+    pub target: RegionKind,
+    /// Turn every training sample by one of the 8 symmetries of the square (map, points and
+    /// region together), drawn from (seed, epoch, sample).
+    #[serde(default)]
+    pub augment: bool,
+    /// Fine-tune: a new run starts from this checkpoint's weights (Adam afresh; the run counts
+    /// its own steps from 0). The model config must match the checkpoint's. The binary resolves
+    /// a relative path against the current directory, then against its source tree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<std::path::PathBuf>,
 }
 
 impl Default for TrainingConfig {
@@ -78,6 +92,9 @@ impl Default for TrainingConfig {
             validate_every: 100,
             checkpoint_every: 100,
             keep_checkpoints: 3,
+            target: RegionKind::RrtUnion,
+            augment: false,
+            init_from: None,
         }
     }
 }

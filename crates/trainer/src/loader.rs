@@ -7,8 +7,10 @@
 //! Decoding and rasterising run on the rayon pool, but results are collected in plan order, so
 //! the thread count never changes a batch. The loader's whole state is a [`Position`].
 
-use lodestar_shards::{DatasetStore, Manifest, ManifestError, ManifestShard, Sample, ShardError, ShardReader};
-use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, region_image};
+use lodestar_shards::{
+    DatasetStore, Manifest, ManifestError, ManifestShard, RegionKind, Sample, ShardError, ShardReader,
+};
+use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, region_image, square_symmetry};
 use lodestar_world::rng::{mix64, stream};
 use lodestar_world::{Point, RegionMask};
 use rand::seq::SliceRandom;
@@ -166,6 +168,12 @@ impl Dataset {
     pub fn location(&self) -> String {
         let first = self.parts[0].store.locate("manifest.json");
         if self.parts.len() == 1 { first } else { format!("{first} (+{} parts)", self.parts.len() - 1) }
+    }
+
+    /// Where shard `i` of the dataset is stored.
+    pub fn shard_location(&self, i: usize) -> String {
+        let s = &self.shards[i];
+        self.parts[s.part].store.locate(&s.entry.file)
     }
 
     pub fn maps_per_shard(&self, part: usize) -> u32 {
@@ -360,15 +368,19 @@ pub struct Item {
     pub region: RegionMask,
     pub family: String,
     pub noise: Vec<f32>,
+    /// The symmetry of the square applied to its images (0: none; see `square_symmetry`).
+    pub symmetry: u8,
 }
 
 /// Builds a batch from items (rasterising in parallel; order kept).
 pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -> Batch {
-    let images: Vec<(ModelImage, ModelImage)> = items
+    let images: Vec<(ModelImage, ModelImage, ModelImage)> = items
         .par_iter()
         .map(|it| {
             let (w, h) = it.map_size;
-            (points_image(it.start, it.goal, w, h, MODEL_SIZE, point_radius), region_image(&it.region))
+            let points = points_image(it.start, it.goal, w, h, MODEL_SIZE, point_radius);
+            let turn = |img: &[f32]| square_symmetry(img, MODEL_SIZE, it.symmetry);
+            (turn(&it.map_image), turn(&points), turn(&region_image(&it.region)))
         })
         .collect();
     let mut b = Batch {
@@ -380,8 +392,8 @@ pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -
         next,
         epoch,
     };
-    for (it, (p, r)) in items.iter().zip(images) {
-        b.map.extend_from_slice(&it.map_image);
+    for (it, (m, p, r)) in items.iter().zip(images) {
+        b.map.extend(m);
         b.point.extend(p);
         b.region.extend(r);
         b.noise.extend_from_slice(&it.noise);
@@ -423,6 +435,30 @@ pub struct LoaderOptions {
     pub point_radius: u32,
     /// Decoding threads (0: one per core).
     pub threads: usize,
+    /// The region the model learns.
+    pub target: RegionKind,
+    /// Turn each training sample by one of the 8 symmetries of the square, drawn from (seed,
+    /// epoch, position), so resuming draws the same ones.
+    pub augment: bool,
+}
+
+/// The symmetry of the training sample at `cursor` of `epoch`.
+pub fn training_symmetry(seed: u64, epoch: u64, cursor: u64) -> u8 {
+    use rand::Rng;
+    lodestar_world::rng::stream(seed, &[0x0041_5547, epoch, cursor]).random_range(0..8u8)
+}
+
+/// A sample's region of `kind`, or an error naming the shard and the missing field.
+fn target_of(sample: &Sample, kind: RegionKind, location: impl FnOnce() -> String) -> Result<RegionMask, LoaderError> {
+    sample.target(kind).cloned().ok_or_else(|| LoaderError::Invalid {
+        location: location(),
+        field: "near_optimal_region",
+        message: format!(
+            "sample {} has no {kind} region, which training.target asks for; generate the dataset with \
+             generation.near_optimal = true",
+            sample.ordinal
+        ),
+    })
 }
 
 /// The background loader: a thread walks the plan from a position and fills a bounded queue.
@@ -521,9 +557,10 @@ fn produce(
                     start: sample.start,
                     goal: sample.goal,
                     map_size: (sample.grid.width(), sample.grid.height()),
-                    region: sample.region.clone(),
+                    region: target_of(sample, options.target, || dataset.shard_location(s))?,
                     family: sample.map_family.clone(),
                     noise: training_noise(options.seed, pos.epoch, cursor),
+                    symmetry: if options.augment { training_symmetry(options.seed, pos.epoch, cursor) } else { 0 },
                 });
                 if pending.len() == options.batch_size {
                     let next = Position { epoch: pos.epoch, cursor: cursor + 1 };
@@ -545,7 +582,13 @@ fn produce(
 }
 
 /// The held-out samples (in shard, then ordinal order, at most `limit`), with fixed noise.
-pub fn validation_items(dataset: &Dataset, split: &Split, limit: usize, seed: u64) -> Result<Vec<Item>, LoaderError> {
+pub fn validation_items(
+    dataset: &Dataset,
+    split: &Split,
+    limit: usize,
+    seed: u64,
+    target: RegionKind,
+) -> Result<Vec<Item>, LoaderError> {
     let mut out = Vec::new();
     for (i, shard) in dataset.shards().iter().enumerate() {
         if out.len() >= limit {
@@ -568,9 +611,10 @@ pub fn validation_items(dataset: &Dataset, split: &Split, limit: usize, seed: u6
                 start: s.start,
                 goal: s.goal,
                 map_size: (s.grid.width(), s.grid.height()),
-                region: s.region.clone(),
+                region: target_of(s, target, || dataset.shard_location(i))?,
                 family: s.map_family.clone(),
                 noise: lodestar_gan::noise_image(seed, &[0x0056_414c, out.len() as u64]),
+                symmetry: 0,
             });
         }
     }

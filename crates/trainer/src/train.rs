@@ -237,25 +237,38 @@ struct Interval {
 
 /// Trains (or resumes) a run on a dataset.
 pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
-    let t = &opts.training;
     let run = RunDir::open(&opts.checkpoints, &opts.run)?;
+    let latest = run.latest()?;
+    let t = &opts.training;
     let device = &opts.device;
     let gan = Gan::new(opts.model.preset, t.seed, device)?;
     let mut optim = Optimisers::new(&gan, t)?;
     let mut position = Position::default();
     let mut step = 0u64;
-    let latest = run.latest()?;
-    if let Some(dir) = &opts.init_from {
-        let meta = CheckpointMeta::load(dir)?;
+    let same_model = |dir: &Path, meta: &CheckpointMeta| {
         let (was, now) =
             (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
-        if let Some((field, found, expected)) = diff("model", &was, &now) {
-            return Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected });
+        match diff("model", &was, &now) {
+            Some((field, found, expected)) => {
+                Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })
+            }
+            None => Ok(()),
         }
+    };
+    if let Some(dir) = &opts.init_from {
+        let meta = CheckpointMeta::load(dir)?;
+        same_model(dir, &meta)?;
         gan.load(dir)?;
         optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
         step = meta.step;
         tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
+    } else if let (Some(dir), None) = (&t.init_from, &latest) {
+        // Fine-tuning a new run: the weights only (a shipped model has no optimiser moments),
+        // and the run counts its own steps from 0.
+        let meta = CheckpointMeta::load(dir)?;
+        same_model(dir, &meta)?;
+        gan.load(dir)?;
+        tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
     }
     match (&latest, opts.resume && opts.init_from.is_none()) {
         (Some(_), false) if opts.init_from.is_some() => {}
@@ -279,7 +292,7 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
     let start_step = step;
     let mut log = MetricsLog::open(run.metrics_path(), step)?;
     let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
-    let val = validation_items(&dataset, &split, t.validation_samples, t.seed)?;
+    let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;
     let mut initial_val = None;
     if step == 0 {
         let (iou, dice) = validate(&gan, &val, &opts.model, device)?;
@@ -296,6 +309,8 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             prefetch: t.prefetch,
             point_radius: opts.model.point_radius,
             threads: t.loader_threads,
+            target: t.target,
+            augment: t.augment,
         },
         position,
     );

@@ -11,6 +11,7 @@ pub mod grid;
 pub mod io;
 pub mod picture;
 pub mod raster;
+pub mod repair;
 pub mod rng;
 pub mod tasks;
 
@@ -23,4 +24,5 @@ pub use io::{
 };
 pub use picture::Canvas;
 pub use raster::{MODEL_SIZE, ModelImage, RegionMask};
+pub use repair::{Repair, connect_region};
 pub use tasks::{Task, TaskError, TaskOptions, sample_tasks};

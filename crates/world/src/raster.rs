@@ -180,6 +180,32 @@ pub fn points_image(start: Point, goal: Point, map_w: u32, map_h: u32, size: u32
 }
 
 /// The region image: white, region green.
+/// One of the 8 symmetries of the square, applied to every channel of a `size × size` image:
+/// bit 2 transposes, then bit 0 mirrors x and bit 1 mirrors y (0 is the identity). The model sees
+/// only images, so a map, its points and its region transformed alike are another valid sample.
+pub fn square_symmetry(img: &[f32], size: u32, symmetry: u8) -> ModelImage {
+    let s = size as usize;
+    if symmetry & 7 == 0 {
+        return img.to_vec();
+    }
+    let mut out = vec![0.0; img.len()];
+    for (src, dst) in img.chunks_exact(s * s).zip(out.chunks_exact_mut(s * s)) {
+        for y in 0..s {
+            for x in 0..s {
+                let (mut tx, mut ty) = if symmetry & 4 != 0 { (y, x) } else { (x, y) };
+                if symmetry & 1 != 0 {
+                    tx = s - 1 - tx;
+                }
+                if symmetry & 2 != 0 {
+                    ty = s - 1 - ty;
+                }
+                dst[ty * s + tx] = src[y * s + x];
+            }
+        }
+    }
+    out
+}
+
 pub fn region_image(region: &RegionMask) -> ModelImage {
     let size = region.size();
     let mut img = white(size);
@@ -196,6 +222,31 @@ pub fn region_image(region: &RegionMask) -> ModelImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_eight_symmetries_are_distinct_pixel_permutations_and_compose_back() {
+        let size = 5u32;
+        // Two channels of distinct values: any two different symmetries give different images.
+        let img: Vec<f32> = (0..2 * 25).map(|v| v as f32).collect();
+        let turned: Vec<ModelImage> = (0..8).map(|k| square_symmetry(&img, size, k)).collect();
+        assert_eq!(turned[0], img);
+        for (k, t) in turned.iter().enumerate() {
+            let mut sorted = t.clone();
+            sorted.sort_by(f32::total_cmp);
+            assert_eq!(sorted, img, "symmetry {k} is not a permutation");
+            assert!(t[..25].iter().all(|v| *v < 25.0), "symmetry {k} mixes channels");
+            for later in &turned[k + 1..] {
+                assert_ne!(t, later);
+            }
+        }
+        // Mirrors are their own inverse; the transpose then both mirrors (a half turn about the
+        // anti-diagonal) is too; two quarter turns (transpose + one mirror) make a half turn.
+        for k in [1u8, 2, 3, 4, 7] {
+            assert_eq!(square_symmetry(&turned[k as usize], size, k), img, "symmetry {k}");
+        }
+        let quarter = |i: &[f32]| square_symmetry(i, size, 5);
+        assert_eq!(quarter(&quarter(&img)), turned[3]);
+    }
 
     #[test]
     fn region_round_trips_through_model_image() {

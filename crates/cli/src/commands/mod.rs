@@ -11,8 +11,38 @@ mod run;
 mod shards;
 pub(crate) mod train;
 
+use crate::exit::bad_input;
 use crate::logging::LogFormat;
 use clap::{Args, Parser, Subcommand};
+use lodestar_pipeline::Config;
+use std::path::{Path, PathBuf};
+
+/// The source tree this binary was built from: where `models/` lives on a fresh clone.
+const SOURCE_TREE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+
+/// Loads a config (the embedded default for `None`) and resolves its paths once: a relative
+/// `training.init_from` is looked up in the current directory, then in the source tree, so the
+/// embedded default's shipped model is found from anywhere on the machine that built lodestar.
+pub(crate) fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
+    let mut config = Config::load(path).map_err(|e| bad_input(e.to_string()))?;
+    if let Some(init) = config.training.init_from.take() {
+        let candidates: Vec<PathBuf> = if init.is_absolute() {
+            vec![init.clone()]
+        } else {
+            vec![init.clone(), Path::new(SOURCE_TREE).join(&init)]
+        };
+        let found = candidates.iter().find(|c| c.join("meta.json").is_file()).ok_or_else(|| {
+            bad_input(format!(
+                "{}: `training.init_from` = {:?}: expected a checkpoint folder with meta.json (looked in {})",
+                path.map_or("pipeline/default.toml (embedded)".into(), |p| p.display().to_string()),
+                init.display().to_string(),
+                candidates.iter().map(|c| c.display().to_string()).collect::<Vec<_>>().join(" and ")
+            ))
+        })?;
+        config.training.init_from = Some(found.clone());
+    }
+    Ok(config)
+}
 
 #[derive(Debug, Parser)]
 #[command(name = "lodestar", version, about = "Learned sampling heuristics for RRT* on 2-D grid maps")]

@@ -182,6 +182,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
                 let meta = lodestar_trainer::CheckpointMeta::load(dir).map_err(|e| bad_input(e.to_string()))?;
                 predictor.threshold = meta.model.threshold;
                 predictor.point_radius = meta.model.point_radius;
+                predictor.repair = meta.model.repair;
             }
             let predicted = predictor.predict(&grid, a.start, a.goal, a.seed)?;
             println!("region: {} of 64×64 pixels predicted by {}", predicted.mask.count(), dir.display());

@@ -1,8 +1,7 @@
 //! `lodestar retrain`: one retraining cycle (for a scheduler to run).
 
-use crate::exit::bad_input;
 use clap::Args;
-use lodestar_pipeline::{Config, RetrainOptions, retrain_cycle};
+use lodestar_pipeline::{RetrainOptions, retrain_cycle};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -20,7 +19,7 @@ pub struct RetrainArgs {
 }
 
 pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
-    let config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let config = super::load_config(a.config.as_deref())?;
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let opts = RetrainOptions {
         config,

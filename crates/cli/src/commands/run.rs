@@ -5,10 +5,8 @@
 use super::eval::eval_sets;
 use super::generate::GenerateArgs;
 use super::train::{TrainArgs, train_run};
-use crate::exit::bad_input;
 use clap::Args;
 use lodestar_evaluator::EvalOptions;
-use lodestar_pipeline::Config;
 use lodestar_pipeline::retrain::EVAL_SEED_OFFSET;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -28,7 +26,7 @@ pub struct RunArgs {
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let started = Instant::now();
-    let config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let config = super::load_config(a.config.as_deref())?;
     let name = config.dataset.name.clone();
     let data = a.workdir.join("shards").join(&name);
     let eval_data = a.workdir.join("shards").join(format!("{name}-eval"));

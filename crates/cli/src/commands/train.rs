@@ -46,7 +46,7 @@ pub struct TrainArgs {
 
 /// Loads the config and applies the command-line overrides (checked like the file).
 pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
-    let mut config = Config::load(args.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let mut config = super::load_config(args.config.as_deref())?;
     let t = &mut config.training;
     if let Some(p) = args.preset {
         config.model.preset = p;

@@ -60,6 +60,11 @@ pub fn samples_with_runs(shard_index: u32, maps: u32, tasks: u32, runs: u32) -> 
                     max_iterations: 20_000,
                     line_width: 1,
                 },
+                // Every other map carries the near-optimal band too, so both forms round-trip.
+                near_optimal: (m % 2 == 1).then(|| {
+                    let band = lodestar_planner::near_optimal_band(&grid, task.start, task.goal, 0.05);
+                    lodestar_shards::NearOptimalRegion { region: band.region(&grid, 64), delta: 0.05, cost: band.cost }
+                }),
             });
         }
     }
