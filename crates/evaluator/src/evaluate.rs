@@ -199,7 +199,7 @@ impl Predictions {
 }
 
 /// A task's ground truth of a kind, if it has it.
-fn truth_of(t: &EvalTask, kind: RegionKind) -> Option<&RegionMask> {
+pub(crate) fn truth_of(t: &EvalTask, kind: RegionKind) -> Option<&RegionMask> {
     match kind {
         RegionKind::RrtUnion => t.truth.as_ref(),
         RegionKind::NearOptimal => t.near_optimal.as_ref(),

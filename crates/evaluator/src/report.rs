@@ -33,7 +33,8 @@ pub fn write_outputs(
     if let (Some(set), Some(pred), Some(r)) = (sets.first(), predictions.first(), runs.first()) {
         box_plots(&plots, r)?;
         convergence(&plots.join("convergence.png"), r)?;
-        examples(&plots.join("predictions.png"), set, pred, report.config.examples)?;
+        let target = report.sets.first().map(|s| s.target).unwrap_or_default();
+        examples(&plots.join("predictions.png"), set, pred, target, report.config.examples)?;
     }
     let md = markdown(report);
     let p = out.join("report.md");
@@ -118,8 +119,14 @@ fn convergence(path: &Path, runs: &[TaskRuns]) -> Result<(), EvalError> {
         .map_err(plot_err)
 }
 
-/// Rows of (map with start and goal, ground truth, prediction).
-fn examples(path: &Path, set: &EvalSet, predicted: &[RegionMask], n: usize) -> Result<(), EvalError> {
+/// Rows of (map with start and goal, the target's ground truth, prediction).
+fn examples(
+    path: &Path,
+    set: &EvalSet,
+    predicted: &[RegionMask],
+    target: lodestar_shards::RegionKind,
+    n: usize,
+) -> Result<(), EvalError> {
     let n = n.min(set.tasks.len());
     if n == 0 {
         return Ok(());
@@ -128,7 +135,7 @@ fn examples(path: &Path, set: &EvalSet, predicted: &[RegionMask], n: usize) -> R
     let mut sheet = image::RgbImage::from_pixel(tile * 3 + 8, (tile + 4) * n as u32, image::Rgb([255, 255, 255]));
     for (row, (task, pred)) in set.tasks.iter().zip(predicted).take(n).enumerate() {
         let panels: [Option<(&RegionMask, [u8; 3])>; 3] =
-            [None, task.truth.as_ref().map(|t| (t, GREEN)), Some((pred, ORANGE))];
+            [None, crate::evaluate::truth_of(task, target).map(|t| (t, GREEN)), Some((pred, ORANGE))];
         for (col, region) in panels.iter().enumerate() {
             let mut canvas = Canvas::of_map(&task.grid, tile);
             if let Some((r, rgb)) = region {

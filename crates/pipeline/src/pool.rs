@@ -97,12 +97,19 @@ async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &Progre
     let stdout = child.stdout.take().expect("piped");
     let stderr = child.stderr.take().expect("piped");
     let err_task = tokio::spawn(async move {
+        // The error is the tail of stderr; a multi-line one (a TOML error with its caret) ends in
+        // a blank line, so the last few non-empty lines are kept, not the last line.
         let mut lines = BufReader::new(stderr).lines();
-        let mut last = String::new();
+        let mut tail = std::collections::VecDeque::new();
         while let Ok(Some(line)) = lines.next_line().await {
-            last = line;
+            if !line.trim().is_empty() {
+                if tail.len() == 6 {
+                    tail.pop_front();
+                }
+                tail.push_back(line);
+            }
         }
-        last
+        Vec::from(tail).join("\n")
     });
     let mut lines = BufReader::new(stdout).lines();
     let mut reported = 0u64;

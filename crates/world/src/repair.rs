@@ -29,7 +29,8 @@ impl Repair {
 
 /// The region with a bridge of the fewest free cells outside it that joins the start's cell to
 /// the goal's (4-connected, through free cells, which is how the collision rules connect free
-/// space), less every part that does not touch that joined component. A region that already
+/// space), widened to the bridge pixels' 3×3 neighbourhoods, less every part that does not touch
+/// that joined component. A region that already
 /// joins them only loses its stray parts; start and goal in different components of the map
 /// leave the region as it is.
 pub fn connect_region(region: &RegionMask, grid: &Grid, start: Point, goal: Point) -> RegionMask {
@@ -73,8 +74,12 @@ pub fn connect_region(region: &RegionMask, grid: &Grid, start: Point, goal: Poin
     if cost[g] == u32::MAX {
         return region.clone();
     }
+    let mut bridge = Vec::new();
     let mut i = g;
     while i != s {
+        if !inside[i] {
+            bridge.push(i);
+        }
         inside[i] = true;
         i = parent[i] as usize;
     }
@@ -92,9 +97,20 @@ pub fn connect_region(region: &RegionMask, grid: &Grid, start: Point, goal: Poin
     }
     let size = region.size() as usize;
     let mut bits = vec![false; size * size];
+    let pixel = |i: usize| ((i % w) * size / w, (i / w) * size / h);
     for (i, _) in kept.iter().enumerate().filter(|(_, k)| **k) {
-        let (x, y) = (i % w, i / w);
-        bits[(y * size / h) * size + x * size / w] = true;
+        let (x, y) = pixel(i);
+        bits[y * size + x] = true;
+    }
+    // The bridge is one cell wide; its pixels and their 8 neighbours make it a passage a
+    // sampling planner finds (a one-cell channel costs RRT thousands of rejected extensions).
+    for &i in &bridge {
+        let (x, y) = pixel(i);
+        for ny in y.saturating_sub(1)..(y + 2).min(size) {
+            for nx in x.saturating_sub(1)..(x + 2).min(size) {
+                bits[ny * size + nx] = true;
+            }
+        }
     }
     RegionMask::from_bits(region.size(), bits).expect("size² bits")
 }
@@ -149,12 +165,13 @@ mod tests {
         let fixed = connect_region(&broken, &grid, s, g);
         assert!(joined(&fixed, &grid, s, g));
         assert!(!fixed.get(3, 60), "the stray blob is dropped");
-        // The bridge goes round the wall's end: a few dozen cells, not a flood.
+        // The bridge goes round the wall's end: a few dozen pixels (widened), not a flood.
         let added = fixed.count() as i64 - broken.count() as i64;
-        assert!(added > 0 && added < 80, "{added} pixels added");
-        // Deterministic, and a joined region keeps its joined part.
-        assert_eq!(connect_region(&broken, &grid, s, g), fixed);
-        assert_eq!(connect_region(&fixed, &grid, s, g), fixed);
+        assert!(added > 0 && added < 240, "{added} pixels added");
+        // Deterministic; a joined region stays joined and gains nothing.
+        assert!(connect_region(&broken, &grid, s, g) == fixed);
+        let again = connect_region(&fixed, &grid, s, g);
+        assert!(joined(&again, &grid, s, g) && again.count() <= fixed.count());
     }
 
     #[test]

@@ -106,7 +106,19 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         100.0 * summary.data_wait_share
     );
     println!("| validation IoU | {} |", summary.final_val_iou.map_or("-".into(), |v| format!("{v:.3}")));
-    println!("| connectivity (strict / paper) | {} / {} |", pct(c.map(|c| c.strict)), pct(c.map(|c| c.paper)));
+    match head.connectivity.get("predicted_raw") {
+        Some(raw) => println!(
+            "| connectivity (strict / paper) | {} / {} after the repair; {} / {} as predicted |",
+            pct(c.map(|c| c.strict)),
+            pct(c.map(|c| c.paper)),
+            pct(Some(raw.strict)),
+            pct(Some(raw.paper))
+        ),
+        None => {
+            println!("| connectivity (strict / paper) | {} / {} |", pct(c.map(|c| c.strict)), pct(c.map(|c| c.paper)))
+        }
+    }
+    println!("| target | {} |", head.target);
     println!(
         "| IoU / Dice | {} / {} |",
         head.iou.map_or("-".into(), |v| format!("{v:.3}")),
