@@ -3,34 +3,19 @@
 //! batches for any thread count), a clear error for a dataset without the band, and an evaluation
 //! against the checkpoint's own target with the repair reported before and after.
 
-use lodestar_shards::{LocalDir, RegionKind};
-use lodestar_trainer::{Batch, Dataset, Loader, LoaderOptions, Position, SharedStore, Split};
+mod common;
+
+use common::{ok, open, same, text};
+use lodestar_shards::RegionKind;
+use lodestar_trainer::{Batch, Dataset, Loader, LoaderOptions, Position, Split};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::Arc;
 
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
-fn lodestar() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
-    c.env("LODESTAR_LOG", "warn")
-        .env("RAYON_NUM_THREADS", "2")
-        .env_remove("SLURM_ARRAY_TASK_ID")
-        .env_remove("JOB_COMPLETION_INDEX");
-    c
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "{}", text(&o));
-    o
-}
-
 fn run(args: &[&str]) -> Output {
-    lodestar().args(args).output().expect("runs")
+    common::lodestar().env("RAYON_NUM_THREADS", "2").args(args).output().expect("runs")
 }
 
 /// tiny.toml with the band in its shards, trained on with augmentation and repaired at inference.
@@ -49,11 +34,6 @@ fn generate(config: &str, out: &Path) {
     ok(run(&["generate", "--config", config, "--out", out.to_str().unwrap(), "--jobs", "2"]));
 }
 
-fn open(data: &Path) -> Arc<Dataset> {
-    let store: SharedStore = Arc::new(LocalDir::new(data));
-    Arc::new(Dataset::open(store).unwrap())
-}
-
 fn batches(ds: &Arc<Dataset>, threads: usize, augment: bool, from: Position, n: usize) -> Vec<Batch> {
     let split = Arc::new(Split::new(ds, 0.2, 3));
     let opts = LoaderOptions {
@@ -68,10 +48,6 @@ fn batches(ds: &Arc<Dataset>, threads: usize, augment: bool, from: Position, n: 
     };
     let mut loader = Loader::start(ds.clone(), split, opts, from);
     (0..n).map(|_| loader.next_batch().unwrap()).collect()
-}
-
-fn same(a: &Batch, b: &Batch) -> bool {
-    a.map == b.map && a.point == b.point && a.noise == b.noise && a.region == b.region && a.next == b.next
 }
 
 fn train(config: &Path, data: &Path, ck: &Path, run_name: &str, extra: &[&str]) -> Output {

@@ -164,14 +164,7 @@ pub struct NearOptimalBand {
 impl NearOptimalBand {
     /// The band as a `size × size` region image: a pixel is in when any of its cells is.
     pub fn region(&self, grid: &Grid, size: u32) -> RegionMask {
-        let (w, h) = (grid.width() as u64, grid.height() as u64);
-        let s = size as u64;
-        let mut bits = vec![false; (s * s) as usize];
-        for (i, _) in self.cells.iter().enumerate().filter(|(_, b)| **b) {
-            let (x, y) = (i as u64 % w, i as u64 / w);
-            bits[((y * s / h) * s + x * s / w) as usize] = true;
-        }
-        RegionMask::from_bits(size, bits).expect("size² bits")
+        RegionMask::from_map_cells(grid.width(), grid.height(), &self.cells, size)
     }
 }
 

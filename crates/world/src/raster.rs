@@ -24,6 +24,18 @@ impl RegionMask {
         Self { size, bits: vec![false; size as usize * size as usize] }
     }
 
+    /// A `size × size` mask of a row-major set of map cells (`width × height` of them): a
+    /// pixel is in when any of its cells is. The inverse direction of [`RegionMask::to_map_cells`].
+    pub fn from_map_cells(width: u32, height: u32, cells: &[bool], size: u32) -> Self {
+        let (w, h, s) = (width as u64, height as u64, size as u64);
+        let mut bits = vec![false; (s * s) as usize];
+        for (i, _) in cells.iter().enumerate().filter(|(_, b)| **b) {
+            let (x, y) = (i as u64 % w, i as u64 / w);
+            bits[((y * s / h) * s + x * s / w) as usize] = true;
+        }
+        Self { size, bits }
+    }
+
     /// From row-major bits; `None` if the length is not `size²`.
     pub fn from_bits(size: u32, bits: Vec<bool>) -> Option<Self> {
         (bits.len() == size as usize * size as usize).then_some(Self { size, bits })

@@ -96,12 +96,8 @@ pub fn connect_region(region: &RegionMask, grid: &Grid, start: Point, goal: Poin
         }
     }
     let size = region.size() as usize;
-    let mut bits = vec![false; size * size];
+    let mut bits = RegionMask::from_map_cells(grid.width(), grid.height(), &kept, region.size()).bits().to_vec();
     let pixel = |i: usize| ((i % w) * size / w, (i / w) * size / h);
-    for (i, _) in kept.iter().enumerate().filter(|(_, k)| **k) {
-        let (x, y) = pixel(i);
-        bits[y * size + x] = true;
-    }
     // The bridge is one cell wide; its pixels and their 8 neighbours make it a passage a
     // sampling planner finds (a one-cell channel costs RRT thousands of rejected extensions).
     for &i in &bridge {
