@@ -11,7 +11,10 @@ targets="shard_reader manifest sample_decoder map_movingai map_ros_yaml map_png 
 for target in $targets; do mkdir -p "fuzz/corpus/$target"; done
 # Seed corpus: a real shard and manifest written by the test suite's generator, and the
 # committed seeds (fixtures and regression inputs) of every target.
-cargo run -q --release -p lodestar-cli -- generate --out target/fuzz-seed --shard-index 0 --num-shards 1 \
+# LODESTAR names a built binary (CI passes the test build's); without it, cargo builds one.
+lodestar=${LODESTAR:-}
+if [ -z "$lodestar" ]; then cargo build -q --release -p lodestar-cli; lodestar=target/release/lodestar; fi
+"$lodestar" generate --out target/fuzz-seed --shard-index 0 --num-shards 1 \
     --config pipeline/tiny.toml >/dev/null 2>&1 || true
 cp target/fuzz-seed/shard-00000.mcap fuzz/corpus/shard_reader/ 2>/dev/null || true
 cp target/fuzz-seed/manifest.json fuzz/corpus/manifest/ 2>/dev/null || true

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The README's test command. Makes .venv with the pinned Python packages the interop suites
 # need (scripts/test-requirements.txt; once, then reused until the pins change), puts it first on
-# PATH so the suites' `python3` is that one, and runs the workspace tests. Extra arguments go to
-# `cargo test`.
+# PATH so the suites' `python3` is that one, and runs the workspace tests with the crash tests'
+# fault hook. Extra arguments go to `cargo test`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=${LODESTAR_TEST_VENV:-.venv}
@@ -16,4 +16,5 @@ if [ ! -e "$stamp" ]; then
 fi
 PATH="$(cd "$venv" && pwd)/bin:$PATH"
 export PATH
-exec cargo test --workspace "$@"
+# fault-injection: the crash tests kill the binary mid-checkpoint through LODESTAR_FAULT.
+exec cargo test --workspace --features lodestar-cli/fault-injection "$@"

@@ -167,7 +167,11 @@ fn hostile_files_get_named_errors_under_a_memory_limit() {
     let cfg = p("forever.toml");
     std::fs::write(
         &cfg,
-        std::fs::read_to_string(TINY).unwrap().replacen("max_iterations = 20000", "max_iterations = 4294967295", 1),
+        std::fs::read_to_string(TINY).unwrap().replacen(
+            "[generation]\n",
+            "[generation]\nmax_iterations = 4294967295\n",
+            1,
+        ),
     )
     .unwrap();
     run(

@@ -9,35 +9,33 @@ use std::process::Command;
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 fn config() -> String {
-    let mut text = std::fs::read_to_string(TINY).unwrap();
-    for (from, to) in [
-        ("num_shards = 3", "num_shards = 10"),
-        ("maps_per_shard = 2", "maps_per_shard = 4"),
-        ("min_tasks = 3", "min_tasks = 8"),
-        ("max_tasks = 5", "max_tasks = 12"),
-        ("runs = 10", "runs = 20"),
-        (
-            "families = [\"rectangles\", \"disks\", \"corridors\", \"rooms\", \"clutter\"]",
-            "families = [\"disks\", \"rectangles\"]",
-        ),
-        ("point_radius = 1", "point_radius = 2"),
-        ("seed = 3", "seed = 1"),
-        ("steps = 3", "steps = 20"),
-        ("batch_size = 2", "batch_size = 8"),
-        ("n_critic = 2", "n_critic = 1"),
-        ("lr_generator = 0.001", "lr_generator = 0.002"),
-        ("pixel_loss = \"mse\"", "pixel_loss = \"l1\""),
-        ("pixel_weight = 20.0", "pixel_weight = 100.0"),
-        ("shuffle_window = 2", "shuffle_window = 4"),
-        ("validation_samples = 8", "validation_samples = 64"),
-        ("log_every = 1", "log_every = 10"),
-        ("validate_every = 100", "validate_every = 10"),
-        ("checkpoint_every = 1", "checkpoint_every = 20"),
+    let mut table: toml::Table = toml::from_str(&std::fs::read_to_string(TINY).unwrap()).unwrap();
+    let families = toml::Value::Array(vec!["disks".into(), "rectangles".into()]);
+    for (section, key, value) in [
+        ("dataset", "num_shards", 10.into()),
+        ("dataset", "maps_per_shard", 4.into()),
+        ("dataset", "families", families),
+        ("generation", "min_tasks", 8.into()),
+        ("generation", "max_tasks", 12.into()),
+        ("generation", "runs", 20.into()),
+        ("model", "point_radius", 2.into()),
+        ("training", "seed", 1.into()),
+        ("training", "steps", 20.into()),
+        ("training", "batch_size", 8.into()),
+        ("training", "n_critic", 1.into()),
+        ("training", "lr_generator", 0.002.into()),
+        ("training", "pixel_loss", "l1".into()),
+        ("training", "pixel_weight", 100.0.into()),
+        ("training", "shuffle_window", 4.into()),
+        ("training", "validation_samples", 64.into()),
+        ("training", "log_every", 10.into()),
+        ("training", "validate_every", 10.into()),
+        ("training", "checkpoint_every", 20.into()),
     ] {
-        assert!(text.contains(from), "tiny.toml no longer has `{from}`");
-        text = text.replacen(from, to, 1);
+        let section = table.entry(section).or_insert_with(|| toml::Table::new().into());
+        section.as_table_mut().unwrap().insert(key.into(), value);
     }
-    text
+    toml::to_string(&table).unwrap()
 }
 
 #[test]

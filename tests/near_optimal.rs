@@ -22,8 +22,8 @@ fn run(args: &[&str]) -> Output {
 fn near_optimal_config(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(TINY).unwrap();
     let text = text
-        .replace("preview = true", "preview = true\nnear_optimal = true\nnear_optimal_delta = 0.05")
-        .replace("threshold = 0.0", "threshold = 0.0\nrepair = \"connect\"")
+        .replace("[generation]\n", "[generation]\nnear_optimal = true\nnear_optimal_delta = 0.05\n")
+        .replace("[model]\n", "[model]\nrepair = \"connect\"\n")
         .replace("keep_checkpoints = 2", "keep_checkpoints = 2\ntarget = \"near-optimal\"\naugment = true");
     let path = dir.join("near-optimal.toml");
     std::fs::write(&path, text).unwrap();

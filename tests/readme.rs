@@ -2,17 +2,25 @@
 //! subcommand it shows exists.
 
 const README: &str = include_str!("../README.md");
-const DEFAULT: &str = include_str!("../pipeline/default.toml");
-
 #[test]
 fn every_config_key_is_in_the_reference_table() {
-    let config: toml::Table = toml::from_str(DEFAULT).unwrap();
+    // Every key of the effective config, the optional ones set so that they are written too.
+    let mut c = lodestar_pipeline::Config::default_pipeline();
+    c.evaluation.rrt_star_seconds = Some(1.0);
+    c.evaluation.range = Some(1.0);
+    let config: toml::Table = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+    let mut keys = 0;
     for (section, table) in &config {
         for key in table.as_table().unwrap().keys() {
             let row = format!("| `{section}.{key}` |");
             assert!(README.contains(&row), "README's config reference lacks {section}.{key}");
+            keys += 1;
         }
     }
+    assert!(keys > 70, "{keys} keys");
+    // The embedded default shown in the README is the file itself.
+    let shown = README.split("```toml\n").nth(1).and_then(|s| s.split("```").next()).unwrap_or_default();
+    assert_eq!(shown, include_str!("../pipeline/default.toml"), "README's copy of pipeline/default.toml");
 }
 
 #[test]

@@ -33,7 +33,7 @@ fn state(workdir: &Path) -> serde_json::Value {
 fn with_min_improvement(dir: &Path, v: f64) -> std::path::PathBuf {
     let p = dir.join(format!("retrain-{v}.toml"));
     let text =
-        std::fs::read_to_string(TINY).unwrap().replace("min_improvement = 0.0", &format!("min_improvement = {v:?}"));
+        std::fs::read_to_string(TINY).unwrap().replace("[retrain]\n", &format!("[retrain]\nmin_improvement = {v:?}\n"));
     std::fs::write(&p, text).unwrap();
     p
 }
@@ -75,7 +75,12 @@ fn a_cycle_killed_mid_training_converges_when_run_again() {
     let (a, b) = (t.path().join("a"), t.path().join("b"));
     ok(retrain(&a, Path::new(TINY), None));
     let killed = retrain(&b, Path::new(TINY), Some("abort-in-checkpoint@2"));
-    assert!(!killed.status.success() && killed.status.code().is_none(), "{}", text(&killed));
+    assert!(
+        !killed.status.success() && killed.status.code().is_none(),
+        "LODESTAR_FAULT did not kill it: the hook needs a build with --features \
+         lodestar-cli/fault-injection, as scripts/test.sh makes\n{}",
+        text(&killed)
+    );
     assert_eq!(state_or_default(&b), serde_json::Value::Null, "a killed cycle records nothing");
     ok(retrain(&b, Path::new(TINY), None));
     assert_eq!(state(&a), state(&b));

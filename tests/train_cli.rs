@@ -123,7 +123,12 @@ fn resume_is_bit_exact_and_a_kill_mid_checkpoint_loses_nothing() {
         ])
         .output()
         .unwrap();
-    assert!(!killed.status.success() && killed.status.code().is_none(), "{}", text(&killed));
+    assert!(
+        !killed.status.success() && killed.status.code().is_none(),
+        "LODESTAR_FAULT did not kill it: the hook needs a build with --features \
+         lodestar-cli/fault-injection, as scripts/test.sh makes\n{}",
+        text(&killed)
+    );
     assert_eq!(latest(&ck.join("killed")), "step-000001");
     assert!(ck.join("killed/.incomplete-step-000002").exists(), "the kill should leave a half-written folder");
     ok(train(&data, &ck, "killed", &["--resume"]));
@@ -139,6 +144,12 @@ fn resume_is_bit_exact_and_a_kill_mid_checkpoint_loses_nothing() {
         .map(|v| v["step"].as_u64().unwrap())
         .collect();
     assert_eq!(steps, vec![1, 2, 3]);
+    // TensorBoard's own reader sees the same scalars and a predictions sheet per validation,
+    // the redone step 2 once (the event file is truncated to the checkpoint on resume, too).
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/check_tensorboard.py");
+    let o = std::process::Command::new("python3").arg(script).arg(ck.join("killed")).output().unwrap();
+    assert!(o.status.success(), "TensorBoard's reader (scripts/test.sh installs it):\n{}", text(&o));
+    assert!(text(&o).contains("images matched metrics.jsonl"), "{}", text(&o));
     for png in ["losses.png", "val_iou.png"] {
         let bytes = std::fs::read(ck.join("straight").join(png)).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");

@@ -8,8 +8,13 @@ root=$(pwd)
 work=$(mktemp -d /tmp/lodestar-slurm.XXXXXX)
 trap 'bash tests/slurm/local-cluster.sh down >/dev/null 2>&1 || true' EXIT
 
-cargo build -q --release -p lodestar-cli
-export LODESTAR=$root/target/release/lodestar
+# LODESTAR names a built binary (CI passes the test build's, which saves a release build of the
+# whole workspace); without it, build one.
+if [ -z "${LODESTAR:-}" ]; then
+    cargo build -q --release -p lodestar-cli
+    LODESTAR=$root/target/release/lodestar
+fi
+export LODESTAR
 config=$root/pipeline/tiny.toml
 
 "$LODESTAR" generate --config "$config" --out "$work/local" --jobs 2 --num-shards 4

@@ -29,16 +29,57 @@ pub const VERIFY_FAILED: u8 = 4;
 /// sysexits.h's EX_TEMPFAIL, which cron wrappers and schedulers read as "try again later".
 pub const TEMP_FAIL: u8 = 75;
 
+/// The code the first error of the chain that knows asks for: the command's own markers, then
+/// the library errors through their `is_bad_data`/`is_bad_input` (and retrain's `is_temporary`).
 pub fn code_of(err: &anyhow::Error) -> u8 {
-    if err.chain().any(|e| e.is::<BadInput>()) {
-        BAD_INPUT
-    } else if err.chain().any(|e| e.is::<VerifyFailed>()) {
-        VERIFY_FAILED
-    } else if err.chain().any(|e| e.is::<TempFail>()) {
-        TEMP_FAIL
+    err.chain().find_map(code_of_one).unwrap_or(1)
+}
+
+fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
+    let code = |bad_data: bool, bad_input: bool| {
+        if bad_data {
+            VERIFY_FAILED
+        } else if bad_input {
+            BAD_INPUT
+        } else {
+            1
+        }
+    };
+    if e.is::<BadInput>() {
+        Some(BAD_INPUT)
+    } else if e.is::<VerifyFailed>() {
+        Some(VERIFY_FAILED)
+    } else if e.is::<TempFail>() {
+        Some(TEMP_FAIL)
+    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::RetrainError>() {
+        Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
+    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::TrainError>() {
+        Some(code(e.is_bad_data(), e.is_bad_input()))
+    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::LoaderError>() {
+        Some(code(e.is_bad_data(), e.is_bad_input()))
+    } else if let Some(e) = e.downcast_ref::<lodestar_evaluator::EvalError>() {
+        Some(code(e.is_bad_data(), e.is_bad_input()))
+    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::GenerateError>() {
+        Some(code(false, e.is_bad_input()))
     } else {
-        1
+        e.downcast_ref::<lodestar_pipeline::pool::PoolError>().map(|e| code(false, e.is_bad_input()))
     }
+}
+
+/// The error's message with its causes, each cause left out when the message before already
+/// says it (most library messages end with their source's text).
+pub fn message_of(err: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for e in err.chain() {
+        let text = e.to_string();
+        if !out.contains(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+    }
+    out
 }
 
 /// Shorthand for a [`BadInput`] error.

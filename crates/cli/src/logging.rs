@@ -13,7 +13,8 @@ pub enum LogFormat {
     Json,
 }
 
-pub fn init(format: LogFormat) {
+/// Installs the subscriber; returns whether the logs are JSON lines.
+pub fn init(format: LogFormat) -> bool {
     let filter = EnvFilter::try_from_env("LODESTAR_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     let json = match format {
         LogFormat::Auto => !std::io::stderr().is_terminal(),
@@ -26,4 +27,5 @@ pub fn init(format: LogFormat) {
     } else {
         builder.compact().init();
     }
+    json
 }

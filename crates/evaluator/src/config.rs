@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// How checkpoints are scored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct EvaluationConfig {
     /// Seeds the task subsets, the noise and every planner run.
     pub seed: u64,
@@ -46,7 +46,8 @@ pub struct EvaluationConfig {
     pub min_distance_share: f64,
     /// Example predictions drawn in `plots/predictions.png`.
     pub examples: usize,
-    /// Shards of the held-out evaluation dataset `lodestar run` generates (seed + 1000000).
+    /// Shards of the held-out evaluation dataset `lodestar run` generates (its seed derived from
+    /// dataset.seed).
     pub eval_shards: u32,
 }
 

@@ -477,7 +477,15 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     }
     let target = meta.as_ref().map(|m| m.training.target).unwrap_or_default();
     let delta = meta.as_ref().map_or(DEFAULT_DELTA, near_optimal_delta);
-    let sets: Vec<EvalSet> = sets.iter().map(|s| with_near_optimal(s, delta)).collect();
+    let sets: Vec<EvalSet> = sets
+        .iter()
+        .map(|s| {
+            let t = Instant::now();
+            let set = with_near_optimal(s, delta);
+            tracing::info!(set = %s.name, tasks = s.tasks.len(), delta, seconds = t.elapsed().as_secs_f64(), "near-optimal bands");
+            set
+        })
+        .collect();
     let repaired = predictor.repair != Repair::None;
     let mut clock = BTreeMap::new();
     let mut reports = Vec::new();
@@ -494,7 +502,9 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
                 raw.push(r.raw);
             }
         }
-        clock.insert(format!("{}_predict_seconds", set.name), t.elapsed().as_secs_f64());
+        let seconds = t.elapsed().as_secs_f64();
+        tracing::info!(set = %set.name, tasks = set.tasks.len(), seconds, repaired, "predicted");
+        clock.insert(format!("{}_predict_seconds", set.name), seconds);
         let t = Instant::now();
         let total = planner_runs(set, c, target);
         let bar = indicatif::ProgressBar::new(total as u64).with_style(

@@ -39,3 +39,24 @@ pub enum EvalError {
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
 }
+
+impl EvalError {
+    /// An evaluation set fails verification.
+    pub fn is_bad_data(&self) -> bool {
+        match self {
+            Self::Loader(l) => l.is_bad_data(),
+            Self::Train(t) => t.is_bad_data(),
+            _ => false,
+        }
+    }
+
+    /// A checkpoint, map or set that can never be evaluated: do not retry.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Loader(l) => !l.is_bad_data(),
+            Self::Checkpoint(_) | Self::Input { .. } => true,
+            Self::Train(t) => t.is_bad_input(),
+            _ => false,
+        }
+    }
+}

@@ -118,8 +118,7 @@ fn torch_times(preset: Preset, reps: Reps) -> Option<(f64, f64, f64)> {
 }
 
 // Measured with the allocator the `lodestar` binary ships with.
-#[global_allocator]
-static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+lodestar_kernels::shipped_allocator!();
 
 fn main() {
     lodestar_kernels::allocator::keep_freed_memory();

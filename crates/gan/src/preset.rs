@@ -57,7 +57,7 @@ use lodestar_world::Repair;
 
 /// `[model]` of the pipeline config: which network, and how its images are drawn and read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct ModelConfig {
     pub preset: Preset,
     /// Radius in model pixels of the start and goal discs of the point image.

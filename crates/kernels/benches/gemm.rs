@@ -79,8 +79,7 @@ fn conv_gflops(fused: bool) -> (f64, f64) {
 
 // Measured with the allocator the `lodestar` binary ships with (glibc's returns each 16 MB
 // tensor to the kernel, and the page faults halved the backward figure).
-#[global_allocator]
-static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+lodestar_kernels::shipped_allocator!();
 
 fn main() {
     lodestar_kernels::allocator::keep_freed_memory();

@@ -5,17 +5,26 @@
 //! for the process (Linux `PR_SET_THP_DISABLE`; mimalloc reads its own THP option before `main`,
 //! too early to set): with them, mimalloc asks for them and the kernel compacts memory on a
 //! huge-page fault, and a `paper`-preset step spent over a quarter of its time in page faults;
-//! without them, 21.4 s → 15.8 s and inference 4.6 s → 1.6 s. A binary opts in with
+//! without them, 21.4 s → 15.8 s and inference 4.6 s → 1.6 s. A binary (and every benchmark, so
+//! that it measures what users run) opts in with
 //!
 //! ```ignore
-//! #[global_allocator]
-//! static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+//! lodestar_kernels::shipped_allocator!();
 //! // first thing in main:
 //! lodestar_kernels::allocator::keep_freed_memory();
 //! ```
 #![allow(unsafe_code)]
 
 pub use mimalloc::MiMalloc;
+
+/// Declares the allocator the `lodestar` binary ships with as the program's global allocator.
+#[macro_export]
+macro_rules! shipped_allocator {
+    () => {
+        #[global_allocator]
+        static ALLOCATOR: $crate::allocator::MiMalloc = $crate::allocator::MiMalloc;
+    };
+}
 
 /// mimalloc v2's `mi_option_purge_delay` (its position in `mi_option_e`; libmimalloc-sys
 /// builds v2 and does not name it).

@@ -10,8 +10,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 // Measured with the allocator the `lodestar` binary ships with.
-#[global_allocator]
-static ALLOCATOR: lodestar_kernels::allocator::MiMalloc = lodestar_kernels::allocator::MiMalloc;
+lodestar_kernels::shipped_allocator!();
 
 fn main() {
     lodestar_kernels::allocator::keep_freed_memory();

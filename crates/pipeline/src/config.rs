@@ -1,5 +1,7 @@
 //! The pipeline config: one TOML file; unknown keys and out-of-range values are errors naming
-//! the key. `pipeline/default.toml` is embedded, so lodestar runs with no file at all.
+//! the key. Every key has a built-in default (the paper's setting where it has one), so a file
+//! holds only what it changes. `pipeline/default.toml` is embedded, so lodestar runs with no
+//! file at all.
 
 use lodestar_evaluator::EvaluationConfig;
 use lodestar_gan::ModelConfig;
@@ -14,7 +16,7 @@ pub const DEFAULT_TOML: &str = include_str!("../../../pipeline/default.toml");
 
 /// `[dataset]`: what to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct DatasetConfig {
     /// The dataset's id, recorded in every shard.
     pub name: String,
@@ -29,7 +31,7 @@ pub struct DatasetConfig {
 
 /// `[generation]`: how tasks and ground truth are made and stored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct GenerationConfig {
     pub min_tasks: u32,
     pub max_tasks: u32,
@@ -54,31 +56,58 @@ pub struct GenerationConfig {
     /// RRT union, so one dataset trains either target.
     ///
     /// [`RegionKind::NearOptimal`]: lodestar_shards::RegionKind::NearOptimal
-    #[serde(default)]
     pub near_optimal: bool,
     /// δ of the band: the cells some start–goal path of cost ≤ (1 + δ)·c* crosses.
-    #[serde(default = "default_near_optimal_delta")]
     pub near_optimal_delta: f64,
 }
 
-/// TransPath's path-probability cut: paths within 5% of the optimum.
-fn default_near_optimal_delta() -> f64 {
-    0.05
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        Self {
+            name: "default".into(),
+            seed: 1,
+            num_shards: 4,
+            maps_per_shard: 4,
+            families: MapFamily::ALL.to_vec(),
+            map_size: lodestar_world::DEFAULT_SIZE,
+        }
+    }
 }
 
-/// The whole pipeline config.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The paper's generation: 20–50 tasks a map, the union of 50 RRT runs of step 5.
+impl Default for GenerationConfig {
+    fn default() -> Self {
+        Self {
+            min_tasks: 20,
+            max_tasks: 50,
+            min_distance: 50.0,
+            max_attempts_per_task: 1000,
+            runs: 50,
+            step: 5.0,
+            goal_bias: 0.05,
+            goal_radius: 5.0,
+            max_iterations: 20_000,
+            region_size: lodestar_world::MODEL_SIZE,
+            line_width: 1,
+            chunk_size: 256 * 1024,
+            preview: true,
+            near_optimal: false,
+            // TransPath's path-probability cut: paths within 5% of the optimum.
+            near_optimal_delta: 0.05,
+        }
+    }
+}
+
+/// The whole pipeline config. Sections and keys left out take the built-in defaults (each
+/// section's `Default`), so a file holds only what it changes.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub dataset: DatasetConfig,
     pub generation: GenerationConfig,
-    #[serde(default)]
     pub model: ModelConfig,
-    #[serde(default)]
     pub training: TrainingConfig,
-    #[serde(default)]
     pub evaluation: EvaluationConfig,
-    #[serde(default)]
     pub retrain: crate::retrain::RetrainConfig,
 }
 
@@ -230,6 +259,11 @@ impl Config {
 mod tests {
     use super::*;
 
+    /// Every key, as TOML: the text the tests below edit.
+    fn full(config: &Config) -> String {
+        toml::to_string(config).unwrap()
+    }
+
     #[test]
     fn default_is_valid_and_tiny_too() {
         let d = Config::default_pipeline();
@@ -238,32 +272,49 @@ mod tests {
     }
 
     #[test]
+    fn a_file_holds_only_what_it_changes() {
+        assert_eq!(Config::from_toml("", "empty.toml").unwrap(), Config::default());
+        let c = Config::from_toml("[training]\nsteps = 7\n", "part.toml").unwrap();
+        assert_eq!(c.training.steps, 7);
+        assert_eq!(c.training.batch_size, Config::default().training.batch_size);
+        assert_eq!(c.generation, Config::default().generation);
+        // The full rendering of any config reads back as the same config.
+        for text in [DEFAULT_TOML, include_str!("../../../pipeline/tiny.toml")] {
+            let c = Config::from_toml(text, "x").unwrap();
+            assert_eq!(Config::from_toml(&full(&c), "full").unwrap(), c);
+        }
+        let e = Config::from_toml("[training]\nstepz = 7\n", "part.toml").unwrap_err().to_string();
+        assert!(e.contains("part.toml") && e.contains("stepz"), "{e}");
+    }
+
+    #[test]
     fn the_band_changes_the_dataset_hash_only_when_it_is_made() {
         let tiny = include_str!("../../../pipeline/tiny.toml");
         let plain = Config::from_toml(tiny, "tiny.toml").unwrap();
+        let with = |keys: &str| tiny.replace("[generation]\n", &format!("[generation]\n{keys}\n"));
         // Without the band, the canonical JSON is what it was before the band existed.
         assert!(!plain.generation_json().contains("near_optimal"));
-        let banded =
-            Config::from_toml(&tiny.replace("preview = true", "preview = true\nnear_optimal = true"), "b").unwrap();
+        let banded = Config::from_toml(&with("near_optimal = true"), "b").unwrap();
         assert!(banded.generation_json().contains("\"near_optimal_delta\":0.05"));
         assert_ne!(plain.generation_hash(), banded.generation_hash());
         // A δ alone (without the band) decides nothing.
-        let delta_only = tiny.replace("preview = true", "preview = true\nnear_optimal_delta = 0.2");
+        let delta_only = with("near_optimal_delta = 0.2");
         assert_eq!(Config::from_toml(&delta_only, "d").unwrap().generation_hash(), plain.generation_hash());
-        let bad = tiny.replace("preview = true", "preview = true\nnear_optimal_delta = 0");
+        let bad = with("near_optimal_delta = 0");
         let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("generation.near_optimal_delta"), "{e}");
     }
 
     #[test]
     fn unknown_and_out_of_range_keys_are_named() {
-        let bad = DEFAULT_TOML.replace("runs = 50", "runs = 50\nrunz = 3");
+        let default = full(&Config::default_pipeline());
+        let bad = default.replace("runs = 50", "runs = 50\nrunz = 3");
         let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("runz"), "{e}");
-        let bad = DEFAULT_TOML.replace("goal_bias = 0.05", "goal_bias = 1.5");
+        let bad = default.replace("goal_bias = 0.05", "goal_bias = 1.5");
         let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
         assert!(e.contains("generation.goal_bias") && e.contains("[0, 1]"), "{e}");
-        let bad = DEFAULT_TOML.replace("\"rooms\", ", "\"caves\", ");
+        let bad = default.replace("\"rooms\", ", "\"caves\", ");
         let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
         assert!(e.contains("caves") && e.contains("families"), "{e}");
         // Keys that once let a config run for ever, allocate without bound, or name a folder
@@ -275,8 +326,8 @@ mod tests {
             ("run = \"retrain\"", "run = \"..\"", "retrain.run"),
             ("name = \"default\"", "name = \"..\"", "dataset.name"),
         ] {
-            let bad = DEFAULT_TOML.replacen(from, to, 1);
-            assert_ne!(bad, DEFAULT_TOML, "{from}");
+            let bad = default.replacen(from, to, 1);
+            assert_ne!(bad, default, "{from}");
             let e = Config::from_toml(&bad, "x.toml").unwrap_err().to_string();
             assert!(e.contains("x.toml") && e.contains(key), "{key}: {e}");
         }

@@ -42,7 +42,7 @@ pub enum GenerateError {
 
 impl GenerateError {
     /// Errors that no retry can fix (the engines are told not to retry them).
-    pub fn is_permanent(&self) -> bool {
+    pub fn is_bad_input(&self) -> bool {
         matches!(self, Self::BadIndex { .. } | Self::Tasks { .. } | Self::OtherConfig { .. } | Self::OtherBytes { .. })
     }
 }

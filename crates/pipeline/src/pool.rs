@@ -39,13 +39,25 @@ pub struct PoolOptions {
 #[derive(Debug, thiserror::Error)]
 pub enum PoolError {
     #[error("{} of {total} shards failed; the manifest was not written: {}", failed.len(), describe(failed))]
-    Failed { total: u32, failed: Vec<(u32, String)> },
+    Failed {
+        total: u32,
+        failed: Vec<(u32, String)>,
+        /// Every failure was permanent (the workers' input can never work).
+        permanent: bool,
+    },
     #[error("starting worker {exe}: {source}")]
     Spawn { exe: PathBuf, source: std::io::Error },
     #[error("interrupted; the committed shards are complete, and running again finishes the dataset")]
     Interrupted,
     #[error("{location}: {source}")]
     Io { location: String, source: std::io::Error },
+}
+
+impl PoolError {
+    /// Every shard that failed failed for good (a config no worker can use): do not retry.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, Self::Failed { permanent: true, .. })
+    }
 }
 
 fn describe(failed: &[(u32, String)]) -> String {
@@ -109,7 +121,12 @@ async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &Progre
                 tail.push_back(line);
             }
         }
-        Vec::from(tail).join("\n")
+        // With JSON logs the worker's final error is a log line: its `error` field is the text.
+        let json_error = tail
+            .back()
+            .and_then(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .and_then(|v| v["fields"]["error"].as_str().map(str::to_owned));
+        json_error.unwrap_or_else(|| Vec::from(tail).join("\n"))
     });
     let mut lines = BufReader::new(stdout).lines();
     let mut reported = 0u64;
@@ -179,14 +196,14 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
                 }
                 match run_worker(&opts, index, threads, &bar).await? {
                     Attempt::Ok(n) => return Ok::<_, PoolError>((index, Ok(n))),
-                    Attempt::Permanent(e) => return Ok((index, Err(format!("permanent failure: {e}")))),
+                    Attempt::Permanent(e) => return Ok((index, Err((format!("permanent failure: {e}"), true)))),
                     Attempt::Failed(e) => why = e,
                 }
             }
-            Ok((index, Err(format!("failed {} times, last: {why}", opts.retries + 1))))
+            Ok((index, Err((format!("failed {} times, last: {why}", opts.retries + 1), false))))
         });
     }
-    let mut failed = Vec::new();
+    let (mut failed, mut permanent) = (Vec::new(), true);
     let mut samples = 0;
     let mut last_log = Instant::now();
     loop {
@@ -195,7 +212,10 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
                 let Some(joined) = joined else { break };
                 match joined.expect("worker task does not panic")? {
                     (_, Ok(n)) => samples += n,
-                    (i, Err(e)) => failed.push((i, e)),
+                    (i, Err((e, p))) => {
+                        failed.push((i, e));
+                        permanent &= p;
+                    }
                 }
                 if !opts.progress_bar && last_log.elapsed() > Duration::from_secs(5) {
                     tracing::info!(samples = bar.position(), "generating");
@@ -213,7 +233,7 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
     bar.finish_and_clear();
     if !failed.is_empty() {
         failed.sort();
-        return Err(PoolError::Failed { total, failed });
+        return Err(PoolError::Failed { total, failed, permanent });
     }
     Ok(PoolReport { shards: total, samples, seconds: clock.elapsed().as_secs_f64() })
 }

@@ -19,12 +19,12 @@ use std::sync::Arc;
 
 /// `[retrain]`: the cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct RetrainConfig {
     /// The run whose `best` is promoted (checkpoints/RUN).
     pub run: String,
-    /// Shards generated per cycle (each cycle is a new part, `shards/NAME/cycle-NNN`, with seed
-    /// dataset.seed + 1000·cycle).
+    /// Shards generated per cycle (each cycle is a new part, `shards/NAME/cycle-NNN`, with the
+    /// seed [`cycle_seed`]).
     pub shards_per_cycle: u32,
     /// Generator steps trained per cycle, from the promoted checkpoint.
     pub steps_per_cycle: u64,
@@ -79,8 +79,20 @@ impl RetrainConfig {
     }
 }
 
-/// Seed offset of the fixed evaluation set (as `lodestar run`).
-pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
+// Stream path tags of the derived datasets' seeds.
+const EVAL_SET: u64 = 0;
+const CYCLE: u64 = 1;
+
+/// The seed of the fixed held-out evaluation set of a dataset seed (`run` and `retrain`).
+pub fn eval_seed(seed: u64) -> u64 {
+    lodestar_world::rng::derive_seed(seed, &[EVAL_SET])
+}
+
+/// The seed of retraining cycle `k`'s part: distinct from every other cycle's and from the
+/// evaluation set's, for any number of cycles.
+pub fn cycle_seed(seed: u64, k: u64) -> u64 {
+    lodestar_world::rng::derive_seed(seed, &[CYCLE, k])
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum RetrainError {
@@ -90,8 +102,12 @@ pub enum RetrainError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: {message}")]
     State { path: PathBuf, message: String },
+    #[error("training.device: {message}")]
+    Device { message: String },
     #[error("generation: {0}")]
-    Generate(String),
+    Generate(Box<crate::pool::PoolError>),
+    #[error("generation: {0}")]
+    Manifest(Box<lodestar_shards::ManifestError>),
     // Boxed: these errors are large, and this one travels by value through every stage.
     #[error(transparent)]
     Train(Box<lodestar_trainer::TrainError>),
@@ -113,7 +129,38 @@ macro_rules! boxed_from {
     )*};
 }
 boxed_from!(Train: lodestar_trainer::TrainError, Loader: lodestar_trainer::LoaderError,
-    RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError);
+    RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError,
+    Generate: crate::pool::PoolError, Manifest: lodestar_shards::ManifestError);
+
+impl RetrainError {
+    /// Another cycle holds the lock: running again later is the answer.
+    pub fn is_temporary(&self) -> bool {
+        matches!(self, Self::Locked { .. })
+    }
+
+    /// A stage's data fails verification.
+    pub fn is_bad_data(&self) -> bool {
+        match self {
+            Self::Train(e) => e.is_bad_data(),
+            Self::Loader(e) => e.is_bad_data(),
+            Self::Eval(e) => e.is_bad_data(),
+            _ => false,
+        }
+    }
+
+    /// A stage's input can never work; the same errors the stage's own command exits 3 for.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::State { .. } | Self::Device { .. } => true,
+            Self::Generate(e) => e.is_bad_input(),
+            Self::Train(e) => e.is_bad_input(),
+            Self::Loader(e) => e.is_bad_input(),
+            Self::Eval(e) => e.is_bad_input(),
+            Self::RunDir(e) => matches!(**e, lodestar_trainer::RunDirError::BadName(_)),
+            _ => false,
+        }
+    }
+}
 
 /// `checkpoints/<run>/retrain.json`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -178,16 +225,13 @@ pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u3
         retries: 2,
         progress_bar: false,
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| RetrainError::Generate(e.to_string()))?;
-    runtime.block_on(run_local(&config, pool)).map_err(|e| RetrainError::Generate(e.to_string()))?;
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().map_err(io(out))?;
+    runtime.block_on(run_local(&config, pool))?;
     drop(runtime);
     let dest = Dest::Local(LocalDir::new(out));
-    let manifest = Manifest::build_in(dest.store()).map_err(|e| RetrainError::Generate(e.to_string()))?;
-    manifest.write_to(dest.store()).map_err(|e| RetrainError::Generate(e.to_string()))?;
+    let manifest = Manifest::build_in(dest.store())?;
+    manifest.write_to(dest.store())?;
     Ok(manifest)
 }
 
@@ -227,11 +271,11 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
     let mut parts = Vec::new();
     for k in 0..=cycle {
         let dir = data_root.join(format!("cycle-{k:03}"));
-        generate_dataset(opts, &dir, c.dataset.seed + 1000 * k, r.shards_per_cycle)?;
+        generate_dataset(opts, &dir, cycle_seed(c.dataset.seed, k), r.shards_per_cycle)?;
         parts.push(dir);
     }
     let eval_dir = opts.workdir.join("shards").join(format!("{}-eval", c.dataset.name));
-    generate_dataset(opts, &eval_dir, c.dataset.seed + EVAL_SEED_OFFSET, c.evaluation.eval_shards)?;
+    generate_dataset(opts, &eval_dir, eval_seed(c.dataset.seed), c.evaluation.eval_shards)?;
     let stores: Vec<SharedStore> = parts.iter().map(|p| Arc::new(LocalDir::new(p)) as SharedStore).collect();
     let dataset = Arc::new(Dataset::open_parts(stores)?);
     let best_dir = state.best.as_ref().map(|b| run_root.join(b));
@@ -254,7 +298,8 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
                     training,
                     // The first cycle resumes a killed attempt; later ones start from `best`.
                     resume: best_dir.is_none(),
-                    device: candle_core::Device::Cpu,
+                    device: lodestar_trainer::parse_device(&c.training.device)
+                        .map_err(|message| RetrainError::Device { message })?,
                     config: serde_json::to_value(c).expect("config serialises"),
                     config_hash: c.hash(),
                     progress: false,

@@ -15,7 +15,7 @@ pub enum LrSchedule {
 
 /// `[training]`: the optimisation and the trainer's bookkeeping.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainingConfig {
     /// Seeds the initial weights, the shuffle, the noise and the train/validation split.
     pub seed: u64,
@@ -64,6 +64,9 @@ pub struct TrainingConfig {
     /// a relative path against the current directory, then against its source tree.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init_from: Option<std::path::PathBuf>,
+    /// Where training runs: `cpu`, `cuda` or `cuda:N` (CUDA needs a build with `--features
+    /// cuda`). Not part of the trajectory: a run may resume on another device.
+    pub device: String,
 }
 
 impl Default for TrainingConfig {
@@ -95,6 +98,7 @@ impl Default for TrainingConfig {
             target: RegionKind::RrtUnion,
             augment: false,
             init_from: None,
+            device: "cpu".into(),
         }
     }
 }
@@ -105,6 +109,10 @@ impl TrainingConfig {
         let positive = |v: f64| v > 0.0 && v.is_finite();
         if self.steps == 0 {
             return Err(("training.steps", "0".into(), "at least 1"));
+        }
+        let cuda_ordinal = self.device.strip_prefix("cuda:").is_some_and(|n| n.parse::<usize>().is_ok());
+        if !(self.device == "cpu" || self.device == "cuda" || cuda_ordinal) {
+            return Err(("training.device", format!("{:?}", self.device), "cpu, cuda or cuda:N"));
         }
         if !(1..=4096).contains(&self.batch_size) {
             return Err(("training.batch_size", self.batch_size.to_string(), "1..=4096"));
@@ -186,6 +194,7 @@ impl TrainingConfig {
             "prefetch",
             "loader_threads",
             "validation_samples",
+            "device",
         ] {
             map.remove(free);
         }

@@ -1,7 +1,8 @@
 //! Trains the conditional GAN on a dataset of MCAP shards: a streaming, verifying, shuffling
 //! data loader whose order depends only on (seed, epoch); the training loop with n_critic
 //! discriminator steps, the dynamic weighting and Adam with saved moments; checkpoints written
-//! atomically with a `latest` pointer; bit-exact resume; JSONL metrics and loss-curve PNGs.
+//! atomically with a `latest` pointer; bit-exact resume; JSONL metrics, TensorBoard event files
+//! and loss-curve PNGs.
 //!
 //! This crate owns training. It must not plan paths or orchestrate other stages.
 
@@ -10,13 +11,16 @@ pub mod loader;
 pub mod metrics;
 pub mod optim;
 pub mod run_dir;
+pub mod tensorboard;
 pub mod train;
 
 pub use config::{LrSchedule, TrainingConfig};
 pub use loader::{
     Batch, Dataset, Loader, LoaderError, LoaderOptions, Position, ShardRef, SharedStore, Split, epoch_plan,
 };
-pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord};
+pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord, predictions_sheet};
 pub use optim::Adam;
 pub use run_dir::{RunDir, RunDirError, parse_step_name, step_name};
-pub use train::{CheckpointMeta, DatasetRef, TrainError, TrainOptions, TrainSummary, parse_device, train, validate};
+pub use train::{
+    CheckpointMeta, DatasetRef, TrainError, TrainOptions, TrainSummary, Validation, parse_device, train, validate,
+};

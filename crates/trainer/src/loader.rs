@@ -39,6 +39,19 @@ pub enum LoaderError {
     NoTrainingSamples { location: String },
 }
 
+impl LoaderError {
+    /// The data fails verification: reading it again will not help.
+    pub fn is_bad_data(&self) -> bool {
+        matches!(self, Self::Corrupt { .. } | Self::Shard(_))
+    }
+
+    /// The dataset or its settings can never work (a bad manifest or field, no training
+    /// sample): do not retry.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, Self::Invalid { .. } | Self::NoTrainingSamples { .. } | Self::Manifest(_))
+    }
+}
+
 /// Where the loader is: the next sample is number `cursor` of epoch `epoch`'s order (counting
 /// held-out samples too, so the position never depends on the split's bookkeeping).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -1,8 +1,13 @@
 //! The run's metrics: one JSON line per logging interval (`"kind": "train"`) and per validation
-//! pass (`"kind": "val"`) in `metrics.jsonl`, and the loss and validation curves as PNGs.
+//! pass (`"kind": "val"`) in `metrics.jsonl`, the same scalars and each validation's predictions
+//! sheet in a TensorBoard event file, and the loss and validation curves as PNGs.
 
+use crate::loader::Item;
+use crate::tensorboard::{EventLog, record_scalars};
 use crate::train::TrainError;
 use lodestar_plot::{Labels, Series, line_chart};
+use lodestar_world::picture::{GREEN, ORANGE};
+use lodestar_world::{Canvas, Grid, MODEL_SIZE, Point, RegionMask};
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,6 +16,9 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainRecord {
     pub step: u64,
+    /// Seconds since the Unix epoch when the interval ended (0 in logs older than the field).
+    #[serde(default)]
+    pub wall_time: f64,
     pub epoch: u64,
     pub loss_d_map: f64,
     pub loss_d_point: f64,
@@ -53,6 +61,9 @@ impl TrainRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ValRecord {
     pub step: u64,
+    /// Seconds since the Unix epoch when the pass ended (0 in logs older than the field).
+    #[serde(default)]
+    pub wall_time: f64,
     pub iou: f64,
     pub dice: f64,
     pub samples: usize,
@@ -66,10 +77,17 @@ pub enum Record {
 }
 
 impl Record {
-    fn step(&self) -> u64 {
+    pub fn step(&self) -> u64 {
         match self {
             Record::Train(r) => r.step,
             Record::Val(r) => r.step,
+        }
+    }
+
+    pub fn wall_time(&self) -> f64 {
+        match self {
+            Record::Train(r) => r.wall_time,
+            Record::Val(r) => r.wall_time,
         }
     }
 }
@@ -79,6 +97,7 @@ impl Record {
 pub struct MetricsLog {
     path: PathBuf,
     records: Vec<Record>,
+    events: EventLog,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
@@ -89,6 +108,9 @@ impl MetricsLog {
     /// Opens the log of a run resumed at `step`: lines past it (written after the checkpoint
     /// being resumed) are dropped, as that work is about to be redone.
     pub fn open(path: PathBuf, step: u64) -> Result<Self, TrainError> {
+        let dir = path.parent().map(Path::to_owned).unwrap_or_default();
+        let events =
+            EventLog::open(&dir, step).map_err(|source| TrainError::Io { path: dir.join("tensorboard"), source })?;
         let mut records = Vec::new();
         match std::fs::read_to_string(&path) {
             Ok(text) => {
@@ -111,7 +133,7 @@ impl MetricsLog {
             text.push('\n');
         }
         lodestar_world::atomic_write(&path, text.as_bytes()).map_err(io(&path))?;
-        Ok(Self { path, records })
+        Ok(Self { path, records, events })
     }
 
     pub fn records(&self) -> &[Record] {
@@ -123,6 +145,7 @@ impl MetricsLog {
         line.push('\n');
         let mut f = std::fs::OpenOptions::new().append(true).create(true).open(&self.path).map_err(io(&self.path))?;
         f.write_all(line.as_bytes()).map_err(io(&self.path))?;
+        self.events.scalars(r.step(), r.wall_time(), &record_scalars(&r)).map_err(io(self.events.path()))?;
         self.records.push(r);
         Ok(())
     }
@@ -131,7 +154,9 @@ impl MetricsLog {
         self.append(Record::Train(r))
     }
 
-    pub fn val(&mut self, r: ValRecord) -> Result<(), TrainError> {
+    /// A validation pass, with its predictions sheet for TensorBoard (`val/predictions`).
+    pub fn val(&mut self, r: ValRecord, sheet: &image::RgbImage) -> Result<(), TrainError> {
+        self.events.image(r.step, r.wall_time, "val/predictions", sheet).map_err(io(self.events.path()))?;
         self.append(Record::Val(r))
     }
 
@@ -166,4 +191,31 @@ impl MetricsLog {
         )
         .map_err(to_err)
     }
+}
+
+/// Rows of (map with start and goal, the target's ground truth in green, the prediction in
+/// orange) at the model's resolution, three pixels a cell.
+pub fn predictions_sheet(items: &[Item], predicted: &[RegionMask]) -> image::RgbImage {
+    let s = MODEL_SIZE;
+    let (tile, gap) = (3 * s, 4);
+    let rows = items.len().min(predicted.len()) as u32;
+    let mut sheet =
+        image::RgbImage::from_pixel(3 * tile + 2 * gap, (rows * (tile + gap)).max(1), image::Rgb([255, 255, 255]));
+    for (row, (item, pred)) in items.iter().zip(predicted).enumerate() {
+        // The map image's first channel is -1 on obstacles and 1 on free pixels.
+        let cells = item.map_image[..(s * s) as usize].iter().map(|&v| v < 0.0).collect();
+        let grid = Grid::from_cells(s, s, cells).expect("a model image has MODEL_SIZE² pixels");
+        let (sx, sy) = (s as f64 / item.map_size.0 as f64, s as f64 / item.map_size.1 as f64);
+        let at = |p: Point| Point { x: p.x * sx, y: p.y * sy };
+        for (col, region) in [None, Some((&item.region, GREEN)), Some((pred, ORANGE))].into_iter().enumerate() {
+            let mut canvas = Canvas::of_map(&grid, tile);
+            if let Some((r, rgb)) = region {
+                canvas.region(r, rgb);
+            }
+            canvas.start_goal(at(item.start), at(item.goal));
+            let (x, y) = (col as u32 * (tile + gap), row as u32 * (tile + gap));
+            image::imageops::replace(&mut sheet, canvas.image(), x as i64, y as i64);
+        }
+    }
+    sheet
 }

@@ -226,12 +226,18 @@ fn swap_dirs(a: &Path, b: &Path) -> std::io::Result<()> {
 }
 
 /// Test hook: `LODESTAR_FAULT=abort-in-<point>@<step>` aborts the process there, as a SIGKILL
-/// would (the trainer's checkpoint and this folder's swap share it).
+/// would (the trainer's checkpoint and this folder's swap share it). Only in this crate's unit
+/// tests and builds with the `fault-injection` feature: a release binary has no such switch.
+#[cfg(any(test, feature = "fault-injection"))]
 pub(crate) fn fault_point(point: &str, step: u64) {
     if std::env::var("LODESTAR_FAULT").ok().as_deref() == Some(&format!("abort-in-{point}@{step}")) {
         std::process::abort();
     }
 }
+
+#[cfg(not(any(test, feature = "fault-injection")))]
+#[inline(always)]
+pub(crate) fn fault_point(_point: &str, _step: u64) {}
 
 #[cfg(test)]
 mod tests {

@@ -5,9 +5,10 @@ use crate::config::TrainingConfig;
 use crate::loader::{
     Batch, Dataset, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items,
 };
-use crate::metrics::{MetricsLog, TrainRecord, ValRecord};
+use crate::metrics::{MetricsLog, TrainRecord, ValRecord, predictions_sheet};
 use crate::optim::Adam;
 use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
+use crate::tensorboard::wall_time;
 use candle_core::{Device, Tensor};
 use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss, named_trainable};
 use lodestar_world::RegionMask;
@@ -42,6 +43,23 @@ pub enum TrainError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
+}
+
+impl TrainError {
+    /// The dataset fails verification.
+    pub fn is_bad_data(&self) -> bool {
+        matches!(self, Self::Loader(l) if l.is_bad_data())
+    }
+
+    /// Settings, names or checkpoints that no retry can fix.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::Loader(l) => l.is_bad_input(),
+            Self::Mismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
+            Self::RunDir(r) => matches!(r, RunDirError::BadName(_) | RunDirError::BadPointer { .. }),
+            _ => false,
+        }
+    }
 }
 
 /// `meta.json` of a checkpoint.
@@ -193,13 +211,25 @@ impl Optimisers {
     }
 }
 
-/// Mean IoU and Dice of the generator's thresholded predictions on held-out items.
-pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device) -> Result<(f64, f64), TrainError> {
+/// A validation pass: mean IoU and Dice of the generator's thresholded predictions on held-out
+/// items, and the first predictions for the sheet.
+#[derive(Debug, Clone)]
+pub struct Validation {
+    pub iou: f64,
+    pub dice: f64,
+    pub examples: Vec<RegionMask>,
+}
+
+/// How many predictions a validation keeps for its sheet.
+const SHEET_ROWS: usize = 6;
+
+/// Validates the generator on held-out items.
+pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device) -> Result<Validation, TrainError> {
     if items.is_empty() {
-        return Ok((f64::NAN, f64::NAN));
+        return Ok(Validation { iou: f64::NAN, dice: f64::NAN, examples: Vec::new() });
     }
     let s = MODEL_SIZE as usize;
-    let (mut iou, mut dice) = (0.0, 0.0);
+    let (mut iou, mut dice, mut examples) = (0.0, 0.0, Vec::new());
     for chunk in items.chunks(32) {
         let b = assemble(chunk, model.point_radius, Position::default(), 0);
         let [map, point, noise, _] = b.tensors(device)?;
@@ -210,9 +240,12 @@ pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device)
                 RegionMask::from_model_image(&out[i * 3 * s * s..(i + 1) * 3 * s * s], MODEL_SIZE, model.threshold);
             iou += pred.iou(&item.region);
             dice += pred.dice(&item.region);
+            if examples.len() < SHEET_ROWS {
+                examples.push(pred);
+            }
         }
     }
-    Ok((iou / items.len() as f64, dice / items.len() as f64))
+    Ok(Validation { iou: iou / items.len() as f64, dice: dice / items.len() as f64, examples })
 }
 
 fn scalar(t: &Tensor) -> candle_core::Result<f64> {
@@ -294,10 +327,15 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
     let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
     let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;
     let mut initial_val = None;
+    let validation_record = |step: u64, v: &Validation| {
+        let record = ValRecord { step, wall_time: wall_time(), iou: v.iou, dice: v.dice, samples: val.len() };
+        (record, predictions_sheet(&val, &v.examples))
+    };
     if step == 0 {
-        let (iou, dice) = validate(&gan, &val, &opts.model, device)?;
-        initial_val = Some(iou);
-        log.val(ValRecord { step: 0, iou, dice, samples: val.len() })?;
+        let v = validate(&gan, &val, &opts.model, device)?;
+        initial_val = Some(v.iou);
+        let (record, sheet) = validation_record(0, &v);
+        log.val(record, &sheet)?;
     }
     let mut loader = Loader::start(
         dataset.clone(),
@@ -401,6 +439,7 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             let m = |i: usize| interval.sums[i] / k;
             let record = TrainRecord {
                 step,
+                wall_time: wall_time(),
                 epoch,
                 loss_d_map: m(0),
                 loss_d_point: m(1),
@@ -421,7 +460,22 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             if !bar.is_hidden() {
                 bar.println(record.summary());
             } else {
-                tracing::info!(target: "lodestar::train", "{}", record.summary());
+                tracing::info!(
+                    target: "lodestar::train",
+                    step = record.step,
+                    epoch = record.epoch,
+                    loss_d_map = record.loss_d_map,
+                    loss_d_point = record.loss_d_point,
+                    loss_g = record.loss_g,
+                    alpha1 = record.alpha1,
+                    alpha2 = record.alpha2,
+                    acc_real = record.acc_real,
+                    acc_fake = record.acc_fake,
+                    samples_per_s = record.samples_per_s,
+                    data_wait_share = record.data_wait_share,
+                    "{}",
+                    record.summary()
+                );
             }
             total_samples += interval.samples;
             last_metrics = serde_json::to_value(&record).expect("record serialises");
@@ -429,12 +483,13 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
             interval = Interval { started: Some(Instant::now()), ..Default::default() };
         }
         if step.is_multiple_of(t.validate_every) || step == t.steps {
-            let (iou, dice) = validate(&gan, &val, &opts.model, device)?;
-            final_val = Some(iou);
-            log.val(ValRecord { step, iou, dice, samples: val.len() })?;
+            let v = validate(&gan, &val, &opts.model, device)?;
+            final_val = Some(v.iou);
+            let (record, sheet) = validation_record(step, &v);
+            log.val(record, &sheet)?;
             if let Some(obj) = last_metrics.as_object_mut() {
-                obj.insert("val_iou".into(), iou.into());
-                obj.insert("val_dice".into(), dice.into());
+                obj.insert("val_iou".into(), v.iou.into());
+                obj.insert("val_dice".into(), v.dice.into());
             }
         }
         if step.is_multiple_of(t.checkpoint_every) || step == t.steps {

@@ -31,6 +31,15 @@ pub fn stream(seed: u64, path: &[u64]) -> StreamRng {
     ChaCha8Rng::from_seed(key)
 }
 
+/// A seed derived from `seed` and a path, for a whole derived dataset (an evaluation set, a
+/// retraining cycle): independent of every other path's, unlike `seed + offset`, which collides
+/// (seed + 1000·1000 = seed + 1000000) and overflows near `u64::MAX`. 63 bits, so that a config
+/// (TOML integers are signed 64-bit) can hold it.
+pub fn derive_seed(seed: u64, path: &[u64]) -> u64 {
+    use rand::RngCore;
+    stream(seed, path).next_u64() >> 1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -45,5 +54,14 @@ mod tests {
         assert_ne!(a, b);
         assert_eq!(a, c);
         assert_ne!(a, d);
+    }
+
+    #[test]
+    fn derived_seeds_do_not_collide_and_take_any_seed() {
+        let seeds: std::collections::HashSet<u64> =
+            (0..2000).map(|k| derive_seed(7, &[1, k])).chain([derive_seed(7, &[0])]).collect();
+        assert_eq!(seeds.len(), 2001);
+        assert_ne!(derive_seed(u64::MAX, &[0]), derive_seed(u64::MAX - 1, &[0]));
+        assert!(seeds.iter().all(|&s| i64::try_from(s).is_ok()), "a TOML integer holds every one");
     }
 }

@@ -1,9 +1,9 @@
 //! `lodestar eval`: scores one checkpoint, or every checkpoint a pattern matches (skipping those
 //! already evaluated on the same evaluation set).
 
-use crate::exit::{BadInput, VerifyFailed, bad_input};
+use crate::exit::bad_input;
 use clap::Args;
-use lodestar_evaluator::{EvalError, EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
+use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
 use lodestar_pipeline::store::is_url;
 use lodestar_pipeline::{Config, Dest};
 use std::path::{Path, PathBuf};
@@ -46,17 +46,6 @@ pub struct EvalArgs {
     pub force: bool,
 }
 
-fn classify(e: EvalError) -> anyhow::Error {
-    match e {
-        EvalError::Loader(lodestar_trainer::LoaderError::Corrupt { .. } | lodestar_trainer::LoaderError::Shard(_)) => {
-            VerifyFailed(e.to_string()).into()
-        }
-        EvalError::Loader(_) | EvalError::Checkpoint(_) | EvalError::Input { .. } => BadInput(e.to_string()).into(),
-        EvalError::Train(t) => super::train::classify(t),
-        other => other.into(),
-    }
-}
-
 /// The evaluation sets of the arguments: the dataset, then each unseen set.
 pub fn eval_sets(
     data: &str,
@@ -65,7 +54,7 @@ pub fn eval_sets(
 ) -> anyhow::Result<Vec<EvalSet>> {
     let dataset = |name: &str, loc: &str| -> anyhow::Result<EvalSet> {
         let store = Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared();
-        from_dataset(name, store, c.max_tasks, c.seed).map_err(classify)
+        Ok(from_dataset(name, store, c.max_tasks, c.seed)?)
     };
     let mut sets = vec![dataset("test", data)?];
     for (i, loc) in unseen.iter().enumerate() {
@@ -73,9 +62,7 @@ pub fn eval_sets(
         if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
             sets.push(dataset(&name, loc)?);
         } else {
-            sets.push(
-                from_maps(&name, Path::new(loc), c.tasks_per_map, c.min_distance_share, c.seed).map_err(classify)?,
-            );
+            sets.push(from_maps(&name, Path::new(loc), c.tasks_per_map, c.min_distance_share, c.seed)?);
         }
     }
     Ok(sets)
@@ -120,11 +107,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             config: config.clone(),
             leaderboard: Some(a.leaderboard.clone().unwrap_or_else(|| default_leaderboard(&ck))),
         };
-        let (report, computed) = if a.force {
-            (evaluate(&sets, &opts).map_err(classify)?, true)
-        } else {
-            evaluate_unless_done(&sets, &opts).map_err(classify)?
-        };
+        let (report, computed) =
+            if a.force { (evaluate(&sets, &opts)?, true) } else { evaluate_unless_done(&sets, &opts)? };
         if computed {
             print_summary(&report, &out);
         } else {

@@ -18,7 +18,10 @@ pub struct GenerateArgs {
     pub out: String,
     /// Generate only this shard (a worker). `auto` reads SLURM_ARRAY_TASK_ID or
     /// JOB_COMPLETION_INDEX, and is the default when either is set.
-    #[arg(long)]
+    #[arg(long, value_parser = super::ListedValues(&[
+        ("auto", "SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX"),
+        ("N", "shard N, from 0"),
+    ]))]
     pub shard_index: Option<String>,
     /// Override the config's dataset.num_shards (every worker of a dataset must agree).
     #[arg(long)]
@@ -82,8 +85,7 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
                 if progress {
                     println!("progress {n}");
                 }
-            })
-            .map_err(|e| if e.is_permanent() { bad_input(e.to_string()) } else { e.into() })?;
+            })?;
             let samples = match outcome {
                 Outcome::Written { location, samples, bytes } => {
                     tracing::info!(shard = index, samples, bytes, %location, "shard committed");

@@ -7,10 +7,12 @@ use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct LeaderboardArgs {
+    /// The leaderboard file `eval` appends to.
     #[arg(long, default_value = "checkpoints/leaderboard.jsonl")]
     pub file: PathBuf,
-    /// connectivity_strict, connectivity_paper, iou, dice, speedup or unseen_connectivity_strict.
-    #[arg(long, default_value = "connectivity_strict")]
+    /// The metric to rank by (higher is better).
+    #[arg(long, default_value = "connectivity_strict",
+        value_parser = clap::builder::PossibleValuesParser::new(LeaderboardEntry::METRICS.iter().copied()))]
     pub by: String,
     /// Show at most this many rows.
     #[arg(long, default_value_t = 20)]
@@ -18,9 +20,6 @@ pub struct LeaderboardArgs {
 }
 
 pub fn run(a: LeaderboardArgs) -> anyhow::Result<()> {
-    if !LeaderboardEntry::METRICS.contains(&a.by.as_str()) {
-        return Err(bad_input(format!("--by {:?}: expected one of {}", a.by, LeaderboardEntry::METRICS.join(", "))));
-    }
     let mut entries = read_leaderboard(&a.file).map_err(|e| bad_input(e.to_string()))?;
     // The newest line per (checkpoint, eval set) wins.
     let mut seen = std::collections::HashSet::new();

@@ -18,6 +18,7 @@ pub struct SampleArgs {
     /// Map family: rectangles, disks, corridors, rooms or clutter.
     #[arg(long)]
     family: MapFamily,
+    /// Seed of the map's random stream.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Map side in cells.

@@ -1,5 +1,7 @@
 //! Subcommands, one file each.
 
+mod completions;
+mod config;
 pub(crate) mod eval;
 pub(crate) mod generate;
 mod leaderboard;
@@ -16,6 +18,9 @@ use crate::logging::LogFormat;
 use clap::{Args, Parser, Subcommand};
 use lodestar_pipeline::Config;
 use std::path::{Path, PathBuf};
+
+/// The package version and the commit it was built from (`build.rs`; "unknown" outside git).
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("LODESTAR_COMMIT"), ")");
 
 /// The source tree this binary was built from: where `models/` lives on a fresh clone.
 const SOURCE_TREE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
@@ -45,7 +50,7 @@ pub(crate) fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
 }
 
 #[derive(Debug, Parser)]
-#[command(name = "lodestar", version, about = "Learned sampling heuristics for RRT* on 2-D grid maps")]
+#[command(name = "lodestar", version = VERSION, about = "Learned sampling heuristics for RRT* on 2-D grid maps")]
 pub struct Cli {
     #[command(flatten)]
     pub global: Global,
@@ -86,6 +91,12 @@ enum Command {
     /// Datasets: inspect, verify, export a sample, build the manifest.
     #[command(subcommand)]
     Shards(shards::ShardsCommand),
+    /// Print the effective config (a file over the built-in defaults), every key, as TOML.
+    Config(config::ConfigArgs),
+    /// Shell completions for bash, zsh, fish, elvish or PowerShell, to stdout.
+    Completions(completions::CompletionsArgs),
+    /// The man pages (roff), to stdout or a folder.
+    Man(completions::ManArgs),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
@@ -100,8 +111,37 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Retrain(args) => retrain::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Leaderboard(args) => leaderboard::run(args),
+        Command::Config(args) => config::run(args),
+        Command::Completions(args) => completions::completions(args),
+        Command::Man(args) => completions::man(args),
     }
 }
+
+/// A value parser for flags whose values are a few words plus an open pattern (`cuda:N`, a shard
+/// number): it lists them for help and completions, and lets the command check the value.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ListedValues(pub &'static [(&'static str, &'static str)]);
+
+impl clap::builder::TypedValueParser for ListedValues {
+    type Value = String;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<String, clap::Error> {
+        clap::builder::StringValueParser::new().parse_ref(cmd, arg, value)
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(self.0.iter().map(|(name, help)| clap::builder::PossibleValue::new(*name).help(*help))))
+    }
+}
+
+/// `--device`'s values.
+pub(crate) const DEVICES: ListedValues =
+    ListedValues(&[("cpu", "the CPU"), ("cuda", "GPU 0 (a build with --features cuda)"), ("cuda:N", "GPU N")]);
 
 /// Parses `X,Y` into a point.
 pub(crate) fn parse_point(s: &str) -> Result<lodestar_world::Point, String> {
@@ -110,5 +150,47 @@ pub(crate) fn parse_point(s: &str) -> Result<lodestar_world::Point, String> {
     match (num(x), num(y)) {
         (Some(x), Some(y)) => Ok(lodestar_world::Point::new(x, y)),
         _ => Err(format!("expected two finite numbers X,Y, found {s:?}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// Every flag and argument of every subcommand says what it does, and the flags with a
+    /// closed set of values list them.
+    #[test]
+    fn every_argument_has_help() {
+        fn walk(cmd: &clap::Command, path: &str, missing: &mut Vec<String>) {
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if id != "help" && id != "version" && arg.get_help().is_none() {
+                    missing.push(format!("{path} {id}"));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                if sub.get_about().is_none() {
+                    missing.push(format!("{path} {} (about)", sub.get_name()));
+                }
+                walk(sub, &format!("{path} {}", sub.get_name()), missing);
+            }
+        }
+        let cmd = Cli::command();
+        cmd.clone().debug_assert();
+        let mut missing = Vec::new();
+        walk(&cmd, "lodestar", &mut missing);
+        assert!(missing.is_empty(), "arguments without help: {missing:#?}");
+        let values = |sub: &[&str], arg: &str| {
+            let mut c = &cmd;
+            for s in sub {
+                c = c.find_subcommand(s).unwrap();
+            }
+            let a = c.get_arguments().find(|a| a.get_id() == arg).unwrap();
+            a.get_possible_values().iter().map(|v| v.get_name().to_owned()).collect::<Vec<_>>()
+        };
+        assert!(values(&["leaderboard"], "by").contains(&"speedup".to_owned()));
+        assert!(values(&["train"], "device").contains(&"cuda".to_owned()));
+        assert!(values(&["generate"], "shard_index").contains(&"auto".to_owned()));
     }
 }

@@ -86,6 +86,7 @@ pub struct PlanArgs {
     /// Stop as soon as the path costs this much or less.
     #[arg(long)]
     target_cost: Option<f64>,
+    /// Seed of the planner's random stream (the same seed, map and query give the same path).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Also compute the exact optimum (visibility graph) and report the cost ratio.

@@ -16,10 +16,19 @@ pub struct RetrainArgs {
     /// Worker processes for generation (default: the cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Override training.device: cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
+    #[arg(long, value_parser = super::DEVICES)]
+    pub device: Option<String>,
 }
 
 pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
-    let config = super::load_config(a.config.as_deref())?;
+    let mut config = super::load_config(a.config.as_deref())?;
+    if let Some(d) = &a.device {
+        config.training.device.clone_from(d);
+        if let Err((key, value, expected)) = config.training.check() {
+            return Err(crate::exit::bad_input(format!("--device ({key}) {value}: expected {expected}")));
+        }
+    }
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let opts = RetrainOptions {
         config,
@@ -28,10 +37,7 @@ pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
         exe: std::env::current_exe()?,
         jobs,
     };
-    let o = retrain_cycle(&opts).map_err(|e| match e {
-        e @ lodestar_pipeline::RetrainError::Locked { .. } => anyhow::Error::from(crate::exit::TempFail(e.to_string())),
-        e => e.into(),
-    })?;
+    let o = retrain_cycle(&opts)?;
     let best = o.previous_best.map_or("none".to_owned(), |b| format!("{b:.4}"));
     println!(
         "cycle {}: {} parts, {} samples; candidate {} has {} {:.4} (promoted: {best}) → {}",

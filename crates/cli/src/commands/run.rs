@@ -7,7 +7,7 @@ use super::generate::GenerateArgs;
 use super::train::{TrainArgs, train_run};
 use clap::Args;
 use lodestar_evaluator::EvalOptions;
-use lodestar_pipeline::retrain::EVAL_SEED_OFFSET;
+use lodestar_pipeline::retrain::eval_seed;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -22,6 +22,9 @@ pub struct RunArgs {
     /// Worker processes for generation (default: the cores).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Override training.device: cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
+    #[arg(long, value_parser = super::DEVICES)]
+    pub device: Option<String>,
 }
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
@@ -46,7 +49,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     eprintln!("[2/4] generate the evaluation set {}", eval_data.display());
     super::generate::run(gen_args(
         &eval_data,
-        Some(config.dataset.seed + EVAL_SEED_OFFSET),
+        Some(eval_seed(config.dataset.seed)),
         Some(config.evaluation.eval_shards),
     ))?;
     eprintln!("[3/4] train run {name} → {}", checkpoints.join(&name).display());
@@ -61,7 +64,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         batch_size: None,
         checkpoint_every: None,
         seed: None,
-        device: "cpu".into(),
+        device: a.device.clone(),
     })?;
     eprintln!("[4/4] evaluate {}", summary.latest.display());
     let sets = eval_sets(&eval_data.display().to_string(), &[], &config.evaluation)?;
@@ -74,8 +77,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
             config: config.evaluation.clone(),
             leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
         },
-    )
-    .map_err(|e| anyhow::anyhow!(e))?;
+    )?;
     if !computed {
         eprintln!("      already evaluated on this set; kept {}", out.join("eval.json").display());
     }

@@ -12,23 +12,34 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Subcommand)]
 pub enum ShardsCommand {
     /// Counts, families, sizes and config of a dataset folder or one shard.
-    Inspect { path: PathBuf },
+    Inspect {
+        /// A dataset folder or one shard file.
+        path: PathBuf,
+    },
     /// Check every shard (footer, chunk CRCs, sample count, size, hash, config) against the
     /// manifest; one line per bad shard, exit code 4 if any. DIR may be an object-store URL.
-    Verify { dir: String },
+    Verify {
+        /// The dataset folder or object-store URL.
+        dir: String,
+    },
     /// Draw one sample: map, region, every path, start and goal.
     Export(ExportArgs),
     /// Build or refresh manifest.json from the committed shards (e.g. after many machines wrote
     /// them). DIR may be an object-store URL.
-    Index { dir: String },
+    Index {
+        /// The dataset folder or object-store URL.
+        dir: String,
+    },
 }
 
 #[derive(Debug, Args)]
 pub struct ExportArgs {
+    /// The shard file.
     file: PathBuf,
     /// Sample ordinal within the shard.
     #[arg(long)]
     sample: u64,
+    /// Where to write the picture.
     #[arg(long)]
     png: PathBuf,
 }

@@ -1,10 +1,10 @@
 //! `lodestar train`: trains (or resumes) a run on a dataset.
 
-use crate::exit::{BadInput, VerifyFailed, bad_input};
+use crate::exit::bad_input;
 use clap::Args;
 use lodestar_gan::Preset;
 use lodestar_pipeline::{Config, Dest};
-use lodestar_trainer::{Dataset, LoaderError, TrainError, TrainOptions, parse_device, train};
+use lodestar_trainer::{Dataset, TrainOptions, parse_device, train};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,6 +21,7 @@ pub struct TrainArgs {
     /// Run name: checkpoints go to CHECKPOINTS/RUN.
     #[arg(long, default_value = "default")]
     pub run: String,
+    /// Folder of runs: the run's checkpoints go to CHECKPOINTS/RUN.
     #[arg(long, default_value = "checkpoints")]
     pub checkpoints: PathBuf,
     /// Continue from the run's `latest` checkpoint (starts fresh when it has none).
@@ -32,16 +33,18 @@ pub struct TrainArgs {
     /// Override training.steps (the step to stop at).
     #[arg(long)]
     pub steps: Option<u64>,
+    /// Override training.batch_size.
     #[arg(long)]
     pub batch_size: Option<usize>,
+    /// Override training.checkpoint_every.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
     /// Override training.seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
+    /// Override training.device: cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
+    #[arg(long, value_parser = super::DEVICES)]
+    pub device: Option<String>,
 }
 
 /// Loads the config and applies the command-line overrides (checked like the file).
@@ -55,6 +58,9 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
     t.batch_size = args.batch_size.unwrap_or(t.batch_size);
     t.checkpoint_every = args.checkpoint_every.unwrap_or(t.checkpoint_every);
     t.seed = args.seed.unwrap_or(t.seed);
+    if let Some(d) = &args.device {
+        t.device.clone_from(d);
+    }
     if let Err((key, value, expected)) = config.training.check() {
         return Err(bad_input(format!(
             "--{}: {value}: expected {expected}",
@@ -82,13 +88,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 /// Trains as the arguments say and returns the summary.
 pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSummary> {
     let config = effective_config(args)?;
-    let device = parse_device(&args.device).map_err(bad_input)?;
+    let device = parse_device(&config.training.device).map_err(bad_input)?;
     let stores = args
         .data
         .iter()
         .map(|d| Dest::parse(d).map(Dest::into_shared).map_err(|e| bad_input(e.to_string())))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let dataset = Arc::new(Dataset::open_parts(stores).map_err(classify_loader)?);
+    let dataset = Arc::new(Dataset::open_parts(stores)?);
     let opts = TrainOptions {
         run: args.run.clone(),
         checkpoints: args.checkpoints.clone(),
@@ -101,29 +107,5 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSumm
         progress: std::io::stderr().is_terminal(),
         init_from: None,
     };
-    train(dataset, &opts).map_err(classify)
-}
-
-fn classify_loader(e: LoaderError) -> anyhow::Error {
-    match e {
-        LoaderError::Corrupt { .. } | LoaderError::Shard(_) => VerifyFailed(e.to_string()).into(),
-        LoaderError::Invalid { .. } | LoaderError::NoTrainingSamples { .. } | LoaderError::Manifest(_) => {
-            BadInput(e.to_string()).into()
-        }
-        LoaderError::Io { .. } => e.into(),
-    }
-}
-
-/// Exit codes: bad data 4, settings that can never work 3, the rest 1.
-pub fn classify(e: TrainError) -> anyhow::Error {
-    match e {
-        TrainError::Loader(l) => classify_loader(l),
-        TrainError::Mismatch { .. }
-        | TrainError::Exists { .. }
-        | TrainError::Meta { .. }
-        | TrainError::RunDir(
-            lodestar_trainer::RunDirError::BadName(_) | lodestar_trainer::RunDirError::BadPointer { .. },
-        ) => BadInput(e.to_string()).into(),
-        other => other.into(),
-    }
+    Ok(train(dataset, &opts)?)
 }
