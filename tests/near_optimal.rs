@@ -6,8 +6,9 @@
 mod common;
 
 use common::{ok, open, same, text};
+use lodestar_shards::Dataset;
 use lodestar_shards::RegionKind;
-use lodestar_trainer::{Batch, Dataset, Loader, LoaderOptions, Position, Split};
+use lodestar_trainer::{Batch, Loader, LoaderOptions, Position, Split};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::sync::Arc;

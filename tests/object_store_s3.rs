@@ -80,15 +80,15 @@ fn s3_dataset_matches_local_and_create_only_puts_pick_one_winner() {
         ("aws_allow_http", "true"),
     ]
     .map(|(k, v)| (k.to_owned(), v.to_owned()));
-    let store = lodestar_pipeline::Dest::parse_with(url, options).unwrap();
+    let store = lodestar_generate::Dest::parse_with(url, options).unwrap();
     for name in ["shard-00000.mcap", "shard-00001.mcap", "shard-00002.mcap", "manifest.json"] {
         let remote = store.store().read(name).unwrap().unwrap();
         assert_eq!(remote, std::fs::read(local.path().join(name)).unwrap(), "{name} differs");
     }
     // A create-only put on an existing shard is refused (moto answers 412).
-    let lodestar_pipeline::Dest::Object(dir) = &store else { panic!("not an object store") };
-    assert_eq!(dir.put_create("shard-00000.mcap", b"junk").unwrap(), lodestar_pipeline::store::Created::AlreadyExists);
-    assert_eq!(dir.put_create("scratch.bin", b"a").unwrap(), lodestar_pipeline::store::Created::Created);
+    let lodestar_generate::Dest::Object(dir) = &store else { panic!("not an object store") };
+    assert_eq!(dir.put_create("shard-00000.mcap", b"junk").unwrap(), lodestar_generate::store::Created::AlreadyExists);
+    assert_eq!(dir.put_create("scratch.bin", b"a").unwrap(), lodestar_generate::store::Created::Created);
 
     // Two workers race for one shard of a fresh dataset: one commits, the other exits cleanly.
     let slow = tempfile::tempdir().unwrap();

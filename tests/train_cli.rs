@@ -4,7 +4,8 @@
 mod common;
 
 use common::{lodestar, ok, open, run, same, text};
-use lodestar_trainer::{Batch, Dataset, Loader, LoaderOptions, Position, Split};
+use lodestar_shards::Dataset;
+use lodestar_trainer::{Batch, Loader, LoaderOptions, Position, Split};
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::sync::Arc;

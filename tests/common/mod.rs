@@ -2,8 +2,8 @@
 //! checks, and the loader's view of a dataset folder. Each test file uses a subset.
 #![allow(dead_code)]
 
-use lodestar_shards::LocalDir;
-use lodestar_trainer::{Batch, Dataset, SharedStore};
+use lodestar_shards::{Dataset, LocalDir, SharedStore};
+use lodestar_trainer::Batch;
 use std::path::Path;
 use std::process::{Command, Output};
 use std::sync::Arc;

@@ -57,12 +57,17 @@ fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
         Some(code(e.is_bad_data(), e.is_bad_input()))
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::LoaderError>() {
         Some(code(e.is_bad_data(), e.is_bad_input()))
+    } else if let Some(e) = e.downcast_ref::<lodestar_shards::DatasetError>() {
+        Some(code(e.is_bad_data(), e.is_bad_input()))
+    } else if e.is::<lodestar_gan::CheckpointError>() {
+        // A checkpoint that does not load will not load on a retry either.
+        Some(BAD_INPUT)
     } else if let Some(e) = e.downcast_ref::<lodestar_evaluator::EvalError>() {
         Some(code(e.is_bad_data(), e.is_bad_input()))
-    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::GenerateError>() {
+    } else if let Some(e) = e.downcast_ref::<lodestar_generate::GenerateError>() {
         Some(code(false, e.is_bad_input()))
     } else {
-        e.downcast_ref::<lodestar_pipeline::pool::PoolError>().map(|e| code(false, e.is_bad_input()))
+        e.downcast_ref::<lodestar_generate::PoolError>().map(|e| code(false, e.is_bad_input()))
     }
 }
 

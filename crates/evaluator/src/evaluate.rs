@@ -7,7 +7,7 @@ use crate::score::{
     quartiles, rrt_star_comparison,
 };
 use crate::tasks::{EvalSet, EvalTask};
-use lodestar_gan::RegionPredictor;
+use lodestar_gan::{ModelMeta, RegionPredictor};
 use lodestar_shards::RegionKind;
 use lodestar_world::RegionMask;
 use lodestar_world::Repair;
@@ -462,20 +462,18 @@ fn method_stats(
 pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, EvalError> {
     let c = &opts.config;
     let started = Instant::now();
-    let mut predictor = RegionPredictor::load(&opts.checkpoint)?;
-    // A checkpoint without meta.json (a bare generator) is fine; a meta.json that does not load
-    // or breaks a bound is an error, not a silent fallback to defaults.
-    let meta = if opts.checkpoint.join("meta.json").exists() {
-        Some(lodestar_trainer::CheckpointMeta::load(&opts.checkpoint)?)
-    } else {
-        None
+    // The predictor reads its threshold, point radius and repair from meta.json itself; a
+    // checkpoint without one (a bare generator) is fine, a meta.json that does not load or breaks
+    // a bound is an error, not a silent fallback to defaults.
+    let predictor = RegionPredictor::load(&opts.checkpoint)?;
+    let meta = ModelMeta::load(&opts.checkpoint)?;
+    let target = match meta.as_ref().map(|m| &m.training["target"]) {
+        None | Some(serde_json::Value::Null) => RegionKind::default(),
+        Some(v) => serde_json::from_value(v.clone()).map_err(|e| EvalError::Input {
+            path: opts.checkpoint.join("meta.json"),
+            message: format!("`training.target`: {e}"),
+        })?,
     };
-    if let Some(m) = &meta {
-        predictor.threshold = m.model.threshold;
-        predictor.point_radius = m.model.point_radius;
-        predictor.repair = m.model.repair;
-    }
-    let target = meta.as_ref().map(|m| m.training.target).unwrap_or_default();
     let delta = meta.as_ref().map_or(DEFAULT_DELTA, near_optimal_delta);
     let sets: Vec<EvalSet> = sets
         .iter()
@@ -571,7 +569,7 @@ fn planner_runs(set: &EvalSet, c: &EvaluationConfig, target: RegionKind) -> usiz
 const DEFAULT_DELTA: f64 = 0.05;
 
 /// The δ a checkpoint's dataset made its band with.
-fn near_optimal_delta(meta: &lodestar_trainer::CheckpointMeta) -> f64 {
+fn near_optimal_delta(meta: &ModelMeta) -> f64 {
     meta.config
         .pointer("/generation/near_optimal_delta")
         .and_then(|v| v.as_f64())

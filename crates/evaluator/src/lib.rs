@@ -4,7 +4,8 @@
 //! ground-truth region (oracle, the upper bound) and a straight corridor (the floor) as
 //! baselines in the same run. Writes `eval.json`, `report.md`, PNG plots, and a leaderboard line.
 //!
-//! This crate owns evaluation. It must not train.
+//! This crate owns evaluation. It must not train, and does not link the trainer: it reads
+//! datasets through `lodestar_shards::Dataset` and checkpoints through `lodestar_gan`.
 
 pub mod config;
 pub mod evaluate;
@@ -25,11 +26,9 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     #[error(transparent)]
-    Loader(#[from] lodestar_trainer::LoaderError),
+    Dataset(#[from] lodestar_shards::DatasetError),
     #[error(transparent)]
     Checkpoint(#[from] lodestar_gan::CheckpointError),
-    #[error(transparent)]
-    Train(#[from] lodestar_trainer::TrainError),
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
     #[error("{path}: {source}")]
@@ -43,19 +42,14 @@ pub enum EvalError {
 impl EvalError {
     /// An evaluation set fails verification.
     pub fn is_bad_data(&self) -> bool {
-        match self {
-            Self::Loader(l) => l.is_bad_data(),
-            Self::Train(t) => t.is_bad_data(),
-            _ => false,
-        }
+        matches!(self, Self::Dataset(d) if d.is_bad_data())
     }
 
     /// A checkpoint, map or set that can never be evaluated: do not retry.
     pub fn is_bad_input(&self) -> bool {
         match self {
-            Self::Loader(l) => !l.is_bad_data(),
+            Self::Dataset(d) => !d.is_bad_data(),
             Self::Checkpoint(_) | Self::Input { .. } => true,
-            Self::Train(t) => t.is_bad_input(),
             _ => false,
         }
     }

@@ -2,8 +2,7 @@
 //! a fixed seed on a folder of imported maps (MovingAI `.map`, ROS `.yaml`, `.png`).
 
 use crate::EvalError;
-use lodestar_shards::DatasetStore;
-use lodestar_trainer::Dataset;
+use lodestar_shards::{Dataset, DatasetStore};
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, PngImport, Point, RegionMask, TaskOptions, load_map, sample_tasks};
 use rand::seq::SliceRandom;

@@ -13,7 +13,7 @@ pub mod model;
 pub mod predictor;
 pub mod preset;
 
-pub use checkpoint::CheckpointError;
+pub use checkpoint::{CheckpointError, ModelMeta};
 pub use gan::{Gan, Net, is_running_stat, named_trainable, parameter_count, trainable};
 pub use loss::{PixelLoss, bce_with_logits, discriminator_loss, dynamic_weights, generator_loss};
 pub use model::{Discriminator, DiscriminatorKind, Generator};

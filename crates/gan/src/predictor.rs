@@ -38,7 +38,8 @@ pub struct RegionPredictor {
 }
 
 impl RegionPredictor {
-    /// Loads `dir/generator.safetensors`; the preset comes from its metadata.
+    /// Loads `dir/generator.safetensors` (the preset comes from its metadata), read as
+    /// `dir/meta.json`'s model config says (threshold, point radius, repair) when there is one.
     pub fn load(dir: &Path) -> Result<Self, CheckpointError> {
         let path = dir.join("generator.safetensors");
         let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
@@ -50,7 +51,21 @@ impl RegionPredictor {
         let gan =
             Gan::new(preset, 0, &device).map_err(|source| CheckpointError::Candle { path: path.clone(), source })?;
         load(&gan.generator.vars, &path, preset)?;
-        Ok(Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None })
+        let mut predictor = Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None };
+        // The checkpoint says how its generator is read: threshold, point radius, repair.
+        if let Some(meta) = crate::checkpoint::ModelMeta::load(dir)? {
+            if meta.model.preset != preset {
+                return Err(CheckpointError::Preset {
+                    path: dir.join("meta.json"),
+                    found: meta.model.preset.name().to_owned(),
+                    expected: preset,
+                });
+            }
+            predictor.threshold = meta.model.threshold;
+            predictor.point_radius = meta.model.point_radius;
+            predictor.repair = meta.model.repair;
+        }
+        Ok(predictor)
     }
 
     /// From networks already in memory (e.g. during training).

@@ -3,9 +3,11 @@
 //! time spent waiting for data per preset, and evaluation wall time per 100 tasks.
 //! `LODESTAR_BENCH_PRESETS=tiny,small` picks presets; `LODESTAR_BENCH_STEPS` the steps timed.
 
-use lodestar_pipeline::{Config, Dest, generate_shard};
+use lodestar_generate::{Dest, generate_shard};
+use lodestar_pipeline::Config;
+use lodestar_shards::{Dataset, SharedStore};
 use lodestar_shards::{LocalDir, Manifest};
-use lodestar_trainer::{Dataset, Loader, LoaderOptions, Position, SharedStore, Split, TrainOptions, train};
+use lodestar_trainer::{Loader, LoaderOptions, Position, Split, TrainOptions, train};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -22,7 +24,7 @@ fn main() {
     let config = Config::default_pipeline();
     let dest = Dest::parse(data.to_str().unwrap()).unwrap();
     for i in 0..config.dataset.num_shards {
-        generate_shard(&config, i, &dest, |_| {}).unwrap();
+        generate_shard(&config.spec(), i, &dest, |_| {}).unwrap();
     }
     Manifest::build(&data).unwrap().write(&data).unwrap();
     let store: SharedStore = Arc::new(LocalDir::new(&data));

@@ -7,11 +7,10 @@
 //! ends in the same state. A lock file keeps a second cycle out.
 
 use crate::config::Config;
-use crate::pool::{PoolOptions, run_local};
-use crate::store::Dest;
 use lodestar_evaluator::{EvalOptions, LeaderboardEntry, evaluate_unless_done, from_dataset};
-use lodestar_shards::{LocalDir, Manifest};
-use lodestar_trainer::{Dataset, RunDir, SharedStore, TrainOptions, train};
+use lodestar_generate::{Dest, PoolOptions, run_local};
+use lodestar_shards::{Dataset, LocalDir, Manifest, SharedStore};
+use lodestar_trainer::{RunDir, TrainOptions, train};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -105,14 +104,14 @@ pub enum RetrainError {
     #[error("training.device: {message}")]
     Device { message: String },
     #[error("generation: {0}")]
-    Generate(Box<crate::pool::PoolError>),
+    Generate(Box<lodestar_generate::PoolError>),
     #[error("generation: {0}")]
     Manifest(Box<lodestar_shards::ManifestError>),
     // Boxed: these errors are large, and this one travels by value through every stage.
     #[error(transparent)]
     Train(Box<lodestar_trainer::TrainError>),
     #[error(transparent)]
-    Loader(Box<lodestar_trainer::LoaderError>),
+    Dataset(Box<lodestar_shards::DatasetError>),
     #[error(transparent)]
     RunDir(Box<lodestar_trainer::RunDirError>),
     #[error(transparent)]
@@ -128,9 +127,9 @@ macro_rules! boxed_from {
         }
     )*};
 }
-boxed_from!(Train: lodestar_trainer::TrainError, Loader: lodestar_trainer::LoaderError,
+boxed_from!(Train: lodestar_trainer::TrainError, Dataset: lodestar_shards::DatasetError,
     RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError,
-    Generate: crate::pool::PoolError, Manifest: lodestar_shards::ManifestError);
+    Generate: lodestar_generate::PoolError, Manifest: lodestar_shards::ManifestError);
 
 impl RetrainError {
     /// Another cycle holds the lock: running again later is the answer.
@@ -142,7 +141,7 @@ impl RetrainError {
     pub fn is_bad_data(&self) -> bool {
         match self {
             Self::Train(e) => e.is_bad_data(),
-            Self::Loader(e) => e.is_bad_data(),
+            Self::Dataset(e) => e.is_bad_data(),
             Self::Eval(e) => e.is_bad_data(),
             _ => false,
         }
@@ -154,7 +153,7 @@ impl RetrainError {
             Self::State { .. } | Self::Device { .. } => true,
             Self::Generate(e) => e.is_bad_input(),
             Self::Train(e) => e.is_bad_input(),
-            Self::Loader(e) => e.is_bad_input(),
+            Self::Dataset(e) => e.is_bad_input(),
             Self::Eval(e) => e.is_bad_input(),
             Self::RunDir(e) => matches!(**e, lodestar_trainer::RunDirError::BadName(_)),
             _ => false,
@@ -199,8 +198,6 @@ pub struct CycleOutcome {
 #[derive(Debug, Clone)]
 pub struct RetrainOptions {
     pub config: Config,
-    /// The config file workers read (`None`: the embedded default).
-    pub config_path: Option<PathBuf>,
     pub workdir: PathBuf,
     /// The `lodestar` binary (generation workers).
     pub exe: PathBuf,
@@ -213,13 +210,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RetrainError + '_ {
 
 /// Generates a complete dataset into `out` (skipping committed shards) and writes its manifest.
 pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u32) -> Result<Manifest, RetrainError> {
-    let mut config = opts.config.clone();
-    config.dataset.seed = seed;
-    config.dataset.num_shards = shards;
+    let mut spec = opts.config.spec();
+    spec.dataset.seed = seed;
+    spec.dataset.num_shards = shards;
     let pool = PoolOptions {
         exe: opts.exe.clone(),
-        config_path: opts.config_path.clone(),
-        worker_args: vec!["--seed".into(), seed.to_string(), "--num-shards".into(), shards.to_string()],
         out: out.display().to_string(),
         jobs: opts.jobs,
         retries: 2,
@@ -227,7 +222,7 @@ pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u3
     };
     let runtime =
         tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().map_err(io(out))?;
-    runtime.block_on(run_local(&config, pool))?;
+    runtime.block_on(run_local(&spec, pool))?;
     drop(runtime);
     let dest = Dest::Local(LocalDir::new(out));
     let manifest = Manifest::build_in(dest.store())?;

@@ -1,7 +1,7 @@
 //! The engine recipes in pipeline/ agree with the worker's contract (a Kubernetes cluster is not
 //! available here; Slurm's recipe runs for real in tests/slurm/array_vs_local.sh).
 
-use lodestar_pipeline::PERMANENT_FAILURE_CODE;
+use lodestar_generate::PERMANENT_FAILURE_CODE;
 
 fn yaml(name: &str) -> serde_yaml_ng::Value {
     let path = format!("{}/../../pipeline/k8s/{name}", env!("CARGO_MANIFEST_DIR"));

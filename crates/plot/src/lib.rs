@@ -85,9 +85,9 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// never sees a half-drawn file).
 pub fn line_chart(path: &Path, labels: &Labels, series: &[Series], size: (u32, u32)) -> Result<(), PlotError> {
     register_font();
-    let tmp = temp_name(path);
+    let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
     {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(path, e))?;
         let (x0, x1) = bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
         let (y0, y1) = bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
@@ -124,7 +124,7 @@ pub fn line_chart(path: &Path, labels: &Labels, series: &[Series], size: (u32, u
             .map_err(|e| err(path, e))?;
         root.present().map_err(|e| err(path, e))?;
     }
-    std::fs::rename(&tmp, path).map_err(|e| err(path, e))
+    write_png(path, buf, size)
 }
 
 /// One box (quartiles, whiskers at 1.5 IQR) per named group of values, groups left to right.
@@ -135,9 +135,9 @@ pub fn box_plot(
     size: (u32, u32),
 ) -> Result<(), PlotError> {
     register_font();
-    let tmp = temp_name(path);
+    let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
     {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(path, e))?;
         let names: Vec<String> = groups.iter().map(|g| g.0.clone()).collect();
         let (y0, y1) = bounds(groups.iter().flat_map(|g| g.1.iter().copied()));
@@ -170,6 +170,15 @@ pub fn box_plot(
         }
         root.present().map_err(|e| err(path, e))?;
     }
+    write_png(path, buf, size)
+}
+
+/// Encodes an RGB buffer as PNG through a temporary name, so a reader never sees a half-written
+/// file.
+fn write_png(path: &Path, rgb: Vec<u8>, (w, h): (u32, u32)) -> Result<(), PlotError> {
+    let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err(path, "the drawing buffer has the wrong size"))?;
+    let tmp = temp_name(path);
+    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| err(path, e))?;
     std::fs::rename(&tmp, path).map_err(|e| err(path, e))
 }
 

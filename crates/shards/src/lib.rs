@@ -1,9 +1,11 @@
 //! The dataset format: the sample schema (protobuf, stored as the MCAP schema so generic MCAP
 //! tools decode it), the MCAP shard writer and reader (zstd chunks, CRCs, chunk indexes, atomic
-//! commit), Foxglove preview channels, the `manifest.json` of a dataset, and verification.
+//! commit), Foxglove preview channels, the `manifest.json` of a dataset, verification, and
+//! [`Dataset`]: verified reads of a dataset of one or more parts, for every stage that reads one.
 //!
 //! This crate owns bytes on disk. It must not know about training or planning.
 
+pub mod dataset;
 pub mod error;
 pub mod manifest;
 pub mod preview;
@@ -18,6 +20,7 @@ pub mod proto {
     include!(concat!(env!("OUT_DIR"), "/lodestar.rs"));
 }
 
+pub use dataset::{Dataset, DatasetError, ShardRef, SharedStore};
 pub use error::{SampleError, ShardError};
 pub use manifest::{
     DatasetReport, MANIFEST_FILE, Manifest, ManifestError, ManifestShard, ShardReport, list_shards,

@@ -1,6 +1,6 @@
-//! Trains the conditional GAN on a dataset of MCAP shards: a streaming, verifying, shuffling
-//! data loader whose order depends only on (seed, epoch); the training loop with n_critic
-//! discriminator steps, the dynamic weighting and Adam with saved moments; checkpoints written
+//! Trains the conditional GAN on a dataset of MCAP shards (read through
+//! `lodestar_shards::Dataset`): a streaming, shuffling data loader whose order depends only on
+//! (seed, epoch); the training loop with n_critic discriminator steps, the dynamic weighting and Adam with saved moments; checkpoints written
 //! atomically with a `latest` pointer; bit-exact resume; JSONL metrics, TensorBoard event files
 //! and loss-curve PNGs.
 //!
@@ -15,9 +15,7 @@ pub mod tensorboard;
 pub mod train;
 
 pub use config::{LrSchedule, TrainingConfig};
-pub use loader::{
-    Batch, Dataset, Loader, LoaderError, LoaderOptions, Position, ShardRef, SharedStore, Split, epoch_plan,
-};
+pub use loader::{Batch, Loader, LoaderError, LoaderOptions, Position, Split, epoch_plan};
 pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord, predictions_sheet};
 pub use optim::Adam;
 pub use run_dir::{RunDir, RunDirError, parse_step_name, step_name};

@@ -1,15 +1,12 @@
-//! The streaming data loader: reads a dataset's shards through its manifest, verifies every shard
-//! it reads (size and SHA-256 against the manifest, chunk CRCs in the reader), shuffles, and
-//! turns samples into model-image batches ahead of the trainer.
+//! The streaming data loader: reads a dataset's shards through [`Dataset`] (which verifies every
+//! shard it reads), shuffles, and turns samples into model-image batches ahead of the trainer.
 //!
 //! The order is a pure function of (seed, epoch) and the manifest: shards are permuted per
 //! epoch, taken `shuffle_window` at a time, and the samples of each window permuted together.
 //! Decoding and rasterising run on the rayon pool, but results are collected in plan order, so
 //! the thread count never changes a batch. The loader's whole state is a [`Position`].
 
-use lodestar_shards::{
-    DatasetStore, Manifest, ManifestError, ManifestShard, RegionKind, Sample, ShardError, ShardReader,
-};
+use lodestar_shards::{Dataset, DatasetError, RegionKind, Sample};
 use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, region_image, square_symmetry};
 use lodestar_world::rng::{mix64, stream};
 use lodestar_world::{Point, RegionMask};
@@ -20,19 +17,12 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
-/// A dataset store shared with the loader's thread.
-pub type SharedStore = Arc<dyn DatasetStore + Send + Sync>;
-
 #[derive(Debug, thiserror::Error)]
 pub enum LoaderError {
     #[error(transparent)]
-    Manifest(#[from] ManifestError),
-    #[error(transparent)]
-    Shard(#[from] ShardError),
+    Dataset(#[from] DatasetError),
     #[error("{location}: {source}")]
     Io { location: String, source: std::io::Error },
-    #[error("{location}: fails verification: {message}")]
-    Corrupt { location: String, message: String },
     #[error("{location}: `{field}`: {message}")]
     Invalid { location: String, field: &'static str, message: String },
     #[error("{location}: no training sample: every map is held out for validation or has no task")]
@@ -42,13 +32,17 @@ pub enum LoaderError {
 impl LoaderError {
     /// The data fails verification: reading it again will not help.
     pub fn is_bad_data(&self) -> bool {
-        matches!(self, Self::Corrupt { .. } | Self::Shard(_))
+        matches!(self, Self::Dataset(d) if d.is_bad_data())
     }
 
     /// The dataset or its settings can never work (a bad manifest or field, no training
     /// sample): do not retry.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Invalid { .. } | Self::NoTrainingSamples { .. } | Self::Manifest(_))
+        match self {
+            Self::Dataset(d) => d.is_bad_input(),
+            Self::Invalid { .. } | Self::NoTrainingSamples { .. } => true,
+            Self::Io { .. } => false,
+        }
     }
 }
 
@@ -58,211 +52,6 @@ impl LoaderError {
 pub struct Position {
     pub epoch: u64,
     pub cursor: u64,
-}
-
-/// One part of a dataset: a folder (or prefix) with its own manifest.
-struct Part {
-    store: SharedStore,
-    manifest: Manifest,
-    maps_per_shard: u32,
-}
-
-/// One shard of a dataset: its part and its manifest entry.
-#[derive(Debug, Clone)]
-pub struct ShardRef {
-    pub part: usize,
-    pub entry: ManifestShard,
-}
-
-/// An opened dataset: one or more parts (each a complete dataset with its manifest; a dataset
-/// that grows by cycles of generation is a list of parts), and verified reads of their shards.
-pub struct Dataset {
-    parts: Vec<Part>,
-    shards: Vec<ShardRef>,
-    digest: String,
-}
-
-impl std::fmt::Debug for Dataset {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Dataset").field("location", &self.location()).field("digest", &self.digest).finish()
-    }
-}
-
-fn open_part(store: SharedStore) -> Result<Part, LoaderError> {
-    let manifest = Manifest::load_from(store.as_ref())?;
-    let location = store.locate("manifest.json");
-    let field = |pointer: &str| manifest.config.pointer(pointer).and_then(|v| v.as_u64());
-    let maps_per_shard =
-        field("/dataset/maps_per_shard").filter(|n| (1..=MAX_MAPS_PER_SHARD).contains(n)).ok_or_else(|| {
-            LoaderError::Invalid {
-                location: location.clone(),
-                field: "config.dataset.maps_per_shard",
-                message: format!(
-                    "missing or out of range; expected a count of maps per shard in 1..={MAX_MAPS_PER_SHARD}"
-                ),
-            }
-        })?;
-    let maps = maps_per_shard * manifest.shards.len() as u64;
-    if maps > MAX_DATASET_MAPS {
-        return Err(LoaderError::Invalid {
-            location,
-            field: "config.dataset.maps_per_shard",
-            message: format!("{maps} maps in all; a dataset part may hold at most {MAX_DATASET_MAPS}"),
-        });
-    }
-    let region = field("/generation/region_size");
-    if region != Some(MODEL_SIZE as u64) {
-        return Err(LoaderError::Invalid {
-            location,
-            field: "config.generation.region_size",
-            message: format!("is {region:?}; the model needs {MODEL_SIZE}"),
-        });
-    }
-    Ok(Part { store, manifest, maps_per_shard: maps_per_shard as u32 })
-}
-
-/// The config's own bound on `dataset.maps_per_shard`, enforced on what a manifest says too.
-pub const MAX_MAPS_PER_SHARD: u64 = 100_000;
-/// Most maps of one dataset part: the split visits every map once when a run starts.
-pub const MAX_DATASET_MAPS: u64 = 100_000_000;
-/// Most map cells one shard may decode to (1 byte each): 2 GiB. A default shard is about 6M.
-pub const MAX_SHARD_DECODED_CELLS: u64 = 1 << 31;
-
-impl Dataset {
-    /// Loads and checks the manifest (it must describe model-sized regions).
-    pub fn open(store: SharedStore) -> Result<Self, LoaderError> {
-        Self::open_parts(vec![store])
-    }
-
-    /// A dataset made of several parts, in this order.
-    pub fn open_parts(stores: Vec<SharedStore>) -> Result<Self, LoaderError> {
-        let parts: Vec<Part> = stores.into_iter().map(open_part).collect::<Result<_, _>>()?;
-        let digests: Vec<String> = parts
-            .iter()
-            .map(|p| lodestar_shards::sha256_hex(&serde_json::to_vec(&p.manifest).expect("manifest serialises")))
-            .collect();
-        let digest = match digests.as_slice() {
-            [one] => one.clone(),
-            many => lodestar_shards::sha256_hex(many.join(",").as_bytes()),
-        };
-        let shards = parts
-            .iter()
-            .enumerate()
-            .flat_map(|(i, p)| p.manifest.shards.iter().map(move |e| ShardRef { part: i, entry: e.clone() }))
-            .collect();
-        Ok(Self { parts, shards, digest })
-    }
-
-    /// Every shard of every part, in order.
-    pub fn shards(&self) -> &[ShardRef] {
-        &self.shards
-    }
-
-    pub fn total_samples(&self) -> u64 {
-        self.parts.iter().map(|p| p.manifest.total_samples).sum()
-    }
-
-    /// The parts' dataset ids, joined by `+`.
-    pub fn dataset_id(&self) -> String {
-        self.parts.iter().map(|p| p.manifest.dataset_id.as_str()).collect::<Vec<_>>().join("+")
-    }
-
-    /// The manifest of part `part`.
-    pub fn manifest(&self, part: usize) -> &Manifest {
-        &self.parts[part].manifest
-    }
-
-    /// SHA-256 of the manifest (of the parts' manifest digests for several): names exactly this
-    /// dataset (shards, sizes, hashes, config).
-    pub fn digest(&self) -> &str {
-        &self.digest
-    }
-
-    pub fn location(&self) -> String {
-        let first = self.parts[0].store.locate("manifest.json");
-        if self.parts.len() == 1 { first } else { format!("{first} (+{} parts)", self.parts.len() - 1) }
-    }
-
-    /// Where shard `i` of the dataset is stored.
-    pub fn shard_location(&self, i: usize) -> String {
-        let s = &self.shards[i];
-        self.parts[s.part].store.locate(&s.entry.file)
-    }
-
-    pub fn maps_per_shard(&self, part: usize) -> u32 {
-        self.parts[part].maps_per_shard
-    }
-
-    /// Reads shard `i` and checks it against its manifest entry: size, SHA-256, sample count.
-    pub fn read_shard(&self, i: usize) -> Result<ShardReader, LoaderError> {
-        let ShardRef { part, entry } = &self.shards[i];
-        let store = &self.parts[*part].store;
-        let location = store.locate(&entry.file);
-        let bytes = store
-            .read(&entry.file)
-            .map_err(|source| LoaderError::Io { location: location.clone(), source })?
-            .ok_or_else(|| LoaderError::Corrupt { location: location.clone(), message: "missing".into() })?;
-        if bytes.len() as u64 != entry.bytes {
-            return Err(LoaderError::Corrupt {
-                location,
-                message: format!("{} bytes, the manifest says {}", bytes.len(), entry.bytes),
-            });
-        }
-        let sha = lodestar_shards::sha256_hex(&bytes);
-        if sha != entry.sha256 {
-            return Err(LoaderError::Corrupt {
-                location,
-                message: format!("SHA-256 {sha}, the manifest says {}", entry.sha256),
-            });
-        }
-        let reader = ShardReader::from_bytes(location.clone(), bytes)?;
-        if reader.len() != entry.samples {
-            return Err(LoaderError::Corrupt {
-                location,
-                message: format!("{} samples, the manifest says {}", reader.len(), entry.samples),
-            });
-        }
-        Ok(reader)
-    }
-
-    /// Every sample of a shard, in ordinal order, chunks decoded in parallel (CRC-checked).
-    pub fn read_samples(&self, i: usize) -> Result<Vec<Sample>, LoaderError> {
-        let reader = self.read_shard(i)?;
-        // What decoding the whole shard can cost, before any of it: samples × the largest map
-        // its metadata allows (a million tiny-on-disk copies of one map would be 40 GB).
-        let side = reader.max_map_side() as u64;
-        let cells = self.shards[i].entry.samples.saturating_mul(side * side);
-        if cells > MAX_SHARD_DECODED_CELLS {
-            return Err(LoaderError::Invalid {
-                location: reader.name().to_owned(),
-                field: "samples",
-                message: format!(
-                    "{} samples of maps up to {side}² decode to {cells} cells; a shard may hold at most {MAX_SHARD_DECODED_CELLS}",
-                    self.shards[i].entry.samples
-                ),
-            });
-        }
-        let chunks: Vec<Vec<Sample>> =
-            (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
-        let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
-        // Callers index by the manifest's count: a shard holding fewer is corrupt, not a panic.
-        let declared = self.shards[i].entry.samples;
-        if samples.len() as u64 != declared {
-            return Err(LoaderError::Corrupt {
-                location: reader.name().to_owned(),
-                message: format!("holds {} samples, the manifest says {declared}", samples.len()),
-            });
-        }
-        for (i, s) in samples.iter().enumerate() {
-            if s.ordinal != i as u64 || s.region.size() != MODEL_SIZE {
-                return Err(LoaderError::Corrupt {
-                    location: reader.name().to_owned(),
-                    message: format!("sample {i}: ordinal {} / region side {}", s.ordinal, s.region.size()),
-                });
-            }
-        }
-        Ok(samples)
-    }
 }
 
 /// The train/validation split, by map: a map is held out when a hash of (seed, shard, map) falls
@@ -284,7 +73,7 @@ impl Split {
         // Streamed, not collected: a part may hold up to MAX_DATASET_MAPS maps.
         let maps = || {
             dataset
-                .shards
+                .shards()
                 .iter()
                 .flat_map(|s| (0..dataset.maps_per_shard(s.part)).map(move |m| (s.part, s.entry.index, m)))
         };

@@ -85,7 +85,7 @@ pub fn crc32c(bytes: &[u8]) -> u32 {
 /// TFRecord's masked CRC: a CRC over data that holds CRCs is weak, so the stored one is rotated.
 fn masked_crc(bytes: &[u8]) -> u32 {
     let c = crc32c(bytes);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 /// One TFRecord frame: length, its masked CRC, the data, its masked CRC.

@@ -2,15 +2,14 @@
 //! the dynamic weighting, Adam per network, validation IoU, checkpoints, metrics.
 
 use crate::config::TrainingConfig;
-use crate::loader::{
-    Batch, Dataset, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items,
-};
+use crate::loader::{Batch, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items};
 use crate::metrics::{MetricsLog, TrainRecord, ValRecord, predictions_sheet};
 use crate::optim::Adam;
 use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
 use crate::tensorboard::wall_time;
 use candle_core::{Device, Tensor};
 use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss, named_trainable};
+use lodestar_shards::Dataset;
 use lodestar_world::RegionMask;
 use lodestar_world::raster::MODEL_SIZE;
 use serde::{Deserialize, Serialize};

@@ -4,8 +4,9 @@
 use crate::exit::bad_input;
 use clap::Args;
 use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
-use lodestar_pipeline::store::is_url;
-use lodestar_pipeline::{Config, Dest};
+use lodestar_generate::Dest;
+use lodestar_generate::store::is_url;
+use lodestar_pipeline::Config;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]

@@ -2,7 +2,8 @@
 
 use crate::exit::bad_input;
 use clap::Args;
-use lodestar_pipeline::{Config, Dest, Outcome, PoolOptions, generate_shard, run_local};
+use lodestar_generate::{Dest, Outcome, PoolOptions, generate_shard, run_local};
+use lodestar_pipeline::Config;
 use lodestar_shards::Manifest;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -66,14 +67,11 @@ fn shard_index(arg: Option<&str>, jobs: Option<usize>) -> anyhow::Result<Option<
 
 pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
     let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
-    let mut worker_args = Vec::new();
     if let Some(n) = a.num_shards {
         config.dataset.num_shards = n;
-        worker_args.extend(["--num-shards".to_owned(), n.to_string()]);
     }
     if let Some(s) = a.seed {
         config.dataset.seed = s;
-        worker_args.extend(["--seed".to_owned(), s.to_string()]);
     }
     let text = toml::to_string(&config)?;
     config = Config::from_toml(&text, "the config with its overrides").map_err(|e| bad_input(e.to_string()))?;
@@ -81,7 +79,7 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
     match shard_index(a.shard_index.as_deref(), a.jobs)? {
         Some(index) => {
             let progress = a.worker_progress;
-            let outcome = generate_shard(&config, index, &dest, |n| {
+            let outcome = generate_shard(&config.spec(), index, &dest, |n| {
                 if progress {
                     println!("progress {n}");
                 }
@@ -109,15 +107,14 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
             let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
             let opts = PoolOptions {
                 exe: std::env::current_exe()?,
-                config_path: a.config.clone(),
-                worker_args,
                 out: a.out.clone(),
                 jobs,
                 retries: a.retries,
                 progress_bar: std::io::stderr().is_terminal(),
             };
             let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-            let report = runtime.block_on(run_local(&config, opts))?;
+            // The workers get the effective spec (overrides applied), never this config file.
+            let report = runtime.block_on(run_local(&config.spec(), opts))?;
             drop(runtime);
             let manifest = Manifest::build_in(dest.store())?;
             let location = manifest.write_to(dest.store())?;

@@ -178,13 +178,8 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let region = match (&a.region, &a.checkpoint, planner) {
         (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
         (None, Some(dir), _) => {
-            let mut predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
-            if dir.join("meta.json").exists() {
-                let meta = lodestar_trainer::CheckpointMeta::load(dir).map_err(|e| bad_input(e.to_string()))?;
-                predictor.threshold = meta.model.threshold;
-                predictor.point_radius = meta.model.point_radius;
-                predictor.repair = meta.model.repair;
-            }
+            // The checkpoint's meta.json sets the threshold, point radius and repair.
+            let predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
             let predicted = predictor.predict(&grid, a.start, a.goal, a.seed)?;
             println!("region: {} of 64×64 pixels predicted by {}", predicted.mask.count(), dir.display());
             Some(predicted.mask)

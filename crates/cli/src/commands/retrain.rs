@@ -30,13 +30,7 @@ pub fn run(a: RetrainArgs) -> anyhow::Result<()> {
         }
     }
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let opts = RetrainOptions {
-        config,
-        config_path: a.config.clone(),
-        workdir: a.workdir.clone(),
-        exe: std::env::current_exe()?,
-        jobs,
-    };
+    let opts = RetrainOptions { config, workdir: a.workdir.clone(), exe: std::env::current_exe()?, jobs };
     let o = retrain_cycle(&opts)?;
     let best = o.previous_best.map_or("none".to_owned(), |b| format!("{b:.4}"));
     println!(

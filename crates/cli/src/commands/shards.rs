@@ -3,7 +3,7 @@
 use crate::exit::{VerifyFailed, bad_input};
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use lodestar_pipeline::{Dest, redact};
+use lodestar_generate::{Dest, redact};
 use lodestar_shards::{Manifest, ShardReader, list_shards, verify_store};
 use lodestar_world::picture::{Canvas, GREEN, ORANGE};
 use std::collections::BTreeMap;
@@ -54,7 +54,7 @@ pub fn run(cmd: ShardsCommand) -> anyhow::Result<()> {
             let manifest = Manifest::build_in(dest.store())?;
             // The manifest job runs after every worker: what killed workers left can go.
             if let Some(local) = dest.local() {
-                lodestar_pipeline::pool::remove_stale_temp_files(local);
+                lodestar_generate::pool::remove_stale_temp_files(local);
             }
             let path = manifest.write_to(dest.store())?;
             println!(

@@ -3,8 +3,10 @@
 use crate::exit::bad_input;
 use clap::Args;
 use lodestar_gan::Preset;
-use lodestar_pipeline::{Config, Dest};
-use lodestar_trainer::{Dataset, TrainOptions, parse_device, train};
+use lodestar_generate::Dest;
+use lodestar_pipeline::Config;
+use lodestar_shards::Dataset;
+use lodestar_trainer::{TrainOptions, parse_device, train};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;

@@ -1,6 +1,6 @@
-//! One worker, one shard: a pure function of (config, shard index) that commits atomically.
+//! One worker, one shard: a pure function of (spec, shard index) that commits atomically.
 
-use crate::config::Config;
+use crate::config::GenerationSpec;
 use crate::store::{Created, Dest};
 use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks, near_optimal_bands};
 use lodestar_shards::{
@@ -77,8 +77,8 @@ pub struct ShardMap {
 }
 
 /// Draws map `m` of shard `shard` and its tasks (deterministic in the config).
-pub fn shard_map(config: &Config, shard: u32, m: u32) -> Result<ShardMap, GenerateError> {
-    let (d, g) = (&config.dataset, &config.generation);
+pub fn shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<ShardMap, GenerateError> {
+    let (d, g) = (&spec.dataset, &spec.generation);
     let mix = FamilyMix(d.families.clone());
     let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
     let topts = TaskOptions {
@@ -136,18 +136,18 @@ fn committed(dest: &Dest, name: &str, config_hash: &str) -> Result<Option<u64>, 
 /// local folder the shard is renamed into place; into an object store it is staged locally and
 /// uploaded create-only, so of two attempts exactly one commits and the other exits cleanly.
 pub fn generate_shard(
-    config: &Config,
+    spec: &GenerationSpec,
     index: u32,
     dest: &Dest,
     progress: impl FnMut(u64),
 ) -> Result<Outcome, GenerateError> {
-    let d = &config.dataset;
+    let d = &spec.dataset;
     if index >= d.num_shards {
         return Err(GenerateError::BadIndex { index, num_shards: d.num_shards });
     }
     let name = shard_file_name(index);
     let location = dest.store().locate(&name);
-    let hash = config.generation_hash();
+    let hash = spec.generation_hash();
     if let Some(samples) = committed(dest, &name, &hash)? {
         return Ok(Outcome::AlreadyCommitted { location, samples });
     }
@@ -161,12 +161,12 @@ pub fn generate_shard(
             // A killed attempt at this shard (a Slurm or Kubernetes worker) left its temporary
             // file; a concurrent live attempt keeps its own (it holds the file's lock).
             lodestar_shards::remove_stale_temps(&dir.0, Some(index)).map_err(io(&location))?;
-            let (samples, bytes) = write_shard(config, index, &dir.0, &hash, progress)?;
+            let (samples, bytes) = write_shard(spec, index, &dir.0, &hash, progress)?;
             Ok(Outcome::Written { location, samples, bytes })
         }
         Dest::Object(store) => {
             let staging = tempfile::tempdir().map_err(io(&location))?;
-            let (samples, bytes) = write_shard(config, index, staging.path(), &hash, progress)?;
+            let (samples, bytes) = write_shard(spec, index, staging.path(), &hash, progress)?;
             let data = std::fs::read(staging.path().join(&name)).map_err(io(&location))?;
             match store.put_create(&name, &data).map_err(io(&location))? {
                 Created::Created => Ok(Outcome::Written { location, samples, bytes }),
@@ -185,19 +185,19 @@ pub fn generate_shard(
 
 /// Writes shard `index` into the local folder `dir`; returns (samples, bytes).
 fn write_shard(
-    config: &Config,
+    spec: &GenerationSpec,
     index: u32,
     dir: &Path,
     hash: &str,
     mut progress: impl FnMut(u64),
 ) -> Result<(u64, u64), GenerateError> {
-    let (d, g) = (&config.dataset, &config.generation);
+    let (d, g) = (&spec.dataset, &spec.generation);
     let info = ShardInfo {
         dataset_id: d.name.clone(),
         dataset_seed: d.seed,
         shard_index: index,
         num_shards: d.num_shards,
-        config_json: config.generation_json(),
+        config_json: spec.generation_json(),
         config_hash: hash.to_owned(),
         code_version: env!("CARGO_PKG_VERSION").to_owned(),
     };
@@ -222,7 +222,7 @@ fn write_shard(
     };
     let mut ordinal = 0u64;
     for m in 0..d.maps_per_shard {
-        let map = shard_map(config, index, m)?;
+        let map = shard_map(spec, index, m)?;
         let checker = CollisionChecker::new(&map.grid);
         let pairs: Vec<_> = map.tasks.iter().map(|t| (t.start, t.goal)).collect();
         let truths = ground_truth_tasks(&checker, &pairs, &gt, d.seed, &[index as u64, m as u64, RUNS]);

@@ -4,7 +4,7 @@
 //! This is an engine for one machine only. Across machines lodestar runs on existing engines
 //! (Slurm job arrays, Kubernetes Indexed Jobs) that start the same worker command.
 
-use crate::config::Config;
+use crate::config::GenerationSpec;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
@@ -22,10 +22,6 @@ pub const PERMANENT_FAILURE_CODE: i32 = 3;
 pub struct PoolOptions {
     /// The `lodestar` binary to run as workers.
     pub exe: PathBuf,
-    /// The config file the workers read (`None`: the embedded default).
-    pub config_path: Option<PathBuf>,
-    /// Overrides passed on to every worker (e.g. `--num-shards`).
-    pub worker_args: Vec<String>,
     /// Dataset folder or object-store URL.
     pub out: String,
     /// Worker processes at a time.
@@ -86,18 +82,22 @@ enum Attempt {
     Failed(String),
 }
 
-async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &ProgressBar) -> Result<Attempt, PoolError> {
+async fn run_worker(
+    opts: &PoolOptions,
+    spec_file: &Path,
+    index: u32,
+    threads: usize,
+    bar: &ProgressBar,
+) -> Result<Attempt, PoolError> {
     let mut cmd = Command::new(&opts.exe);
     cmd.arg("generate")
+        .arg("--config")
+        .arg(spec_file)
         .arg("--out")
         .arg(&opts.out)
         .arg("--shard-index")
         .arg(index.to_string())
         .arg("--worker-progress");
-    if let Some(c) = &opts.config_path {
-        cmd.arg("--config").arg(c);
-    }
-    cmd.args(&opts.worker_args);
     cmd.env("RAYON_NUM_THREADS", threads.to_string())
         .env_remove("SLURM_ARRAY_TASK_ID")
         .env_remove("JOB_COMPLETION_INDEX")
@@ -156,14 +156,23 @@ async fn run_worker(opts: &PoolOptions, index: u32, threads: usize, bar: &Progre
 
 /// Runs every shard of the dataset on this machine. On success the caller writes the manifest
 /// (outside any async runtime, since object stores block on their own).
-pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport, PoolError> {
+pub async fn run_local(spec: &GenerationSpec, opts: PoolOptions) -> Result<PoolReport, PoolError> {
     let clock = Instant::now();
     if !crate::store::is_url(&opts.out) {
         let dir = Path::new(&opts.out);
         std::fs::create_dir_all(dir).map_err(|source| PoolError::Io { location: opts.out.clone(), source })?;
         remove_stale_temp_files(dir);
     }
-    let total = config.dataset.num_shards;
+    // Workers read the effective spec from a file of this run's own, never the caller's config
+    // file (which may change, or hold overrides only the caller applied).
+    let spec_dir =
+        tempfile::tempdir().map_err(|source| PoolError::Io { location: "a temporary folder".into(), source })?;
+    let spec_file = spec_dir.path().join("generation.toml");
+    let text = toml::to_string(spec).expect("a spec serialises to TOML");
+    std::fs::write(&spec_file, text)
+        .map_err(|source| PoolError::Io { location: spec_file.display().to_string(), source })?;
+    let spec_file = Arc::new(spec_file);
+    let total = spec.dataset.num_shards;
     let jobs = opts.jobs.max(1);
     // Each worker gets its share of the cores (or what RAYON_NUM_THREADS says), so J workers
     // never oversubscribe the machine.
@@ -173,8 +182,8 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
         .and_then(|v| v.parse::<usize>().ok())
         .filter(|&t| t > 0)
         .unwrap_or((cores / jobs).max(1));
-    let g = &config.generation;
-    let estimate = total as u64 * config.dataset.maps_per_shard as u64 * (g.min_tasks + g.max_tasks) as u64 / 2;
+    let g = &spec.generation;
+    let estimate = total as u64 * spec.dataset.maps_per_shard as u64 * (g.min_tasks + g.max_tasks) as u64 / 2;
     let bar = if opts.progress_bar { ProgressBar::new(estimate) } else { ProgressBar::hidden() };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/~{len} samples {per_sec} ETA {eta}")
@@ -185,7 +194,7 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
     let permits = Arc::new(Semaphore::new(jobs));
     let mut set = tokio::task::JoinSet::new();
     for index in 0..total {
-        let (opts, permits, bar) = (opts.clone(), permits.clone(), bar.clone());
+        let (opts, permits, bar, spec_file) = (opts.clone(), permits.clone(), bar.clone(), spec_file.clone());
         set.spawn(async move {
             let _permit = permits.acquire_owned().await.expect("semaphore open");
             let mut why = String::new();
@@ -194,7 +203,7 @@ pub async fn run_local(config: &Config, opts: PoolOptions) -> Result<PoolReport,
                     tracing::warn!(shard = index, attempt, reason = %why, "retrying shard");
                     tokio::time::sleep(Duration::from_millis(200 * attempt as u64)).await;
                 }
-                match run_worker(&opts, index, threads, &bar).await? {
+                match run_worker(&opts, &spec_file, index, threads, &bar).await? {
                     Attempt::Ok(n) => return Ok::<_, PoolError>((index, Ok(n))),
                     Attempt::Permanent(e) => return Ok((index, Err((format!("permanent failure: {e}"), true)))),
                     Attempt::Failed(e) => why = e,
