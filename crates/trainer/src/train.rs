@@ -258,144 +258,232 @@ fn accuracy(logits: &Tensor, real: bool) -> candle_core::Result<f64> {
     Ok(right as f64 / v.len().max(1) as f64)
 }
 
-#[derive(Default)]
-struct Interval {
-    steps: u64,
-    sums: [f64; 10],
-    samples: u64,
-    wait: f64,
-    started: Option<Instant>,
+/// One generator step's values, by name; a logging interval sums them and reports their means.
+#[derive(Debug, Default, Clone, Copy)]
+struct StepValues {
+    loss_d_map: f64,
+    loss_d_point: f64,
+    loss_g: f64,
+    adv_map: f64,
+    adv_point: f64,
+    pixel: f64,
+    alpha1: f64,
+    alpha2: f64,
+    acc_real: f64,
+    acc_fake: f64,
 }
 
-/// Trains (or resumes) a run on a dataset.
-pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
-    let run = RunDir::open(&opts.checkpoints, &opts.run)?;
-    let latest = run.latest()?;
-    let t = &opts.training;
-    let device = &opts.device;
-    let gan = Gan::new(opts.model.preset, t.seed, device)?;
-    let mut optim = Optimisers::new(&gan, t)?;
-    let mut position = Position::default();
-    let mut step = 0u64;
-    let same_model = |dir: &Path, meta: &CheckpointMeta| {
-        let (was, now) =
-            (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
-        match diff("model", &was, &now) {
-            Some((field, found, expected)) => {
-                Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })
-            }
-            None => Ok(()),
-        }
-    };
-    if let Some(dir) = &opts.init_from {
-        let meta = CheckpointMeta::load(dir)?;
-        same_model(dir, &meta)?;
-        gan.load(dir)?;
-        optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
-        step = meta.step;
-        tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
-    } else if let (Some(dir), None) = (&t.init_from, &latest) {
-        // Fine-tuning a new run: the weights only (a shipped model has no optimiser moments),
-        // and the run counts its own steps from 0.
-        let meta = CheckpointMeta::load(dir)?;
-        same_model(dir, &meta)?;
-        gan.load(dir)?;
-        tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
+impl StepValues {
+    fn add(&mut self, o: &Self) {
+        self.loss_d_map += o.loss_d_map;
+        self.loss_d_point += o.loss_d_point;
+        self.loss_g += o.loss_g;
+        self.adv_map += o.adv_map;
+        self.adv_point += o.adv_point;
+        self.pixel += o.pixel;
+        self.alpha1 += o.alpha1;
+        self.alpha2 += o.alpha2;
+        self.acc_real += o.acc_real;
+        self.acc_fake += o.acc_fake;
     }
-    match (&latest, opts.resume && opts.init_from.is_none()) {
-        (Some(_), false) if opts.init_from.is_some() => {}
-        (Some(dir), false) => {
-            return Err(TrainError::Exists {
-                run: run.root().to_owned(),
-                latest: dir.file_name().unwrap_or_default().to_string_lossy().into_owned(),
-            });
-        }
-        (Some(dir), true) => {
+}
+
+/// A logging interval: sums since the last metrics line.
+struct Interval {
+    steps: u64,
+    sums: StepValues,
+    samples: u64,
+    wait: f64,
+    started: Instant,
+    /// The learning rates of the interval's last step, and the epoch of its last batch.
+    lr: (f64, f64),
+    epoch: u64,
+}
+
+impl Interval {
+    fn new() -> Self {
+        let started = Instant::now();
+        Self { steps: 0, sums: StepValues::default(), samples: 0, wait: 0.0, started, lr: (0.0, 0.0), epoch: 0 }
+    }
+}
+
+/// A run in progress: restored (fresh, fine-tuned or resumed), then stepped, logged, validated
+/// and checkpointed by [`train`].
+struct Trainer<'a> {
+    opts: &'a TrainOptions,
+    dataset: Arc<Dataset>,
+    run: RunDir,
+    gan: Gan,
+    optim: Optimisers,
+    loader: Loader,
+    log: MetricsLog,
+    val: Vec<Item>,
+    step: u64,
+    start_step: u64,
+    position: Position,
+    /// The newest checkpoint written (named in errors), if any.
+    last_good: Option<String>,
+    /// The last metrics line and validation, copied into the next checkpoint's meta.
+    last_metrics: serde_json::Value,
+    interval: Interval,
+    total_wait: f64,
+    total_samples: u64,
+    started: Instant,
+    initial_val: Option<f64>,
+    final_val: Option<f64>,
+    bar: indicatif::ProgressBar,
+}
+
+impl<'a> Trainer<'a> {
+    /// Opens the run and restores its state: a warm start (`opts.init_from`), a fine-tune from
+    /// `training.init_from`'s weights, a resume from `latest`, or a fresh start (which is
+    /// validated once before the first step).
+    fn restore(dataset: Arc<Dataset>, opts: &'a TrainOptions) -> Result<Self, TrainError> {
+        let run = RunDir::open(&opts.checkpoints, &opts.run)?;
+        let latest = run.latest()?;
+        let t = &opts.training;
+        let device = &opts.device;
+        let gan = Gan::new(opts.model.preset, t.seed, device)?;
+        let mut optim = Optimisers::new(&gan, t)?;
+        let mut position = Position::default();
+        let mut step = 0u64;
+        let same_model = |dir: &Path, meta: &CheckpointMeta| {
+            let (was, now) =
+                (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
+            match diff("model", &was, &now) {
+                Some((field, found, expected)) => {
+                    Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })
+                }
+                None => Ok(()),
+            }
+        };
+        if let Some(dir) = &opts.init_from {
             let meta = CheckpointMeta::load(dir)?;
-            check_resumable(&meta, dir, opts, &dataset)?;
+            same_model(dir, &meta)?;
             gan.load(dir)?;
             optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
-            position = meta.position;
             step = meta.step;
-            tracing::info!(checkpoint = %dir.display(), step, epoch = position.epoch, "resuming");
+            tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
+        } else if let (Some(dir), None) = (&t.init_from, &latest) {
+            // Fine-tuning a new run: the weights only (a shipped model has no optimiser moments),
+            // and the run counts its own steps from 0.
+            let meta = CheckpointMeta::load(dir)?;
+            same_model(dir, &meta)?;
+            gan.load(dir)?;
+            tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
         }
-        (None, _) => {}
+        match (&latest, opts.resume && opts.init_from.is_none()) {
+            (Some(_), false) if opts.init_from.is_some() => {}
+            (Some(dir), false) => {
+                return Err(TrainError::Exists {
+                    run: run.root().to_owned(),
+                    latest: dir.file_name().unwrap_or_default().to_string_lossy().into_owned(),
+                });
+            }
+            (Some(dir), true) => {
+                let meta = CheckpointMeta::load(dir)?;
+                check_resumable(&meta, dir, opts, &dataset)?;
+                gan.load(dir)?;
+                optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
+                position = meta.position;
+                step = meta.step;
+                tracing::info!(checkpoint = %dir.display(), step, epoch = position.epoch, "resuming");
+            }
+            (None, _) => {}
+        }
+        let mut log = MetricsLog::open(run.metrics_path(), step)?;
+        let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
+        let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;
+        let mut initial_val = None;
+        if step == 0 {
+            let v = validate(&gan, &val, &opts.model, device)?;
+            initial_val = Some(v.iou);
+            let (record, sheet) = validation_record(0, &v, &val);
+            log.val(record, &sheet)?;
+        }
+        let loader = Loader::start(
+            dataset.clone(),
+            split,
+            LoaderOptions {
+                batch_size: t.batch_size,
+                seed: t.seed,
+                shuffle_window: t.shuffle_window,
+                prefetch: t.prefetch,
+                point_radius: opts.model.point_radius,
+                threads: t.loader_threads,
+                target: t.target,
+                augment: t.augment,
+            },
+            position,
+        );
+        let last_good = latest.map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned());
+        Ok(Self {
+            opts,
+            dataset,
+            run,
+            gan,
+            optim,
+            loader,
+            log,
+            val,
+            step,
+            start_step: step,
+            position,
+            last_good,
+            last_metrics: serde_json::Value::Null,
+            interval: Interval::new(),
+            total_wait: 0.0,
+            total_samples: 0,
+            started: Instant::now(),
+            initial_val,
+            final_val: None,
+            bar: progress_bar(opts.progress, step, t.steps),
+        })
     }
-    let start_step = step;
-    let mut log = MetricsLog::open(run.metrics_path(), step)?;
-    let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
-    let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;
-    let mut initial_val = None;
-    let validation_record = |step: u64, v: &Validation| {
-        let record = ValRecord { step, wall_time: wall_time(), iou: v.iou, dice: v.dice, samples: val.len() };
-        (record, predictions_sheet(&val, &v.examples))
-    };
-    if step == 0 {
-        let v = validate(&gan, &val, &opts.model, device)?;
-        initial_val = Some(v.iou);
-        let (record, sheet) = validation_record(0, &v);
-        log.val(record, &sheet)?;
-    }
-    let mut loader = Loader::start(
-        dataset.clone(),
-        split,
-        LoaderOptions {
-            batch_size: t.batch_size,
-            seed: t.seed,
-            shuffle_window: t.shuffle_window,
-            prefetch: t.prefetch,
-            point_radius: opts.model.point_radius,
-            threads: t.loader_threads,
-            target: t.target,
-            augment: t.augment,
-        },
-        position,
-    );
-    let bar = progress_bar(opts.progress, start_step, t.steps);
-    let (mut total_wait, total_started) = (0.0, Instant::now());
-    let mut total_samples = 0u64;
-    let mut interval = Interval { started: Some(Instant::now()), ..Default::default() };
-    let mut last_metrics = serde_json::Value::Null;
-    let mut last_good = latest.map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned());
-    let mut final_val = None;
-    let next_batch = |loader: &mut Loader, wait: &mut f64| -> Result<Batch, TrainError> {
+
+    fn next_batch(&mut self, wait: &mut f64) -> Result<Batch, TrainError> {
         let w = Instant::now();
-        let b = loader.next_batch()?;
+        let b = self.loader.next_batch()?;
         *wait += w.elapsed().as_secs_f64();
         Ok(b)
-    };
-    while step < t.steps {
-        let factor = t.lr_factor(step);
+    }
+
+    /// One generator step after `n_critic` steps of both discriminators, each on its own batch.
+    fn step(&mut self) -> Result<(), TrainError> {
+        let (t, device) = (&self.opts.training, &self.opts.device);
+        let factor = t.lr_factor(self.step);
         let (lr_g, lr_d) = (t.lr_generator * factor, t.lr_discriminator * factor);
         let mut wait = 0.0;
         let (mut lm, mut lp, mut acc_r, mut acc_f) = (0.0, 0.0, 0.0, 0.0);
         let mut last = None;
         for _ in 0..t.n_critic {
-            let batch = next_batch(&mut loader, &mut wait)?;
+            let batch = self.next_batch(&mut wait)?;
             let [map, point, noise, real] = batch.tensors(device)?;
+            let gan = &self.gan;
             let fake = gan.generator.model.forward_t(&map, &point, &noise, true)?.detach();
             let (rm, fm) =
                 (gan.d_map.model.forward_t(&map, &real, true)?, gan.d_map.model.forward_t(&map, &fake, true)?);
             let loss_m = discriminator_loss(&rm, &fm)?;
             lm = scalar(&loss_m)?;
-            optim.m.backward_step(&loss_m, lr_d)?;
+            self.optim.m.backward_step(&loss_m, lr_d)?;
             let (rp, fp) =
                 (gan.d_point.model.forward_t(&point, &real, true)?, gan.d_point.model.forward_t(&point, &fake, true)?);
             let loss_p = discriminator_loss(&rp, &fp)?;
             lp = scalar(&loss_p)?;
-            optim.p.backward_step(&loss_p, lr_d)?;
+            self.optim.p.backward_step(&loss_p, lr_d)?;
             acc_r += (accuracy(&rm, true)? + accuracy(&rp, true)?) / 2.0;
             acc_f += (accuracy(&fm, false)? + accuracy(&fp, false)?) / 2.0;
             for (what, v) in [("the map discriminator's loss", lm), ("the point discriminator's loss", lp)] {
                 if !v.is_finite() {
-                    return Err(non_finite(step + 1, what, v, &last_good));
+                    return Err(non_finite(self.step + 1, what, v, &self.last_good));
                 }
             }
-            interval.samples += batch.size as u64;
+            self.interval.samples += batch.size as u64;
             last = Some((map, point, noise, real, batch.next, batch.epoch));
         }
-        let (map, point, noise, real, next, batch_epoch) = last.expect("n_critic ≥ 1");
+        let (map, point, noise, real, next, epoch) = last.expect("n_critic ≥ 1");
         let weights = dynamic_weights(lm, lp, t.dynamic_k);
+        let gan = &self.gan;
         let fake = gan.generator.model.forward_t(&map, &point, &noise, true)?;
         let gl = generator_loss(
             &gan.d_map.model.forward_t(&map, &fake, true)?,
@@ -405,140 +493,178 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
         )?;
         let loss_g = scalar(&gl.total)?;
         if !loss_g.is_finite() {
-            return Err(non_finite(step + 1, "the generator's loss", loss_g, &last_good));
+            return Err(non_finite(self.step + 1, "the generator's loss", loss_g, &self.last_good));
         }
-        optim.g.backward_step(&gl.total, lr_g)?;
-        step += 1;
-        position = next;
-        let epoch = batch_epoch;
+        self.optim.g.backward_step(&gl.total, lr_g)?;
+        self.step += 1;
+        self.position = next;
         let n = t.n_critic as f64;
-        let values = [
-            lm,
-            lp,
+        self.interval.sums.add(&StepValues {
+            loss_d_map: lm,
+            loss_d_point: lp,
             loss_g,
-            gl.adversarial_map,
-            gl.adversarial_point,
-            gl.pixel,
-            gl.alpha1,
-            gl.alpha2,
-            acc_r / n,
-            acc_f / n,
-        ];
-        for (s, v) in interval.sums.iter_mut().zip(values) {
-            *s += v;
+            adv_map: gl.adversarial_map,
+            adv_point: gl.adversarial_point,
+            pixel: gl.pixel,
+            alpha1: gl.alpha1,
+            alpha2: gl.alpha2,
+            acc_real: acc_r / n,
+            acc_fake: acc_f / n,
+        });
+        self.interval.steps += 1;
+        self.interval.wait += wait;
+        self.interval.lr = (lr_g, lr_d);
+        self.interval.epoch = epoch;
+        self.total_wait += wait;
+        self.bar.set_position(self.step);
+        self.bar.set_message(format!("D_map {lm:.3} D_point {lp:.3} G {loss_g:.3}"));
+        Ok(())
+    }
+
+    /// The interval's metrics line (means of its steps), then a fresh interval.
+    fn log(&mut self) -> Result<(), TrainError> {
+        let i = &self.interval;
+        let elapsed = i.started.elapsed().as_secs_f64().max(1e-9);
+        let (k, s) = (i.steps.max(1) as f64, &i.sums);
+        let record = TrainRecord {
+            step: self.step,
+            wall_time: wall_time(),
+            epoch: i.epoch,
+            loss_d_map: s.loss_d_map / k,
+            loss_d_point: s.loss_d_point / k,
+            loss_g: s.loss_g / k,
+            adv_map: s.adv_map / k,
+            adv_point: s.adv_point / k,
+            pixel: s.pixel / k,
+            alpha1: s.alpha1 / k,
+            alpha2: s.alpha2 / k,
+            acc_real: s.acc_real / k,
+            acc_fake: s.acc_fake / k,
+            samples_per_s: i.samples as f64 / elapsed,
+            data_wait_s: i.wait,
+            data_wait_share: i.wait / elapsed,
+            lr_g: i.lr.0,
+            lr_d: i.lr.1,
+        };
+        if !self.bar.is_hidden() {
+            self.bar.println(record.summary());
+        } else {
+            tracing::info!(
+                target: "lodestar::train",
+                step = record.step,
+                epoch = record.epoch,
+                loss_d_map = record.loss_d_map,
+                loss_d_point = record.loss_d_point,
+                loss_g = record.loss_g,
+                alpha1 = record.alpha1,
+                alpha2 = record.alpha2,
+                acc_real = record.acc_real,
+                acc_fake = record.acc_fake,
+                samples_per_s = record.samples_per_s,
+                data_wait_share = record.data_wait_share,
+                "{}",
+                record.summary()
+            );
         }
-        interval.steps += 1;
-        interval.wait += wait;
-        total_wait += wait;
-        bar.set_position(step);
-        bar.set_message(format!("D_map {lm:.3} D_point {lp:.3} G {loss_g:.3}"));
-        if step.is_multiple_of(t.log_every) || step == t.steps {
-            let elapsed = interval.started.map(|s| s.elapsed().as_secs_f64()).unwrap_or(0.0).max(1e-9);
-            let k = interval.steps as f64;
-            let m = |i: usize| interval.sums[i] / k;
-            let record = TrainRecord {
-                step,
-                wall_time: wall_time(),
-                epoch,
-                loss_d_map: m(0),
-                loss_d_point: m(1),
-                loss_g: m(2),
-                adv_map: m(3),
-                adv_point: m(4),
-                pixel: m(5),
-                alpha1: m(6),
-                alpha2: m(7),
-                acc_real: m(8),
-                acc_fake: m(9),
-                samples_per_s: interval.samples as f64 / elapsed,
-                data_wait_s: interval.wait,
-                data_wait_share: interval.wait / elapsed,
-                lr_g,
-                lr_d,
-            };
-            if !bar.is_hidden() {
-                bar.println(record.summary());
-            } else {
-                tracing::info!(
-                    target: "lodestar::train",
-                    step = record.step,
-                    epoch = record.epoch,
-                    loss_d_map = record.loss_d_map,
-                    loss_d_point = record.loss_d_point,
-                    loss_g = record.loss_g,
-                    alpha1 = record.alpha1,
-                    alpha2 = record.alpha2,
-                    acc_real = record.acc_real,
-                    acc_fake = record.acc_fake,
-                    samples_per_s = record.samples_per_s,
-                    data_wait_share = record.data_wait_share,
-                    "{}",
-                    record.summary()
-                );
-            }
-            total_samples += interval.samples;
-            last_metrics = serde_json::to_value(&record).expect("record serialises");
-            log.train(record)?;
-            interval = Interval { started: Some(Instant::now()), ..Default::default() };
+        self.total_samples += i.samples;
+        self.last_metrics = serde_json::to_value(&record).expect("record serialises");
+        self.log.train(record)?;
+        self.interval = Interval::new();
+        Ok(())
+    }
+
+    /// A validation pass: its line, its predictions sheet, and its figures in the next meta.
+    fn validate(&mut self) -> Result<(), TrainError> {
+        let v = validate(&self.gan, &self.val, &self.opts.model, &self.opts.device)?;
+        self.final_val = Some(v.iou);
+        let (record, sheet) = validation_record(self.step, &v, &self.val);
+        self.log.val(record, &sheet)?;
+        if let Some(obj) = self.last_metrics.as_object_mut() {
+            obj.insert("val_iou".into(), v.iou.into());
+            obj.insert("val_dice".into(), v.dice.into());
         }
-        if step.is_multiple_of(t.validate_every) || step == t.steps {
-            let v = validate(&gan, &val, &opts.model, device)?;
-            final_val = Some(v.iou);
-            let (record, sheet) = validation_record(step, &v);
-            log.val(record, &sheet)?;
-            if let Some(obj) = last_metrics.as_object_mut() {
-                obj.insert("val_iou".into(), v.iou.into());
-                obj.insert("val_dice".into(), v.dice.into());
+        Ok(())
+    }
+
+    /// Commits a checkpoint of the current step (and redraws the curves).
+    fn checkpoint(&mut self) -> Result<(), TrainError> {
+        let (opts, t, step) = (self.opts, &self.opts.training, self.step);
+        let meta = CheckpointMeta {
+            format_version: META_FORMAT,
+            run: opts.run.clone(),
+            step,
+            position: self.position,
+            seed: t.seed,
+            rng: "counter-based: noise and shuffles are ChaCha8 streams of (seed, epoch, cursor)".into(),
+            model: opts.model.clone(),
+            training: t.clone(),
+            config: opts.config.clone(),
+            config_hash: opts.config_hash.clone(),
+            dataset: dataset_ref(&self.dataset),
+            optimizer_steps: [self.optim.g.step_count(), self.optim.m.step_count(), self.optim.p.step_count()],
+            metrics: self.last_metrics.clone(),
+        };
+        let (gan, optim) = (&self.gan, &self.optim);
+        let written = self.run.commit(step, t.keep_checkpoints, |dir| {
+            gan.save(dir, step, &opts.config_hash).map_err(|e| e.to_string())?;
+            fault_point("checkpoint", step);
+            optim.save(&dir.join("optimizer.safetensors"))?;
+            let json = serde_json::to_vec_pretty(&meta).expect("meta serialises");
+            lodestar_world::atomic_write(&dir.join("meta.json"), &json).map_err(|e| e.to_string())
+        })?;
+        match written {
+            Ok(path) => {
+                self.last_good = Some(step_name(step));
+                tracing::debug!(checkpoint = %path.display(), "checkpoint written");
+            }
+            Err(message) => {
+                return Err(TrainError::CheckpointWrite { path: self.run.root().join(step_name(step)), message });
             }
         }
-        if step.is_multiple_of(t.checkpoint_every) || step == t.steps {
-            let meta = CheckpointMeta {
-                format_version: META_FORMAT,
-                run: opts.run.clone(),
-                step,
-                position,
-                seed: t.seed,
-                rng: "counter-based: noise and shuffles are ChaCha8 streams of (seed, epoch, cursor)".into(),
-                model: opts.model.clone(),
-                training: t.clone(),
-                config: opts.config.clone(),
-                config_hash: opts.config_hash.clone(),
-                dataset: dataset_ref(&dataset),
-                optimizer_steps: [optim.g.step_count(), optim.m.step_count(), optim.p.step_count()],
-                metrics: last_metrics.clone(),
-            };
-            let written = run.commit(step, t.keep_checkpoints, |dir| {
-                gan.save(dir, step, &opts.config_hash).map_err(|e| e.to_string())?;
-                fault_point("checkpoint", step);
-                optim.save(&dir.join("optimizer.safetensors"))?;
-                let json = serde_json::to_vec_pretty(&meta).expect("meta serialises");
-                lodestar_world::atomic_write(&dir.join("meta.json"), &json).map_err(|e| e.to_string())
-            })?;
-            match written {
-                Ok(path) => {
-                    last_good = Some(step_name(step));
-                    tracing::debug!(checkpoint = %path.display(), "checkpoint written");
-                }
-                Err(message) => {
-                    return Err(TrainError::CheckpointWrite { path: run.root().join(step_name(step)), message });
-                }
-            }
-            log.plot(run.root())?;
+        self.log.plot(self.run.root())
+    }
+
+    fn finish(self) -> Result<TrainSummary, TrainError> {
+        self.bar.finish_and_clear();
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        let latest = self.run.latest()?.unwrap_or_else(|| self.run.root().to_owned());
+        Ok(TrainSummary {
+            run_dir: self.run.root().to_owned(),
+            latest,
+            start_step: self.start_step,
+            final_step: self.step,
+            samples_per_s: self.total_samples as f64 / elapsed,
+            data_wait_share: self.total_wait / elapsed,
+            initial_val_iou: self.initial_val,
+            final_val_iou: self.final_val,
+        })
+    }
+}
+
+/// A validation's metrics line and predictions sheet.
+fn validation_record(step: u64, v: &Validation, items: &[Item]) -> (ValRecord, image::RgbImage) {
+    let record = ValRecord { step, wall_time: wall_time(), iou: v.iou, dice: v.dice, samples: items.len() };
+    (record, predictions_sheet(items, &v.examples))
+}
+
+/// Trains (or resumes) a run on a dataset.
+pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+    let t = &opts.training;
+    let mut trainer = Trainer::restore(dataset, opts)?;
+    while trainer.step < t.steps {
+        trainer.step()?;
+        let (step, last) = (trainer.step, trainer.step == t.steps);
+        if step.is_multiple_of(t.log_every) || last {
+            trainer.log()?;
+        }
+        if step.is_multiple_of(t.validate_every) || last {
+            trainer.validate()?;
+        }
+        if step.is_multiple_of(t.checkpoint_every) || last {
+            trainer.checkpoint()?;
         }
     }
-    bar.finish_and_clear();
-    let elapsed = total_started.elapsed().as_secs_f64().max(1e-9);
-    let latest = run.latest()?.unwrap_or_else(|| run.root().to_owned());
-    Ok(TrainSummary {
-        run_dir: run.root().to_owned(),
-        latest,
-        start_step,
-        final_step: step,
-        samples_per_s: total_samples as f64 / elapsed,
-        data_wait_share: total_wait / elapsed,
-        initial_val_iou: initial_val,
-        final_val_iou: final_val,
-    })
+    trainer.finish()
 }
 
 fn dataset_ref(dataset: &Dataset) -> DatasetRef {
