@@ -1,25 +1,13 @@
 //! End-to-end evaluation: baselines that must hold, identical reruns, plots, the leaderboard,
 //! and the bad inputs of `lodestar eval`.
 
+mod common;
+
+use common::{lodestar, ok, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
-
-fn lodestar() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
-    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
-    c
-}
-
-fn ok(o: Output) -> Output {
-    assert!(o.status.success(), "{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
-    o
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
 
 /// A tiny dataset and a one-step checkpoint of it; the eval config asks for enough RRT*
 /// iterations that uniform RRT* gets near the optimum.

@@ -1,28 +1,13 @@
 //! End-to-end: dataset generation by workers and by the local engine, and its faults.
 
+mod common;
+
+use common::{lodestar, quiet, run, text};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
-
-fn lodestar() -> Command {
-    quiet(Command::new(env!("CARGO_BIN_EXE_lodestar")))
-}
-
-/// Quiet logs, and no scheduler variables from the test's own environment.
-fn quiet(mut c: Command) -> Command {
-    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
-    c
-}
-
-fn run(args: &[&str]) -> Output {
-    lodestar().args(args).output().expect("runs")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<_> = std::fs::read_dir(dir)

@@ -3,6 +3,9 @@
 //! abort, a panic or a hang. Each of these once allocated gigabytes to terabytes, panicked or
 //! ran for minutes.
 
+mod common;
+
+use common::{quiet, text};
 use lodestar_shards::{Manifest, ShardInfo, ShardOptions, ShardReader, ShardWriter};
 use std::path::Path;
 use std::process::{Command, Output};
@@ -22,16 +25,6 @@ fn limited(args: &[&str]) -> (Output, Duration) {
         .output()
         .unwrap();
     (o, t.elapsed())
-}
-
-/// Quiet logs, and no scheduler variables from the test's own environment.
-fn quiet(mut c: Command) -> Command {
-    c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
-    c
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 fn png(path: &Path, w: u32, h: u32, rgb: [u8; 3]) {

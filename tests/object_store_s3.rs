@@ -1,8 +1,11 @@
 //! Generation into a real S3-compatible server on loopback (moto, from PyPI): create-only
 //! commits, a lost race that exits cleanly, and readers on the same URL.
 
+mod common;
+
+use common::text;
 use std::net::TcpListener;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
@@ -50,10 +53,6 @@ fn lodestar(m: &Moto) -> Command {
         .env_remove("SLURM_ARRAY_TASK_ID")
         .env_remove("JOB_COMPLETION_INDEX");
     c
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 #[test]

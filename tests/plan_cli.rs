@@ -1,15 +1,9 @@
 //! End-to-end: the `lodestar` binary's planning and map commands, and their errors.
 
+mod common;
+
+use common::{run as lodestar, text};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn lodestar(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lodestar")).args(args).env("LODESTAR_LOG", "warn").output().expect("runs")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
 
 fn sample_map(dir: &Path) -> String {
     let map = dir.join("map.png");

@@ -1,6 +1,9 @@
 //! The retrain cycle: promotion both ways, the lock, and a cycle killed mid-way that converges
 //! to the same state when run again.
 
+mod common;
+
+use common::text;
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -15,10 +18,6 @@ fn retrain(workdir: &Path, config: &Path, fault: Option<&str>) -> Output {
     c.args(["retrain", "--config", config.to_str().unwrap(), "--workdir", workdir.to_str().unwrap(), "--jobs", "2"])
         .output()
         .unwrap()
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
 fn ok(o: Output) -> String {

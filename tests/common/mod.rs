@@ -11,7 +11,12 @@ use std::sync::Arc;
 /// The `lodestar` binary, logging warnings only, with no Slurm or Kubernetes index in its
 /// environment.
 pub fn lodestar() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
+    quiet(Command::new(env!("CARGO_BIN_EXE_lodestar")))
+}
+
+/// Quiet logs, and no scheduler variables from the test's own environment (for a command that
+/// runs the binary through another program).
+pub fn quiet(mut c: Command) -> Command {
     c.env("LODESTAR_LOG", "warn").env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX");
     c
 }

@@ -51,7 +51,7 @@ fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
         Some(VERIFY_FAILED)
     } else if e.is::<TempFail>() {
         Some(TEMP_FAIL)
-    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::RetrainError>() {
+    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::PipelineError>() {
         Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::TrainError>() {
         Some(code(e.is_bad_data(), e.is_bad_input()))

@@ -134,11 +134,6 @@ pub fn region_cells(region: &RegionMask, grid: &Grid, start: Point, goal: Point,
     cells
 }
 
-/// Indices of the free region cells heuristic RRT* samples from.
-pub fn sampling_cells(region: &RegionMask, grid: &Grid) -> Vec<u32> {
-    region.to_map_cells(grid).iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i as u32).collect()
-}
-
 fn rrt_options(c: &EvaluationConfig, iterations: u32) -> RrtOptions {
     RrtOptions { step: c.step, goal_bias: c.goal_bias, goal_radius: c.goal_radius, max_iterations: iterations }
 }
@@ -276,9 +271,8 @@ pub fn rrt_star_comparison(
             sources
                 .iter()
                 .map(|&src| {
-                    let region = regions(t, src).map(|r| {
-                        RegionCells::new(sampling_cells(&r, &task.grid), task.grid.width(), task.start, task.goal)
-                    });
+                    let region = regions(t, src)
+                        .map(|r| RegionCells::new(r.free_cells(&task.grid), task.grid.width(), task.start, task.goal));
                     (src, region)
                 })
                 .collect()

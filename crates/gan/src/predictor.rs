@@ -97,8 +97,7 @@ impl RegionPredictor {
                 let image = &out[i * 3 * s * s..(i + 1) * 3 * s * s];
                 let raw = RegionMask::from_model_image(image, MODEL_SIZE, self.threshold);
                 let mask = self.repair.apply(&raw, grid, *start, *goal);
-                let cells =
-                    mask.to_map_cells(grid).iter().enumerate().filter(|(_, b)| **b).map(|(k, _)| k as u32).collect();
+                let cells = mask.free_cells(grid);
                 Region { mask, cells, raw }
             })
             .collect())

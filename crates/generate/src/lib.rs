@@ -15,5 +15,5 @@ pub mod store;
 
 pub use config::{DatasetConfig, GenerationConfig, GenerationSpec};
 pub use generate::{GenerateError, Outcome, generate_shard};
-pub use pool::{PERMANENT_FAILURE_CODE, PoolError, PoolOptions, PoolReport, run_local};
+pub use pool::{Generated, PERMANENT_FAILURE_CODE, PoolError, PoolOptions, PoolReport, generate_dataset, run_local};
 pub use store::{Dest, redact};

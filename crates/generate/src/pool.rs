@@ -47,6 +47,8 @@ pub enum PoolError {
     Interrupted,
     #[error("{location}: {source}")]
     Io { location: String, source: std::io::Error },
+    #[error(transparent)]
+    Manifest(#[from] lodestar_shards::ManifestError),
 }
 
 impl PoolError {
@@ -66,6 +68,36 @@ pub struct PoolReport {
     pub shards: u32,
     pub samples: u64,
     pub seconds: f64,
+}
+
+/// A complete dataset: what the local engine did, and the manifest it wrote.
+#[derive(Debug)]
+pub struct Generated {
+    pub report: PoolReport,
+    pub manifest: lodestar_shards::Manifest,
+    /// Where the manifest was written.
+    pub location: String,
+}
+
+/// Generates every shard of `spec` into `dest` with the local engine (shards already committed
+/// are skipped), then builds and writes the manifest: the one way `generate`, `run` and
+/// `retrain` make a dataset on one machine. `opts.out` must name `dest`.
+pub fn generate_dataset(
+    spec: &GenerationSpec,
+    dest: &crate::store::Dest,
+    opts: PoolOptions,
+) -> Result<Generated, PoolError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|source| PoolError::Io { location: "the local engine's runtime".into(), source })?;
+    let report = runtime.block_on(run_local(spec, opts))?;
+    // Object stores block on their own runtime: the manifest is built outside this one.
+    drop(runtime);
+    let manifest = lodestar_shards::Manifest::build_in(dest.store())?;
+    let location = manifest.write_to(dest.store())?;
+    Ok(Generated { report, manifest, location })
 }
 
 /// Deletes temporary files left by killed writers (they never carry a final shard name; a live

@@ -7,10 +7,12 @@
 //! ends in the same state. A lock file keeps a second cycle out.
 
 use crate::config::Config;
-use lodestar_evaluator::{EvalOptions, LeaderboardEntry, evaluate_unless_done, from_dataset};
-use lodestar_generate::{Dest, PoolOptions, run_local};
+use crate::error::PipelineError;
+use crate::stages::{Engine, eval_options, train_options};
+use lodestar_evaluator::{LeaderboardEntry, evaluate_unless_done, from_dataset};
+use lodestar_generate::Dest;
 use lodestar_shards::{Dataset, LocalDir, Manifest, SharedStore};
-use lodestar_trainer::{RunDir, TrainOptions, train};
+use lodestar_trainer::{RunDir, train};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -93,74 +95,6 @@ pub fn cycle_seed(seed: u64, k: u64) -> u64 {
     lodestar_world::rng::derive_seed(seed, &[CYCLE, k])
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum RetrainError {
-    #[error("{lock}: another retrain cycle of this run is in progress; this one did nothing (run it again later)")]
-    Locked { lock: PathBuf },
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {message}")]
-    State { path: PathBuf, message: String },
-    #[error("training.device: {message}")]
-    Device { message: String },
-    #[error("generation: {0}")]
-    Generate(Box<lodestar_generate::PoolError>),
-    #[error("generation: {0}")]
-    Manifest(Box<lodestar_shards::ManifestError>),
-    // Boxed: these errors are large, and this one travels by value through every stage.
-    #[error(transparent)]
-    Train(Box<lodestar_trainer::TrainError>),
-    #[error(transparent)]
-    Dataset(Box<lodestar_shards::DatasetError>),
-    #[error(transparent)]
-    RunDir(Box<lodestar_trainer::RunDirError>),
-    #[error(transparent)]
-    Eval(Box<lodestar_evaluator::EvalError>),
-}
-
-macro_rules! boxed_from {
-    ($($variant:ident: $t:ty),*) => {$(
-        impl From<$t> for RetrainError {
-            fn from(e: $t) -> Self {
-                Self::$variant(Box::new(e))
-            }
-        }
-    )*};
-}
-boxed_from!(Train: lodestar_trainer::TrainError, Dataset: lodestar_shards::DatasetError,
-    RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError,
-    Generate: lodestar_generate::PoolError, Manifest: lodestar_shards::ManifestError);
-
-impl RetrainError {
-    /// Another cycle holds the lock: running again later is the answer.
-    pub fn is_temporary(&self) -> bool {
-        matches!(self, Self::Locked { .. })
-    }
-
-    /// A stage's data fails verification.
-    pub fn is_bad_data(&self) -> bool {
-        match self {
-            Self::Train(e) => e.is_bad_data(),
-            Self::Dataset(e) => e.is_bad_data(),
-            Self::Eval(e) => e.is_bad_data(),
-            _ => false,
-        }
-    }
-
-    /// A stage's input can never work; the same errors the stage's own command exits 3 for.
-    pub fn is_bad_input(&self) -> bool {
-        match self {
-            Self::State { .. } | Self::Device { .. } => true,
-            Self::Generate(e) => e.is_bad_input(),
-            Self::Train(e) => e.is_bad_input(),
-            Self::Dataset(e) => e.is_bad_input(),
-            Self::Eval(e) => e.is_bad_input(),
-            Self::RunDir(e) => matches!(**e, lodestar_trainer::RunDirError::BadName(_)),
-            _ => false,
-        }
-    }
-}
-
 /// `checkpoints/<run>/retrain.json`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RetrainState {
@@ -204,48 +138,36 @@ pub struct RetrainOptions {
     pub jobs: usize,
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RetrainError + '_ {
-    move |source| RetrainError::Io { path: path.to_owned(), source }
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PipelineError + '_ {
+    move |source| PipelineError::Io { path: path.to_owned(), source }
 }
 
 /// Generates a complete dataset into `out` (skipping committed shards) and writes its manifest.
-pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u32) -> Result<Manifest, RetrainError> {
+pub fn generate_dataset(opts: &RetrainOptions, out: &Path, seed: u64, shards: u32) -> Result<Manifest, PipelineError> {
     let mut spec = opts.config.spec();
     spec.dataset.seed = seed;
     spec.dataset.num_shards = shards;
-    let pool = PoolOptions {
-        exe: opts.exe.clone(),
-        out: out.display().to_string(),
-        jobs: opts.jobs,
-        retries: 2,
-        progress_bar: false,
-    };
-    let runtime =
-        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().map_err(io(out))?;
-    runtime.block_on(run_local(&spec, pool))?;
-    drop(runtime);
+    let engine = Engine { exe: opts.exe.clone(), jobs: opts.jobs, retries: 2, progress_bar: false };
     let dest = Dest::Local(LocalDir::new(out));
-    let manifest = Manifest::build_in(dest.store())?;
-    manifest.write_to(dest.store())?;
-    Ok(manifest)
+    Ok(crate::stages::generate_dataset(&engine, &spec, &dest, &out.display().to_string())?.manifest)
 }
 
-fn load_state(path: &Path) -> Result<RetrainState, RetrainError> {
+fn load_state(path: &Path) -> Result<RetrainState, PipelineError> {
     match std::fs::read(path) {
         Ok(b) => serde_json::from_slice(&b)
-            .map_err(|e| RetrainError::State { path: path.to_owned(), message: e.to_string() }),
+            .map_err(|e| PipelineError::State { path: path.to_owned(), message: e.to_string() }),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(RetrainState::default()),
-        Err(e) => Err(RetrainError::Io { path: path.to_owned(), source: e }),
+        Err(e) => Err(PipelineError::Io { path: path.to_owned(), source: e }),
     }
 }
 
-fn save_state(path: &Path, state: &RetrainState) -> Result<(), RetrainError> {
+fn save_state(path: &Path, state: &RetrainState) -> Result<(), PipelineError> {
     let json = serde_json::to_vec_pretty(state).expect("state serialises");
     lodestar_world::atomic_write(path, &json).map_err(io(path))
 }
 
 /// Runs one cycle.
-pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError> {
+pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, PipelineError> {
     let c = &opts.config;
     let r = &c.retrain;
     let checkpoints = opts.workdir.join("checkpoints");
@@ -255,8 +177,8 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
     let lock = File::options().create(true).truncate(false).write(true).open(&lock_path).map_err(io(&lock_path))?;
     match lock.try_lock() {
         Ok(()) => {}
-        Err(std::fs::TryLockError::WouldBlock) => return Err(RetrainError::Locked { lock: lock_path }),
-        Err(std::fs::TryLockError::Error(e)) => return Err(RetrainError::Io { path: lock_path, source: e }),
+        Err(std::fs::TryLockError::WouldBlock) => return Err(PipelineError::Locked { lock: lock_path }),
+        Err(std::fs::TryLockError::Error(e)) => return Err(PipelineError::Io { path: lock_path, source: e }),
     }
     let state_path = run_root.join("retrain.json");
     let mut state = load_state(&state_path)?;
@@ -281,26 +203,12 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
                 Some(d) => lodestar_trainer::CheckpointMeta::load(d)?.step,
                 None => 0,
             };
-            let mut training = c.training.clone();
-            training.steps = start + r.steps_per_cycle;
-            training.checkpoint_every = training.checkpoint_every.min(r.steps_per_cycle);
-            let summary = train(
-                dataset.clone(),
-                &TrainOptions {
-                    run: r.run.clone(),
-                    checkpoints: checkpoints.clone(),
-                    model: c.model.clone(),
-                    training,
-                    // The first cycle resumes a killed attempt; later ones start from `best`.
-                    resume: best_dir.is_none(),
-                    device: lodestar_trainer::parse_device(&c.training.device)
-                        .map_err(|message| RetrainError::Device { message })?,
-                    config: serde_json::to_value(c).expect("config serialises"),
-                    config_hash: c.hash(),
-                    progress: false,
-                    init_from: best_dir.clone(),
-                },
-            )?;
+            let mut train_opts = train_options(c, &r.run, &checkpoints, best_dir.is_none(), false)?;
+            // The first cycle resumes a killed attempt; later ones start from `best`.
+            train_opts.training.steps = start + r.steps_per_cycle;
+            train_opts.training.checkpoint_every = train_opts.training.checkpoint_every.min(r.steps_per_cycle);
+            train_opts.init_from = best_dir.clone();
+            let summary = train(dataset.clone(), &train_opts)?;
             let name = summary.latest.file_name().unwrap_or_default().to_string_lossy().into_owned();
             state.pending = Some((cycle, name));
             save_state(&state_path, &state)?;
@@ -310,16 +218,9 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, RetrainError
     let eval_store: SharedStore = Arc::new(LocalDir::new(&eval_dir));
     let set = from_dataset("test", eval_store, c.evaluation.max_tasks, c.evaluation.seed)?;
     let sets = [set];
-    let out = candidate.join("eval");
-    let (report, _) = evaluate_unless_done(
-        &sets,
-        &EvalOptions {
-            checkpoint: candidate.clone(),
-            out: out.clone(),
-            config: c.evaluation.clone(),
-            leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
-        },
-    )?;
+    let eval = eval_options(c, &candidate, Some(checkpoints.join("leaderboard.jsonl")));
+    let (report, _) = evaluate_unless_done(&sets, &eval)?;
+    let out = eval.out;
     let metric = LeaderboardEntry::of(&report, &out).metric(&r.metric).unwrap_or(f64::NEG_INFINITY);
     let previous_best = state.best_metric;
     let promoted = previous_best.is_none_or(|b| metric > b + r.min_improvement);

@@ -108,6 +108,12 @@ impl RegionMask {
         out
     }
 
+    /// Row-major indices of the free map cells in the region ([`RegionMask::to_map_cells`]'s
+    /// true cells): what a heuristic planner samples from.
+    pub fn free_cells(&self, grid: &Grid) -> Vec<u32> {
+        self.to_map_cells(grid).iter().enumerate().filter(|(_, inside)| **inside).map(|(i, _)| i as u32).collect()
+    }
+
     /// Intersection over union with another mask of the same size (1.0 when both are empty).
     pub fn iou(&self, other: &Self) -> f64 {
         let (inter, union) = self.overlap(other);

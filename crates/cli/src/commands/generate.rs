@@ -2,9 +2,8 @@
 
 use crate::exit::bad_input;
 use clap::Args;
-use lodestar_generate::{Dest, Outcome, PoolOptions, generate_shard, run_local};
-use lodestar_pipeline::Config;
-use lodestar_shards::Manifest;
+use lodestar_generate::{Dest, Generated, Outcome, generate_shard};
+use lodestar_pipeline::{Config, Engine, generate_dataset};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -104,20 +103,15 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
             Ok(())
         }
         None => {
-            let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            let opts = PoolOptions {
+            let jobs = super::default_jobs(a.jobs);
+            let engine = Engine {
                 exe: std::env::current_exe()?,
-                out: a.out.clone(),
                 jobs,
                 retries: a.retries,
                 progress_bar: std::io::stderr().is_terminal(),
             };
-            let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
             // The workers get the effective spec (overrides applied), never this config file.
-            let report = runtime.block_on(run_local(&config.spec(), opts))?;
-            drop(runtime);
-            let manifest = Manifest::build_in(dest.store())?;
-            let location = manifest.write_to(dest.store())?;
+            let Generated { report, location, .. } = generate_dataset(&engine, &config.spec(), &dest, &a.out)?;
             println!(
                 "{} shards, {} samples in {:.1} s ({:.0} samples/s) with {jobs} workers → {location}",
                 report.shards,

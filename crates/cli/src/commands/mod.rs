@@ -117,6 +117,48 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// The arguments `run` and `retrain` share: the config, the working folder, the local engine's
+/// workers and the training device.
+#[derive(Debug, Args)]
+pub(crate) struct WorkArgs {
+    /// Pipeline config (TOML; `retrain` reads its `[retrain]` section, e.g. pipeline/retrain.toml);
+    /// without it, the embedded pipeline/default.toml.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Where shards/ and checkpoints/ are.
+    #[arg(long, default_value = ".")]
+    pub workdir: PathBuf,
+    /// Worker processes for generation (default: the cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Override training.device: cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
+    #[arg(long, value_parser = DEVICES)]
+    pub device: Option<String>,
+}
+
+impl WorkArgs {
+    /// The config with `--device` applied and checked.
+    pub fn config(&self) -> anyhow::Result<Config> {
+        let mut config = load_config(self.config.as_deref())?;
+        if let Some(d) = &self.device {
+            config.training.device.clone_from(d);
+            if let Err((key, value, expected)) = config.training.check() {
+                return Err(bad_input(format!("--device ({key}) {value}: expected {expected}")));
+            }
+        }
+        Ok(config)
+    }
+
+    pub fn jobs(&self) -> usize {
+        default_jobs(self.jobs)
+    }
+}
+
+/// `--jobs`, or one worker per core.
+pub(crate) fn default_jobs(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+}
+
 /// A value parser for flags whose values are a few words plus an open pattern (`cuda:N`, a shard
 /// number): it lists them for help and completions, and lets the command check the value.
 #[derive(Debug, Clone, Copy)]

@@ -189,17 +189,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         }
         (None, None, _) => None,
     };
-    let region_cells: Vec<u32> = region
-        .as_ref()
-        .map(|r| {
-            r.to_map_cells(&grid)
-                .iter()
-                .enumerate()
-                .filter(|(_, in_region)| **in_region)
-                .map(|(i, _)| i as u32)
-                .collect()
-        })
-        .unwrap_or_default();
+    let region_cells = region.as_ref().map(|r| r.free_cells(&grid)).unwrap_or_default();
     let region_cells = RegionCells::new(region_cells, grid.width(), a.start, a.goal);
     let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();

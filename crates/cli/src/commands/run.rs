@@ -1,87 +1,38 @@
-//! `lodestar run`: the whole pipeline on one machine — generate the dataset and a held-out
-//! evaluation dataset with the local engine, train (resuming), evaluate the last checkpoint,
-//! print a summary. Every stage skips or resumes what is already done, so a rerun is cheap.
+//! `lodestar run`: the whole pipeline on one machine (`lodestar_pipeline::run`: generate the
+//! dataset and a held-out evaluation set, train resuming, evaluate the last checkpoint), then
+//! a summary.
 
-use super::eval::eval_sets;
-use super::generate::GenerateArgs;
-use super::train::{TrainArgs, train_run};
 use clap::Args;
-use lodestar_evaluator::EvalOptions;
-use lodestar_pipeline::retrain::eval_seed;
-use std::path::PathBuf;
+use lodestar_pipeline::{Engine, RunOptions};
+use std::io::IsTerminal;
 use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Pipeline config (TOML); without it, the embedded pipeline/default.toml.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
-    /// Where shards/ and checkpoints/ go.
-    #[arg(long, default_value = ".")]
-    pub workdir: PathBuf,
-    /// Worker processes for generation (default: the cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// Override training.device: cpu, cuda or cuda:N (CUDA needs a build with --features cuda).
-    #[arg(long, value_parser = super::DEVICES)]
-    pub device: Option<String>,
+    #[command(flatten)]
+    pub work: super::WorkArgs,
 }
 
 pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let started = Instant::now();
-    let config = super::load_config(a.config.as_deref())?;
-    let name = config.dataset.name.clone();
-    let data = a.workdir.join("shards").join(&name);
-    let eval_data = a.workdir.join("shards").join(format!("{name}-eval"));
-    let checkpoints = a.workdir.join("checkpoints");
-    let gen_args = |out: &PathBuf, seed: Option<u64>, shards: Option<u32>| GenerateArgs {
-        config: a.config.clone(),
-        out: out.display().to_string(),
-        shard_index: None,
-        num_shards: shards,
-        seed,
-        jobs: a.jobs,
-        retries: 2,
-        worker_progress: false,
-    };
-    eprintln!("[1/4] generate {}", data.display());
-    super::generate::run(gen_args(&data, None, None))?;
-    eprintln!("[2/4] generate the evaluation set {}", eval_data.display());
-    super::generate::run(gen_args(
-        &eval_data,
-        Some(eval_seed(config.dataset.seed)),
-        Some(config.evaluation.eval_shards),
-    ))?;
-    eprintln!("[3/4] train run {name} → {}", checkpoints.join(&name).display());
-    let summary = train_run(&TrainArgs {
-        config: a.config.clone(),
-        data: vec![data.display().to_string()],
-        run: name.clone(),
-        checkpoints: checkpoints.clone(),
-        resume: true,
-        preset: None,
-        steps: None,
-        batch_size: None,
-        checkpoint_every: None,
-        seed: None,
-        device: a.device.clone(),
-    })?;
-    eprintln!("[4/4] evaluate {}", summary.latest.display());
-    let sets = eval_sets(&eval_data.display().to_string(), &[], &config.evaluation)?;
-    let out = summary.latest.join("eval");
-    let (report, computed) = lodestar_evaluator::evaluate_unless_done(
-        &sets,
-        &EvalOptions {
-            checkpoint: summary.latest.clone(),
-            out: out.clone(),
-            config: config.evaluation.clone(),
-            leaderboard: Some(checkpoints.join("leaderboard.jsonl")),
+    let config = a.work.config()?;
+    let opts = RunOptions {
+        config: config.clone(),
+        workdir: a.work.workdir.clone(),
+        engine: Engine {
+            exe: std::env::current_exe()?,
+            jobs: a.work.jobs(),
+            retries: 2,
+            progress_bar: std::io::stderr().is_terminal(),
         },
-    )?;
-    if !computed {
-        eprintln!("      already evaluated on this set; kept {}", out.join("eval.json").display());
+        progress: std::io::stderr().is_terminal(),
+    };
+    let o = lodestar_pipeline::run(&opts, |i, what| eprintln!("[{i}/4] {what}"))?;
+    if !o.evaluated {
+        eprintln!("      already evaluated on this set; kept {}", o.eval_out.join("eval.json").display());
     }
-    let manifest = lodestar_shards::Manifest::load(&data)?;
+    let (data, eval_data, summary, report, out) = (&o.data, &o.eval_data, &o.train, &o.report, &o.eval_out);
+    let manifest = &o.dataset.manifest;
     let head = report.headline().expect("one set");
     let c = head.connectivity.get("predicted");
     let eps = config.evaluation.tightest_epsilon();

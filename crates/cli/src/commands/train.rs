@@ -5,8 +5,9 @@ use clap::Args;
 use lodestar_gan::Preset;
 use lodestar_generate::Dest;
 use lodestar_pipeline::Config;
+use lodestar_pipeline::train_options;
 use lodestar_shards::Dataset;
-use lodestar_trainer::{TrainOptions, parse_device, train};
+use lodestar_trainer::train;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -90,24 +91,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 /// Trains as the arguments say and returns the summary.
 pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSummary> {
     let config = effective_config(args)?;
-    let device = parse_device(&config.training.device).map_err(bad_input)?;
     let stores = args
         .data
         .iter()
         .map(|d| Dest::parse(d).map(Dest::into_shared).map_err(|e| bad_input(e.to_string())))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let dataset = Arc::new(Dataset::open_parts(stores)?);
-    let opts = TrainOptions {
-        run: args.run.clone(),
-        checkpoints: args.checkpoints.clone(),
-        model: config.model.clone(),
-        training: config.training.clone(),
-        resume: args.resume,
-        device,
-        config: serde_json::to_value(&config).expect("config serialises"),
-        config_hash: config.hash(),
-        progress: std::io::stderr().is_terminal(),
-        init_from: None,
-    };
+    let opts = train_options(&config, &args.run, &args.checkpoints, args.resume, std::io::stderr().is_terminal())?;
     Ok(train(dataset, &opts)?)
 }

@@ -1,0 +1,71 @@
+//! The error of the orchestration: a stage's error, kept with its source, or the cycle's own.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("{lock}: another retrain cycle of this run is in progress; this one did nothing (run it again later)")]
+    Locked { lock: PathBuf },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    State { path: PathBuf, message: String },
+    #[error("training.device: {message}")]
+    Device { message: String },
+    #[error("generation: {0}")]
+    Generate(Box<lodestar_generate::PoolError>),
+    #[error("generation: {0}")]
+    Manifest(Box<lodestar_shards::ManifestError>),
+    // Boxed: these errors are large, and this one travels by value through every stage.
+    #[error(transparent)]
+    Train(Box<lodestar_trainer::TrainError>),
+    #[error(transparent)]
+    Dataset(Box<lodestar_shards::DatasetError>),
+    #[error(transparent)]
+    RunDir(Box<lodestar_trainer::RunDirError>),
+    #[error(transparent)]
+    Eval(Box<lodestar_evaluator::EvalError>),
+}
+
+macro_rules! boxed_from {
+    ($($variant:ident: $t:ty),*) => {$(
+        impl From<$t> for PipelineError {
+            fn from(e: $t) -> Self {
+                Self::$variant(Box::new(e))
+            }
+        }
+    )*};
+}
+boxed_from!(Train: lodestar_trainer::TrainError, Dataset: lodestar_shards::DatasetError,
+    RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError,
+    Generate: lodestar_generate::PoolError, Manifest: lodestar_shards::ManifestError);
+
+impl PipelineError {
+    /// Another cycle holds the lock: running again later is the answer.
+    pub fn is_temporary(&self) -> bool {
+        matches!(self, Self::Locked { .. })
+    }
+
+    /// A stage's data fails verification.
+    pub fn is_bad_data(&self) -> bool {
+        match self {
+            Self::Train(e) => e.is_bad_data(),
+            Self::Dataset(e) => e.is_bad_data(),
+            Self::Eval(e) => e.is_bad_data(),
+            _ => false,
+        }
+    }
+
+    /// A stage's input can never work; the same errors the stage's own command exits 3 for.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Self::State { .. } | Self::Device { .. } => true,
+            Self::Generate(e) => e.is_bad_input(),
+            Self::Train(e) => e.is_bad_input(),
+            Self::Dataset(e) => e.is_bad_input(),
+            Self::Eval(e) => e.is_bad_input(),
+            Self::RunDir(e) => matches!(**e, lodestar_trainer::RunDirError::BadName(_)),
+            _ => false,
+        }
+    }
+}
