@@ -269,3 +269,47 @@ fn a_bad_run_name_is_bad_input_not_a_retryable_failure() {
         assert!(text(&o).contains("run name"), "{name}: {}", text(&o));
     }
 }
+
+/// SIGUSR1 (what Slurm's `--signal=B:USR1@120` delivers through train.sbatch) stops a run after
+/// the current step with a checkpoint there and exit 75; resuming from it reaches the same
+/// weights as one uninterrupted run.
+#[test]
+fn a_stop_signal_checkpoints_and_resuming_is_bit_exact() {
+    let t = tempfile::tempdir().unwrap();
+    let data = dataset(t.path());
+    let ck = t.path().join("ck");
+    let args = |run: &str, steps: &str| {
+        let mut a: Vec<String> =
+            ["train", "--config", TINY, "--data", data.to_str().unwrap()].iter().map(|s| s.to_string()).collect();
+        a.extend(
+            ["--checkpoints", ck.to_str().unwrap(), "--run", run, "--steps", steps, "--checkpoint-every", "1000"]
+                .map(String::from),
+        );
+        a
+    };
+    let mut child = lodestar().env("RAYON_NUM_THREADS", "2").args(args("stopped", "100000")).spawn().unwrap();
+    // Wait for training to be under way (a metrics line per step in tiny.toml), then signal.
+    let metrics = ck.join("stopped/metrics.jsonl");
+    let started = std::time::Instant::now();
+    while !std::fs::read_to_string(&metrics).is_ok_and(|m| m.contains("\"kind\":\"train\"")) {
+        assert!(started.elapsed().as_secs() < 120, "training never started");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let kill = std::process::Command::new("kill").args(["-USR1", &child.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(75), "a stop on request exits EX_TEMPFAIL");
+    let stopped_at = lodestar_trainer::parse_step_name(&latest(&ck.join("stopped"))).expect("a checkpoint at the stop");
+    assert!((1..100000).contains(&stopped_at), "stopped at {stopped_at}");
+    // Resume two steps past the stop; the same number of steps in one go gives the same bytes.
+    let end = (stopped_at + 2).to_string();
+    ok(run_train(
+        &[args("stopped", &end), vec!["--resume".into()]].concat().iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    ok(run_train(&args("straight", &end).iter().map(String::as_str).collect::<Vec<_>>()));
+    let name = lodestar_trainer::step_name(stopped_at + 2);
+    assert!(
+        checkpoint_files(&ck.join("stopped").join(&name)) == checkpoint_files(&ck.join("straight").join(&name)),
+        "weights after a stop and a resume differ from one run's"
+    );
+}

@@ -2,7 +2,8 @@
 # The whole pipeline as a Slurm chain: generation array → manifest → train → eval, each step
 # submitted with --dependency=afterok on the one before, so a failure stops the chain.
 #   pipeline/slurm/chain.sh CONFIG WORKDIR NUM_SHARDS [PARALLEL] [RUN]
-# Evaluates on WORKDIR/shards/eval (generate it once, e.g. with submit.sh and another --seed).
+# Evaluates on WORKDIR/shards/eval (generate it once: submit.sh --eval-set CONFIG WORKDIR/shards/eval N,
+# or lodestar generate --config CONFIG --eval-set --out WORKDIR/shards/eval).
 # Prints the four job ids. Set LODESTAR to the binary's path if it is not on PATH.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)

@@ -7,7 +7,7 @@
 //! | 2 | command-line usage error (clap) |
 //! | 3 | bad input: a config, map or argument that will never work; do not retry |
 //! | 4 | verification found bad data (`shards verify`) |
-//! | 75 | temporary: another process holds the work (`retrain` while a cycle runs; EX_TEMPFAIL) |
+//! | 75 | temporary: another process holds the work (`retrain` while a cycle runs), or `train` stopped on SIGUSR1/SIGTERM with a checkpoint (EX_TEMPFAIL: run again, with `--resume`) |
 
 /// An error whose input is wrong for good: engines should not retry it.
 #[derive(Debug, thiserror::Error)]
@@ -54,7 +54,7 @@ fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
     } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::PipelineError>() {
         Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::TrainError>() {
-        Some(code(e.is_bad_data(), e.is_bad_input()))
+        Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::LoaderError>() {
         Some(code(e.is_bad_data(), e.is_bad_input()))
     } else if let Some(e) = e.downcast_ref::<lodestar_shards::DatasetError>() {

@@ -7,7 +7,7 @@ use lodestar_generate::{Dest, generate_shard};
 use lodestar_pipeline::Config;
 use lodestar_shards::{Dataset, SharedStore};
 use lodestar_shards::{LocalDir, Manifest};
-use lodestar_trainer::{Loader, LoaderOptions, Position, Split, TrainOptions, train};
+use lodestar_trainer::{Loader, LoaderOptions, Position, Split, train};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -66,18 +66,7 @@ fn main() {
         c.training.log_every = steps;
         c.training.validate_every = 1_000_000;
         c.training.checkpoint_every = steps;
-        let opts = TrainOptions {
-            run: name.into(),
-            checkpoints: dir.path().join("ck"),
-            model: c.model.clone(),
-            training: c.training.clone(),
-            resume: false,
-            device: candle_core::Device::Cpu,
-            config: serde_json::to_value(&c).unwrap(),
-            config_hash: c.hash(),
-            progress: false,
-            init_from: None,
-        };
+        let opts = lodestar_pipeline::train_options(&c, name, &dir.path().join("ck"), false, false).unwrap();
         let s = train(dataset.clone(), &opts).unwrap();
         println!(
             "train {name}: {:.2} samples/s (batch 8, n_critic 2), data wait {:.2}% of the time; loader/trainer = {:.0}×",

@@ -61,6 +61,7 @@ pub fn train_options(
         config_hash: config.hash(),
         progress,
         init_from: None,
+        stop: None,
     })
 }
 

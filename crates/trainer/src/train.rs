@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 #[derive(Debug, thiserror::Error)]
@@ -38,6 +39,8 @@ pub enum TrainError {
     Exists { run: PathBuf, latest: String },
     #[error("step {step}: {what} is not finite ({value}); training stopped, the last good checkpoint is {last_good}")]
     NonFinite { step: u64, what: &'static str, value: f64, last_good: String },
+    #[error("{run}: stopped on request at step {step} with a checkpoint there; run again with --resume to continue")]
+    Stopped { run: PathBuf, step: u64 },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("candle: {0}")]
@@ -45,6 +48,11 @@ pub enum TrainError {
 }
 
 impl TrainError {
+    /// Stopped on request with a checkpoint: running again (with `--resume`) continues.
+    pub fn is_temporary(&self) -> bool {
+        matches!(self, Self::Stopped { .. })
+    }
+
     /// The dataset fails verification.
     pub fn is_bad_data(&self) -> bool {
         matches!(self, Self::Loader(l) if l.is_bad_data())
@@ -127,6 +135,10 @@ pub struct TrainOptions {
     /// from the start of its first epoch. For a dataset that grew (the retrain cycle); the
     /// model config must match. Later checkpoints of the run are replaced as training reaches them.
     pub init_from: Option<PathBuf>,
+    /// When set (a signal handler's flag: Slurm's warning before a time limit or preemption),
+    /// the run stops after the current step, writes a checkpoint and returns
+    /// [`TrainError::Stopped`].
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// The outcome of a run.
@@ -321,8 +333,9 @@ struct Trainer<'a> {
     step: u64,
     start_step: u64,
     position: Position,
-    /// The newest checkpoint written (named in errors), if any.
+    /// The newest checkpoint written (named in errors), if any, and its step.
     last_good: Option<String>,
+    checkpointed: Option<u64>,
     /// The last metrics line and validation, copied into the next checkpoint's meta.
     last_metrics: serde_json::Value,
     interval: Interval,
@@ -416,6 +429,7 @@ impl<'a> Trainer<'a> {
             },
             position,
         );
+        let checkpointed = latest.is_some().then_some(step);
         let last_good = latest.map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned());
         Ok(Self {
             opts,
@@ -430,6 +444,7 @@ impl<'a> Trainer<'a> {
             start_step: step,
             position,
             last_good,
+            checkpointed,
             last_metrics: serde_json::Value::Null,
             interval: Interval::new(),
             total_wait: 0.0,
@@ -615,6 +630,7 @@ impl<'a> Trainer<'a> {
         match written {
             Ok(path) => {
                 self.last_good = Some(step_name(step));
+                self.checkpointed = Some(step);
                 tracing::debug!(checkpoint = %path.display(), "checkpoint written");
             }
             Err(message) => {
@@ -622,6 +638,23 @@ impl<'a> Trainer<'a> {
             }
         }
         self.log.plot(self.run.root())
+    }
+
+    fn stop_requested(&self) -> bool {
+        self.opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
+    }
+
+    /// Stops on request: the interval so far gets its line, the step its checkpoint.
+    fn stop(mut self) -> Result<TrainSummary, TrainError> {
+        tracing::warn!(step = self.step, "stop requested: writing a checkpoint and stopping");
+        if self.interval.steps > 0 {
+            self.log()?;
+        }
+        if self.checkpointed != Some(self.step) && self.step > 0 {
+            self.checkpoint()?;
+        }
+        self.bar.finish_and_clear();
+        Err(TrainError::Stopped { run: self.run.root().to_owned(), step: self.step })
     }
 
     fn finish(self) -> Result<TrainSummary, TrainError> {
@@ -652,6 +685,9 @@ pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary,
     let t = &opts.training;
     let mut trainer = Trainer::restore(dataset, opts)?;
     while trainer.step < t.steps {
+        if trainer.stop_requested() {
+            return trainer.stop();
+        }
         trainer.step()?;
         let (step, last) = (trainer.step, trainer.step == t.steps);
         if step.is_multiple_of(t.log_every) || last {

@@ -27,8 +27,12 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub num_shards: Option<u32>,
     /// Override the config's dataset.seed.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "eval_set")]
     pub seed: Option<u64>,
+    /// Make the config's held-out evaluation set instead, the one `run` and `retrain` make: its
+    /// seed derived from dataset.seed, evaluation.eval_shards shards (`--num-shards` overrides).
+    #[arg(long)]
+    pub eval_set: bool,
     /// Local engine: worker processes at a time (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -66,6 +70,10 @@ fn shard_index(arg: Option<&str>, jobs: Option<usize>) -> anyhow::Result<Option<
 
 pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
     let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    if a.eval_set {
+        config.dataset.seed = lodestar_pipeline::retrain::eval_seed(config.dataset.seed);
+        config.dataset.num_shards = config.evaluation.eval_shards;
+    }
     if let Some(n) = a.num_shards {
         config.dataset.num_shards = n;
     }

@@ -11,6 +11,7 @@ use lodestar_trainer::train;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -97,6 +98,33 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSumm
         .map(|d| Dest::parse(d).map(Dest::into_shared).map_err(|e| bad_input(e.to_string())))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let dataset = Arc::new(Dataset::open_parts(stores)?);
-    let opts = train_options(&config, &args.run, &args.checkpoints, args.resume, std::io::stderr().is_terminal())?;
+    let mut opts = train_options(&config, &args.run, &args.checkpoints, args.resume, std::io::stderr().is_terminal())?;
+    opts.stop = Some(stop_on_signals()?);
     Ok(train(dataset, &opts)?)
+}
+
+/// A flag set by SIGUSR1 or SIGTERM: the warning Slurm sends before a time limit or preemption
+/// (`--signal=B:USR1@120`, forwarded by train.sbatch) and what a scheduler's stop sends. The
+/// trainer then writes a checkpoint after the current step and stops (exit 75), and a requeued
+/// job resumes from it. A thread of its own waits for the signals.
+fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let flag = Arc::new(AtomicBool::new(false));
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_io().build()?;
+    // Registered here, before training starts, so no signal falls between.
+    let (mut usr1, mut term) = runtime.block_on(async {
+        Ok::<_, std::io::Error>((signal(SignalKind::user_defined1())?, signal(SignalKind::terminate())?))
+    })?;
+    let set = flag.clone();
+    std::thread::Builder::new().name("lodestar-signals".into()).spawn(move || {
+        runtime.block_on(async {
+            let which = tokio::select! {
+                _ = usr1.recv() => "SIGUSR1",
+                _ = term.recv() => "SIGTERM",
+            };
+            tracing::warn!(signal = which, "stop requested: the trainer checkpoints after this step and stops");
+            set.store(true, Ordering::SeqCst);
+        })
+    })?;
+    Ok(flag)
 }
