@@ -514,7 +514,19 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         bar.set_prefix(format!("eval {}", set.name));
         tracing::info!(set = %set.name, tasks = set.tasks.len(), rrt_star_runs = total, "scoring");
         let scored = Predictions { regions: predicted.clone(), raw: repaired.then_some(raw), target };
-        let (report, runs) = set_report(set, scored, c, &|| bar.inc(1));
+        // Without a terminal the bar is hidden: a log line every 10 s says how far scoring is.
+        let last_log = std::sync::Mutex::new(Instant::now());
+        let progress = || {
+            bar.inc(1);
+            if bar.is_hidden() {
+                let mut last = last_log.lock().expect("progress lock");
+                if last.elapsed().as_secs() >= 10 {
+                    *last = Instant::now();
+                    tracing::info!(set = %set.name, done = bar.position(), total, "scoring");
+                }
+            }
+        };
+        let (report, runs) = set_report(set, scored, c, &progress);
         bar.finish_and_clear();
         let seconds = t.elapsed().as_secs_f64();
         tracing::info!(
