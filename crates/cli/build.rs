@@ -16,6 +16,14 @@ fn main() {
             println!("cargo:rerun-if-changed={}", git.join(branch).display());
         }
     }
+    // A build without .git (a container build) can say its commit through the environment.
+    println!("cargo:rerun-if-env-changed=LODESTAR_COMMIT");
+    if let Ok(commit) = std::env::var("LODESTAR_COMMIT")
+        && !commit.is_empty()
+    {
+        println!("cargo:rustc-env=LODESTAR_COMMIT={commit}");
+        return;
+    }
     let commit = Command::new("git")
         .args(["rev-parse", "--short=12", "HEAD"])
         .current_dir(&root)

@@ -27,9 +27,12 @@ spec:
       restartPolicy: Never
       containers:
         - name: worker
-          image: ghcr.io/example/lodestar:latest
+          image: lodestar:latest   # Dockerfile at the repo root; push to your registry
           args: ["generate", "--config", "/config/pipeline.toml", "--out", "/data/dataset",
                  "--num-shards", "64", "--shard-index", "auto"]
+          envFrom:
+            # AWS_* (or GOOGLE_*, AZURE_*) for an object-store destination; optional.
+            - secretRef: { name: lodestar-s3, optional: true }
           env:
             - name: RAYON_NUM_THREADS
               value: "1"

@@ -11,8 +11,11 @@ spec:
       restartPolicy: Never
       containers:
         - name: manifest
-          image: ghcr.io/example/lodestar:latest
+          image: lodestar:latest   # Dockerfile at the repo root; push to your registry
           args: ["shards", "index", "/data/dataset"]
+          envFrom:
+            # AWS_* (or GOOGLE_*, AZURE_*) for an object-store destination; optional.
+            - secretRef: { name: lodestar-s3, optional: true }
           volumeMounts:
             - { name: data, mountPath: /data }
       volumes:

@@ -14,13 +14,30 @@ spec:
   jobTemplate:
     spec:
       backoffLimit: 2
+      podFailurePolicy:
+        rules:
+          # Exit 3 = a bad config or input: no retry can fix it, so the Job fails at once.
+          - action: FailJob
+            onExitCodes:
+              containerName: retrain
+              operator: In
+              values: [3]
+          # Exit 75 = another cycle holds the lock: not worth a retry now, the next run comes.
+          - action: FailJob
+            onExitCodes:
+              containerName: retrain
+              operator: In
+              values: [75]
       template:
         spec:
           restartPolicy: Never
           containers:
             - name: retrain
-              image: lodestar:latest
+              image: lodestar:latest   # Dockerfile at the repo root; push to your registry
               args: ["retrain", "--config", "/etc/lodestar/retrain.toml", "--workdir", "/data"]
+              envFrom:
+                # AWS_* (or GOOGLE_*, AZURE_*) for an object-store destination; optional.
+                - secretRef: { name: lodestar-s3, optional: true }
               env:
                 - name: LODESTAR_LOG
                   value: info

@@ -39,6 +39,30 @@ fn the_retrain_cronjob_runs_one_cycle_at_a_time() {
     assert_eq!(cron["spec"]["concurrencyPolicy"], "Forbid");
     let container = &cron["spec"]["jobTemplate"]["spec"]["template"]["spec"]["containers"][0];
     assert_eq!(container["args"][0], "retrain");
+    // Exit 3 (bad input) is never retried.
+    let rules = cron["spec"]["jobTemplate"]["spec"]["podFailurePolicy"]["rules"].as_sequence().unwrap();
+    assert!(rules.iter().any(|r| r["action"] == "FailJob"
+        && r["onExitCodes"]["containerName"] == container["name"]
+        && r["onExitCodes"]["values"].as_sequence().unwrap().iter().any(|v| v.as_i64() == Some(3))));
     let text = std::fs::read_to_string(format!("{}/../../pipeline/retrain.toml", env!("CARGO_MANIFEST_DIR"))).unwrap();
     lodestar_pipeline::Config::from_toml(&text, "pipeline/retrain.toml").unwrap();
+}
+
+#[test]
+fn every_manifest_names_the_image_the_dockerfile_builds() {
+    let image = |doc: &serde_yaml_ng::Value, path: &[&str]| {
+        let mut v = doc;
+        for p in path {
+            v = &v[*p];
+        }
+        v["containers"][0]["image"].as_str().unwrap().to_owned()
+    };
+    let images = [
+        image(&yaml("generate-job.yaml"), &["spec", "template", "spec"]),
+        image(&yaml("manifest-job.yaml"), &["spec", "template", "spec"]),
+        image(&yaml("retrain-cronjob.yaml"), &["spec", "jobTemplate", "spec", "template", "spec"]),
+    ];
+    assert!(images.iter().all(|i| i == "lodestar:latest"), "{images:?}");
+    let dockerfile = std::fs::read_to_string(format!("{}/../../Dockerfile", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    assert!(dockerfile.contains("lodestar:latest") && dockerfile.contains("ENTRYPOINT [\"lodestar\"]"));
 }
