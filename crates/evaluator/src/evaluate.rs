@@ -466,7 +466,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     // checkpoint without one (a bare generator) is fine, a meta.json that does not load or breaks
     // a bound is an error, not a silent fallback to defaults.
     let predictor = RegionPredictor::load(&opts.checkpoint)?;
-    let meta = ModelMeta::load(&opts.checkpoint)?;
+    let meta = predictor.meta.clone();
     let target = match meta.as_ref().map(|m| &m.training["target"]) {
         None | Some(serde_json::Value::Null) => RegionKind::default(),
         Some(v) => serde_json::from_value(v.clone()).map_err(|e| EvalError::Input {

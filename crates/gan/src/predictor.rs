@@ -35,6 +35,8 @@ pub struct RegionPredictor {
     pub point_radius: u32,
     /// Applied after thresholding; `Region::raw` keeps the region before it.
     pub repair: Repair,
+    /// The checkpoint's `meta.json` as read by [`RegionPredictor::load`] (`None` without one).
+    pub meta: Option<crate::checkpoint::ModelMeta>,
 }
 
 impl RegionPredictor {
@@ -51,7 +53,7 @@ impl RegionPredictor {
         let gan =
             Gan::new(preset, 0, &device).map_err(|source| CheckpointError::Candle { path: path.clone(), source })?;
         load(&gan.generator.vars, &path, preset)?;
-        let mut predictor = Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None };
+        let mut predictor = Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None, meta: None };
         // The checkpoint says how its generator is read: threshold, point radius, repair.
         if let Some(meta) = crate::checkpoint::ModelMeta::load(dir)? {
             if meta.model.preset != preset {
@@ -64,13 +66,14 @@ impl RegionPredictor {
             predictor.threshold = meta.model.threshold;
             predictor.point_radius = meta.model.point_radius;
             predictor.repair = meta.model.repair;
+            predictor.meta = Some(meta);
         }
         Ok(predictor)
     }
 
     /// From networks already in memory (e.g. during training).
     pub fn from_gan(gan: Gan) -> Self {
-        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1, repair: Repair::None }
+        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1, repair: Repair::None, meta: None }
     }
 
     pub fn preset(&self) -> Preset {

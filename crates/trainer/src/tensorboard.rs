@@ -179,9 +179,7 @@ impl EventLog {
     /// An RGB image at a step, stored as PNG.
     pub fn image(&self, step: u64, wall_time: f64, tag: &str, image: &image::RgbImage) -> std::io::Result<()> {
         let mut png = Vec::new();
-        image::DynamicImage::ImageRgb8(image.clone())
-            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-            .map_err(std::io::Error::other)?;
+        image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(std::io::Error::other)?;
         let value = vec![SummaryValue {
             tag: tag.into(),
             simple_value: None,
