@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{lodestar, ok, open, run, same, text};
+use common::{lodestar, ok, open, run, same, text, train_steps};
 use lodestar_shards::Dataset;
 use lodestar_trainer::{Batch, Loader, LoaderOptions, Position, Split};
 use std::path::{Path, PathBuf};
@@ -138,13 +138,7 @@ fn resume_is_bit_exact_and_a_kill_mid_checkpoint_loses_nothing() {
     // keep_checkpoints = 2: step 1 was pruned; metrics have one train line per step.
     assert!(!ck.join("straight/step-000001").exists() && ck.join("straight/step-000002").exists());
     let metrics = std::fs::read_to_string(ck.join("killed/metrics.jsonl")).unwrap();
-    let steps: Vec<u64> = metrics
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
-        .filter(|v| v["kind"] == "train")
-        .map(|v| v["step"].as_u64().unwrap())
-        .collect();
-    assert_eq!(steps, vec![1, 2, 3]);
+    assert_eq!(train_steps(&metrics), vec![1, 2, 3]);
     // TensorBoard's own reader sees the same scalars and a predictions sheet per validation,
     // the redone step 2 once (the event file is truncated to the checkpoint on resume, too).
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/check_tensorboard.py");

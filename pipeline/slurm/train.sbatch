@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Trains (or resumes) RUN on a dataset; runs after the manifest job (--dependency=afterok).
-#   sbatch pipeline/slurm/train.sbatch CONFIG DATA CHECKPOINTS RUN
+#   sbatch pipeline/slurm/train.sbatch CONFIG DATA CHECKPOINTS RUN   (CHECKPOINTS: a folder or s3://…)
 # On a GPU node: sbatch --gres=gpu:1 --export=ALL,LODESTAR_DEVICE=cuda … (a binary built with
 # --features cuda). Before the time limit or a preemption, Slurm signals this script (USR1, 120 s
 # ahead); it passes the signal on, the trainer writes a checkpoint after its current step and
@@ -15,7 +15,7 @@
 set -euo pipefail
 config=${1:?config file}
 data=${2:?dataset folder or URL}
-checkpoints=${3:?checkpoints folder}
+checkpoints=${3:?checkpoints folder or object-store URL}
 run=${4:?run name}
 export RAYON_NUM_THREADS=${SLURM_CPUS_PER_TASK:-2}
 "${LODESTAR:-lodestar}" train --config "$config" --data "$data" --checkpoints "$checkpoints" --run "$run" \

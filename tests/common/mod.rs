@@ -44,3 +44,13 @@ pub fn open(data: &Path) -> Arc<Dataset> {
 pub fn same(a: &Batch, b: &Batch) -> bool {
     a.map == b.map && a.point == b.point && a.noise == b.noise && a.region == b.region && a.next == b.next
 }
+
+/// The steps of the `train` lines of a `metrics.jsonl`, in order.
+pub fn train_steps(metrics: &str) -> Vec<u64> {
+    metrics
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["kind"] == "train")
+        .map(|v| v["step"].as_u64().unwrap())
+        .collect()
+}

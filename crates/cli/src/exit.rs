@@ -55,6 +55,8 @@ fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
         Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::TrainError>() {
         Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
+    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::RemoteError>() {
+        Some(code(false, e.is_bad_input()))
     } else if let Some(e) = e.downcast_ref::<lodestar_trainer::LoaderError>() {
         Some(code(e.is_bad_data(), e.is_bad_input()))
     } else if let Some(e) = e.downcast_ref::<lodestar_shards::DatasetError>() {

@@ -28,6 +28,9 @@ pub struct EvalOptions {
     pub config: EvaluationConfig,
     /// The leaderboard to append to (`None`: do not append).
     pub leaderboard: Option<PathBuf>,
+    /// How the report and leaderboard name the checkpoint (the URL it was fetched from);
+    /// `None`: its path.
+    pub label: Option<String>,
 }
 
 /// Connectivity as shares of tasks.
@@ -543,7 +546,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     clock.insert("total_seconds".into(), started.elapsed().as_secs_f64());
     let report = EvalReport {
         format_version: 2,
-        checkpoint: opts.checkpoint.display().to_string(),
+        checkpoint: opts.label.clone().unwrap_or_else(|| opts.checkpoint.display().to_string()),
         run: meta.as_ref().map(|m| m.run.clone()),
         step: meta.as_ref().map(|m| m.step),
         preset: predictor.preset().name().to_owned(),

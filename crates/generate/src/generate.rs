@@ -1,8 +1,9 @@
 //! One worker, one shard: a pure function of (spec, shard index) that commits atomically.
 
 use crate::config::GenerationSpec;
-use crate::store::{Created, Dest};
+use crate::store::Dest;
 use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks, near_optimal_bands};
+use lodestar_shards::{Created, DatasetStore};
 use lodestar_shards::{
     GenerationParams, NearOptimalRegion, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter,
     shard_file_name,

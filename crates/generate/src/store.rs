@@ -2,7 +2,7 @@
 //! the `object_store` crate. Credentials come from the environment (the stores' usual `AWS_*`,
 //! `GOOGLE_*`, `AZURE_*` variables) and never appear in locations, logs or errors.
 
-use lodestar_shards::{DatasetStore, LocalDir};
+use lodestar_shards::{Created, DatasetStore, LocalDir};
 use object_store::path::Path as ObjectPath;
 use object_store::{ObjectStore, ObjectStoreExt, PutMode, PutOptions, PutPayload};
 use std::path::PathBuf;
@@ -19,14 +19,6 @@ pub enum StoreError {
 pub enum Dest {
     Local(LocalDir),
     Object(ObjectDir),
-}
-
-/// The result of a create-only upload.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Created {
-    Created,
-    /// Something already exists under the name; nothing was written.
-    AlreadyExists,
 }
 
 impl Dest {
@@ -163,20 +155,15 @@ impl ObjectDir {
         std::io::Error::other(scrub(&e.to_string(), &self.secrets))
     }
 
+    /// `name` under the prefix; a `/` in it separates folders.
     fn path(&self, name: &str) -> ObjectPath {
-        self.prefix.clone().join(name)
+        name.split('/').filter(|p| !p.is_empty()).fold(self.prefix.clone(), |p, part| p.join(part))
     }
 
-    /// Uploads `bytes` only if nothing exists under `name` (`PutMode::Create`): of two attempts
-    /// at the same shard, exactly one wins.
-    pub fn put_create(&self, name: &str, bytes: &[u8]) -> std::io::Result<Created> {
-        let opts = PutOptions { mode: PutMode::Create, ..Default::default() };
-        let payload = PutPayload::from(bytes.to_vec());
-        match self.runtime.block_on(self.store.put_opts(&self.path(name), payload, opts)) {
-            Ok(_) => Ok(Created::Created),
-            Err(object_store::Error::AlreadyExists { .. }) => Ok(Created::AlreadyExists),
-            Err(e) => Err(self.io(e)),
-        }
+    /// A name from the prefix, for an object's location.
+    fn name_of(&self, location: &ObjectPath) -> Option<String> {
+        let parts: Vec<String> = location.prefix_match(&self.prefix)?.map(|p| p.as_ref().to_owned()).collect();
+        (!parts.is_empty()).then(|| parts.join("/"))
     }
 }
 
@@ -208,6 +195,35 @@ impl DatasetStore for ObjectDir {
     fn write(&self, name: &str, bytes: &[u8]) -> std::io::Result<()> {
         let payload = PutPayload::from(bytes.to_vec());
         self.runtime.block_on(self.store.put(&self.path(name), payload)).map(|_| ()).map_err(|e| self.io(e))
+    }
+
+    /// `PutMode::Create` (S3's `If-None-Match: *`): of two attempts at the same object, exactly
+    /// one wins, and an object is never visible half-written.
+    fn put_create(&self, name: &str, bytes: &[u8]) -> std::io::Result<Created> {
+        let opts = PutOptions { mode: PutMode::Create, ..Default::default() };
+        let payload = PutPayload::from(bytes.to_vec());
+        match self.runtime.block_on(self.store.put_opts(&self.path(name), payload, opts)) {
+            Ok(_) => Ok(Created::Created),
+            Err(object_store::Error::AlreadyExists { .. }) => Ok(Created::AlreadyExists),
+            Err(e) => Err(self.io(e)),
+        }
+    }
+
+    fn list(&self, folder: &str) -> std::io::Result<Vec<String>> {
+        use futures_util::TryStreamExt;
+        let under = self.path(folder);
+        let objects: Vec<object_store::ObjectMeta> =
+            self.runtime.block_on(self.store.list(Some(&under)).try_collect()).map_err(|e| self.io(e))?;
+        let mut names: Vec<String> = objects.iter().filter_map(|o| self.name_of(&o.location)).collect();
+        names.sort();
+        Ok(names)
+    }
+
+    fn delete(&self, name: &str) -> std::io::Result<()> {
+        match self.runtime.block_on(self.store.delete(&self.path(name))) {
+            Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
+            Err(e) => Err(self.io(e)),
+        }
     }
 }
 

@@ -93,6 +93,7 @@ fn main() {
             out: dir.path().join("eval"),
             config: ec,
             leaderboard: None,
+            label: None,
         };
         let report = lodestar_evaluator::evaluate(&[set], &opts).unwrap();
         let secs = t.elapsed().as_secs_f64();

@@ -62,6 +62,7 @@ pub fn train_options(
         progress,
         init_from: None,
         stop: None,
+        remote: None,
     })
 }
 
@@ -72,5 +73,6 @@ pub fn eval_options(config: &Config, checkpoint: &Path, leaderboard: Option<Path
         out: checkpoint.join("eval"),
         config: config.evaluation.clone(),
         leaderboard,
+        label: None,
     }
 }

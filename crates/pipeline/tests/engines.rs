@@ -61,8 +61,31 @@ fn every_manifest_names_the_image_the_dockerfile_builds() {
         image(&yaml("generate-job.yaml"), &["spec", "template", "spec"]),
         image(&yaml("manifest-job.yaml"), &["spec", "template", "spec"]),
         image(&yaml("retrain-cronjob.yaml"), &["spec", "jobTemplate", "spec", "template", "spec"]),
+        image(&yaml("train-job.yaml"), &["spec", "template", "spec"]),
     ];
     assert!(images.iter().all(|i| i == "lodestar:latest"), "{images:?}");
     let dockerfile = std::fs::read_to_string(format!("{}/../../Dockerfile", env!("CARGO_MANIFEST_DIR"))).unwrap();
     assert!(dockerfile.contains("lodestar:latest") && dockerfile.contains("ENTRYPOINT [\"lodestar\"]"));
+}
+
+#[test]
+fn the_training_job_resumes_from_the_store_and_never_retries_bad_input() {
+    let job = yaml("train-job.yaml");
+    let container = &job["spec"]["template"]["spec"]["containers"][0];
+    let args: Vec<&str> = container["args"].as_sequence().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert_eq!(args[0], "train");
+    assert!(args.contains(&"--resume"), "a new pod must continue the run");
+    let at = |flag: &str| args.windows(2).find(|w| w[0] == flag).map(|w| w[1]).unwrap();
+    assert!(at("--checkpoints").contains("://"), "checkpoints must be in a store every node sees");
+    let rules = job["spec"]["podFailurePolicy"]["rules"].as_sequence().unwrap();
+    let on_code = |action: &str, code: i64| {
+        rules.iter().any(|r| {
+            r["action"] == action
+                && r["onExitCodes"]["containerName"] == container["name"]
+                && r["onExitCodes"]["values"].as_sequence().unwrap().iter().any(|v| v.as_i64() == Some(code))
+        })
+    };
+    assert!(on_code("FailJob", 3), "exit 3 is bad input");
+    assert!(on_code("Ignore", 75), "exit 75 is a stop with a checkpoint: resume, do not count it");
+    assert_eq!(job["spec"]["template"]["spec"]["restartPolicy"], "Never");
 }

@@ -28,7 +28,7 @@ pub use manifest::{
 };
 pub use reader::{ShardMeta, ShardReader, ShardStats};
 pub use sample::{GenerationParams, NearOptimalRegion, PATH_SCALE, RegionKind, Sample};
-pub use store::{DatasetStore, LocalDir};
+pub use store::{Created, DatasetStore, LocalDir};
 pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter, remove_stale_temps};
 
 /// Version of the shard and manifest format.

@@ -182,9 +182,11 @@ impl Manifest {
         let mut json = serde_json::to_string_pretty(self).expect("manifest serialises");
         json.push('\n');
         let location = store.locate(MANIFEST_FILE);
-        store
-            .write(MANIFEST_FILE, json.as_bytes())
-            .map_err(|source| ManifestError::Io { location: location.clone(), source })?;
+        let io = |source| ManifestError::Io { location: location.clone(), source };
+        // An identical manifest stays as it is: a rerun of the manifest job changes nothing.
+        if store.read(MANIFEST_FILE).map_err(io)?.as_deref() != Some(json.as_bytes()) {
+            store.write(MANIFEST_FILE, json.as_bytes()).map_err(io)?;
+        }
         Ok(location)
     }
 

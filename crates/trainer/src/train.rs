@@ -5,6 +5,7 @@ use crate::config::TrainingConfig;
 use crate::loader::{Batch, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items};
 use crate::metrics::{MetricsLog, TrainRecord, ValRecord, predictions_sheet};
 use crate::optim::Adam;
+use crate::remote::{RemoteError, RemoteRun};
 use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
 use crate::tensorboard::wall_time;
 use candle_core::{Device, Tensor};
@@ -26,6 +27,8 @@ pub enum TrainError {
     #[error(transparent)]
     RunDir(#[from] RunDirError),
     #[error(transparent)]
+    Remote(#[from] RemoteError),
+    #[error(transparent)]
     Checkpoint(#[from] lodestar_gan::CheckpointError),
     #[error("{path}: cannot write the checkpoint: {message}; the previous checkpoints are intact")]
     CheckpointWrite { path: PathBuf, message: String },
@@ -36,11 +39,11 @@ pub enum TrainError {
     )]
     Mismatch { path: PathBuf, field: String, found: String, expected: String },
     #[error("{run}: already has checkpoints (latest {latest}); pass --resume to continue it, or choose another --run")]
-    Exists { run: PathBuf, latest: String },
+    Exists { run: String, latest: String },
     #[error("step {step}: {what} is not finite ({value}); training stopped, the last good checkpoint is {last_good}")]
     NonFinite { step: u64, what: &'static str, value: f64, last_good: String },
     #[error("{run}: stopped on request at step {step} with a checkpoint there; run again with --resume to continue")]
-    Stopped { run: PathBuf, step: u64 },
+    Stopped { run: String, step: u64 },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("candle: {0}")]
@@ -64,6 +67,7 @@ impl TrainError {
             Self::Loader(l) => l.is_bad_input(),
             Self::Mismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
             Self::RunDir(r) => matches!(r, RunDirError::BadName(_) | RunDirError::BadPointer { .. }),
+            Self::Remote(r) => r.is_bad_input(),
             _ => false,
         }
     }
@@ -139,6 +143,9 @@ pub struct TrainOptions {
     /// the run stops after the current step, writes a checkpoint and returns
     /// [`TrainError::Stopped`].
     pub stop: Option<Arc<AtomicBool>>,
+    /// The run in a store (`--checkpoints s3://…`): `checkpoints` is then a local staging
+    /// folder, the run is restored from the store on `resume`, and every checkpoint is published.
+    pub remote: Option<RemoteRun>,
 }
 
 /// The outcome of a run.
@@ -146,6 +153,8 @@ pub struct TrainOptions {
 pub struct TrainSummary {
     pub run_dir: PathBuf,
     pub latest: PathBuf,
+    /// Where the run and its latest checkpoint are in the store, with [`TrainOptions::remote`].
+    pub published: Option<(String, String)>,
     pub start_step: u64,
     pub final_step: u64,
     pub samples_per_s: f64,
@@ -353,6 +362,17 @@ impl<'a> Trainer<'a> {
     /// validated once before the first step).
     fn restore(dataset: Arc<Dataset>, opts: &'a TrainOptions) -> Result<Self, TrainError> {
         let run = RunDir::open(&opts.checkpoints, &opts.run)?;
+        match &opts.remote {
+            Some(remote) if opts.resume => {
+                remote.restore_into(&run)?;
+            }
+            Some(remote) => {
+                if let Some(latest) = remote.latest()? {
+                    return Err(TrainError::Exists { run: remote.locate(""), latest });
+                }
+            }
+            None => {}
+        }
         let latest = run.latest()?;
         let t = &opts.training;
         let device = &opts.device;
@@ -389,7 +409,7 @@ impl<'a> Trainer<'a> {
             (Some(_), false) if opts.init_from.is_some() => {}
             (Some(dir), false) => {
                 return Err(TrainError::Exists {
-                    run: run.root().to_owned(),
+                    run: run.root().display().to_string(),
                     latest: dir.file_name().unwrap_or_default().to_string_lossy().into_owned(),
                 });
             }
@@ -628,16 +648,19 @@ impl<'a> Trainer<'a> {
             lodestar_world::atomic_write(&dir.join("meta.json"), &json).map_err(|e| e.to_string())
         })?;
         match written {
-            Ok(path) => {
-                self.last_good = Some(step_name(step));
-                self.checkpointed = Some(step);
-                tracing::debug!(checkpoint = %path.display(), "checkpoint written");
-            }
+            Ok(path) => tracing::debug!(checkpoint = %path.display(), "checkpoint written"),
             Err(message) => {
                 return Err(TrainError::CheckpointWrite { path: self.run.root().join(step_name(step)), message });
             }
         }
-        self.log.plot(self.run.root())
+        self.log.plot(self.run.root())?;
+        if let Some(remote) = &opts.remote {
+            remote.publish(&self.run, step, t.keep_checkpoints)?;
+        }
+        // Only now is it a checkpoint to resume from (in the store too, with a remote).
+        self.last_good = Some(step_name(step));
+        self.checkpointed = Some(step);
+        Ok(())
     }
 
     fn stop_requested(&self) -> bool {
@@ -654,16 +677,22 @@ impl<'a> Trainer<'a> {
             self.checkpoint()?;
         }
         self.bar.finish_and_clear();
-        Err(TrainError::Stopped { run: self.run.root().to_owned(), step: self.step })
+        let run = self.opts.remote.as_ref().map_or_else(|| self.run.root().display().to_string(), |r| r.locate(""));
+        Err(TrainError::Stopped { run, step: self.step })
     }
 
     fn finish(self) -> Result<TrainSummary, TrainError> {
         self.bar.finish_and_clear();
         let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
         let latest = self.run.latest()?.unwrap_or_else(|| self.run.root().to_owned());
+        let published = match &self.opts.remote {
+            Some(r) => r.latest()?.map(|l| (r.locate(""), r.locate(&l))),
+            None => None,
+        };
         Ok(TrainSummary {
             run_dir: self.run.root().to_owned(),
             latest,
+            published,
             start_step: self.start_step,
             final_step: self.step,
             samples_per_s: self.total_samples as f64 / elapsed,

@@ -7,6 +7,9 @@ use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, f
 use lodestar_generate::Dest;
 use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
+use lodestar_trainer::step_name;
+
+use super::{CheckpointSource, open_checkpoint};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -14,9 +17,10 @@ pub struct EvalArgs {
     /// Pipeline config (TOML) for `[evaluation]`; without it, the embedded default.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// One checkpoint folder (checkpoints/RUN/step-NNNNNN).
+    /// One checkpoint folder (checkpoints/RUN/step-NNNNNN), or its object-store URL; a run's URL
+    /// (s3://bucket/runs/RUN) means its `latest` checkpoint.
     #[arg(long, required_unless_present = "checkpoints", conflicts_with = "checkpoints")]
-    pub checkpoint: Option<PathBuf>,
+    pub checkpoint: Option<String>,
     /// A glob of checkpoint folders, e.g. 'checkpoints/default/step-*'.
     #[arg(long)]
     pub checkpoints: Option<String>,
@@ -26,11 +30,12 @@ pub struct EvalArgs {
     /// Unseen maps: a dataset of held-out families, or a folder of .map/.png/.yaml maps.
     #[arg(long)]
     pub data_unseen: Vec<String>,
-    /// Output folder (default: CHECKPOINT/eval).
+    /// Output folder (default: CHECKPOINT/eval; for a checkpoint in an object store,
+    /// eval/RUN-step-NNNNNN here).
     #[arg(long, conflicts_with = "checkpoints")]
     pub out: Option<PathBuf>,
     /// The leaderboard to append to (default: leaderboard.jsonl two levels above the checkpoint,
-    /// i.e. checkpoints/leaderboard.jsonl).
+    /// i.e. checkpoints/leaderboard.jsonl; here for a checkpoint in an object store).
     #[arg(long)]
     pub leaderboard: Option<PathBuf>,
     /// Override evaluation.runs.
@@ -81,8 +86,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if let Err((key, value, expected)) = config.check() {
         return Err(bad_input(format!("{key} = {value}: expected {expected}")));
     }
-    let checkpoints: Vec<PathBuf> = match (&a.checkpoint, &a.checkpoints) {
-        (Some(c), _) => vec![c.clone()],
+    let checkpoints: Vec<CheckpointSource> = match (&a.checkpoint, &a.checkpoints) {
+        (Some(c), _) => vec![open_checkpoint(c)?],
+        (None, Some(pattern)) if is_url(pattern) => {
+            return Err(bad_input(format!(
+                "--checkpoints {pattern:?}: a pattern matches local folders only; pass one --checkpoint URL"
+            )));
+        }
         (None, Some(pattern)) => {
             let mut v: Vec<PathBuf> = glob::glob(pattern)
                 .map_err(|e| bad_input(format!("--checkpoints {pattern:?}: {e}")))?
@@ -95,25 +105,36 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                     "--checkpoints {pattern:?} matches no checkpoint folder (with meta.json)"
                 )));
             }
-            v
+            v.into_iter().map(|p| open_checkpoint(&p.to_string_lossy())).collect::<anyhow::Result<_>>()?
         }
         (None, None) => unreachable!("clap requires one"),
     };
     let sets = eval_sets(&a.data, &a.data_unseen, &config)?;
-    for ck in checkpoints {
-        let out = a.out.clone().unwrap_or_else(|| ck.join("eval"));
+    for source in checkpoints {
+        let ck = &source.dir;
+        let (out, board) = match &source.url {
+            None => (ck.join("eval"), default_leaderboard(ck)),
+            Some(_) => {
+                let meta = lodestar_gan::ModelMeta::load(ck).map_err(|e| bad_input(e.to_string()))?;
+                let name = meta.map_or_else(|| "checkpoint".to_owned(), |m| format!("{}-{}", m.run, step_name(m.step)));
+                (PathBuf::from("eval").join(name), PathBuf::from("leaderboard.jsonl"))
+            }
+        };
+        let out = a.out.clone().unwrap_or(out);
         let opts = EvalOptions {
             checkpoint: ck.clone(),
             out: out.clone(),
             config: config.clone(),
-            leaderboard: Some(a.leaderboard.clone().unwrap_or_else(|| default_leaderboard(&ck))),
+            leaderboard: Some(a.leaderboard.clone().unwrap_or(board)),
+            label: source.url.clone(),
         };
+        let shown = source.url.clone().unwrap_or_else(|| ck.display().to_string());
         let (report, computed) =
             if a.force { (evaluate(&sets, &opts)?, true) } else { evaluate_unless_done(&sets, &opts)? };
         if computed {
             print_summary(&report, &out);
         } else {
-            println!("{}: already evaluated on this set ({}); skipped", ck.display(), &report.eval_set_digest[..12]);
+            println!("{shown}: already evaluated on this set ({}); skipped", &report.eval_set_digest[..12]);
         }
     }
     Ok(())

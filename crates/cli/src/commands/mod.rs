@@ -25,6 +25,28 @@ const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), " (", env!("LODESTAR_CO
 /// The source tree this binary was built from: where `models/` lives on a fresh clone.
 const SOURCE_TREE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
+/// A checkpoint a command reads: a local folder, or one fetched from an object store (a
+/// checkpoint's URL, or a run's, which names its `latest`) into a temporary folder that lives as
+/// long as this value.
+pub(crate) struct CheckpointSource {
+    pub dir: PathBuf,
+    /// The URL it came from.
+    pub url: Option<String>,
+    _fetched: Option<tempfile::TempDir>,
+}
+
+pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource> {
+    if !lodestar_generate::store::is_url(location) {
+        return Ok(CheckpointSource { dir: PathBuf::from(location), url: None, _fetched: None });
+    }
+    let dest = lodestar_generate::Dest::parse(location).map_err(|e| bad_input(e.to_string()))?;
+    let tmp = tempfile::Builder::new().prefix("lodestar-checkpoint-").tempdir()?;
+    let step = lodestar_trainer::fetch_checkpoint(dest.store(), tmp.path())?;
+    let url = if step.is_empty() { dest.store().locate("") } else { dest.store().locate(&step) };
+    tracing::info!(checkpoint = %url, "fetched from the store");
+    Ok(CheckpointSource { dir: tmp.path().to_owned(), url: Some(url), _fetched: Some(tmp) })
+}
+
 /// Loads a config (the embedded default for `None`) and resolves its paths once: a relative
 /// `training.init_from` is looked up in the current directory, then in the source tree, so the
 /// embedded default's shipped model is found from anywhere on the machine that built lodestar.

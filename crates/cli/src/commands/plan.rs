@@ -54,10 +54,10 @@ pub struct PlanArgs {
     /// Region picture for heuristic RRT* (green = region), any resolution.
     #[arg(long, conflicts_with = "checkpoint")]
     region: Option<PathBuf>,
-    /// A checkpoint folder: its generator predicts the region, and the planner defaults to
-    /// heuristic RRT*.
+    /// A checkpoint folder (or its object-store URL, or a run's for its `latest`): its generator
+    /// predicts the region, and the planner defaults to heuristic RRT*.
     #[arg(long)]
-    checkpoint: Option<PathBuf>,
+    checkpoint: Option<String>,
     /// Share of uniform samples in heuristic RRT*.
     #[arg(long, default_value_t = 0.1)]
     mu: f64,
@@ -177,11 +177,13 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     };
     let region = match (&a.region, &a.checkpoint, planner) {
         (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
-        (None, Some(dir), _) => {
+        (None, Some(location), _) => {
+            let source = super::open_checkpoint(location)?;
             // The checkpoint's meta.json sets the threshold, point radius and repair.
-            let predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
+            let predictor = lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
             let predicted = predictor.predict(&grid, a.start, a.goal, a.seed)?;
-            println!("region: {} of 64×64 pixels predicted by {}", predicted.mask.count(), dir.display());
+            let shown = source.url.clone().unwrap_or_else(|| source.dir.display().to_string());
+            println!("region: {} of 64×64 pixels predicted by {shown}", predicted.mask.count());
             Some(predicted.mask)
         }
         (None, None, p) if p.heuristic() => {

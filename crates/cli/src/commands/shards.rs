@@ -3,8 +3,9 @@
 use crate::exit::{VerifyFailed, bad_input};
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use lodestar_generate::store::is_url;
 use lodestar_generate::{Dest, redact};
-use lodestar_shards::{Manifest, ShardReader, list_shards, verify_store};
+use lodestar_shards::{Manifest, ShardReader, list_shards, shard_names, verify_store};
 use lodestar_world::picture::{Canvas, GREEN, ORANGE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -13,8 +14,8 @@ use std::path::{Path, PathBuf};
 pub enum ShardsCommand {
     /// Counts, families, sizes and config of a dataset folder or one shard.
     Inspect {
-        /// A dataset folder or one shard file.
-        path: PathBuf,
+        /// A dataset folder or one shard file, or the object-store URL of either.
+        path: String,
     },
     /// Check every shard (footer, chunk CRCs, sample count, size, hash, config) against the
     /// manifest; one line per bad shard, exit code 4 if any. DIR may be an object-store URL.
@@ -34,8 +35,8 @@ pub enum ShardsCommand {
 
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// The shard file.
-    file: PathBuf,
+    /// The shard file, or its object-store URL.
+    file: String,
     /// Sample ordinal within the shard.
     #[arg(long)]
     sample: u64,
@@ -66,27 +67,62 @@ pub fn run(cmd: ShardsCommand) -> anyhow::Result<()> {
     }
 }
 
-fn inspect(path: &Path) -> anyhow::Result<()> {
-    let files: Vec<PathBuf> = if path.is_dir() {
-        match Manifest::load(path) {
-            Ok(m) => {
-                println!("dataset {} (seed {}), config {}", m.dataset_id, m.dataset_seed, m.config_hash);
-                println!("config: {}", serde_json::to_string(&m.config)?);
-            }
-            Err(e) => println!("no valid manifest ({e})"),
-        }
-        list_shards(path)?.into_values().collect()
+/// Opens one shard: a local file, or an object (`s3://bucket/data/shard-00000.mcap`).
+fn open_shard(location: &str) -> anyhow::Result<ShardReader> {
+    if !is_url(location) {
+        return Ok(ShardReader::open(Path::new(location))?);
+    }
+    let (parent, name) = location
+        .rsplit_once('/')
+        .filter(|(_, name)| !name.is_empty())
+        .ok_or_else(|| bad_input(format!("{}: expected the URL of a shard object", redact(location))))?;
+    let dest = Dest::parse(parent).map_err(|e| bad_input(e.to_string()))?;
+    let store = dest.store();
+    let bytes = store.read(name).with_context(|| store.locate(name))?;
+    let bytes = bytes.ok_or_else(|| bad_input(format!("{}: no such object", store.locate(name))))?;
+    Ok(ShardReader::from_bytes(store.locate(name), bytes)?)
+}
+
+/// Whether a location names one shard rather than a dataset folder.
+fn is_shard(location: &str) -> bool {
+    if is_url(location) {
+        location.trim_end_matches('/').rsplit('/').next().is_some_and(|n| n.ends_with(".mcap"))
     } else {
+        !Path::new(location).is_dir()
+    }
+}
+
+fn print_manifest(manifest: Result<Manifest, lodestar_shards::ManifestError>) -> anyhow::Result<()> {
+    match manifest {
+        Ok(m) => {
+            println!("dataset {} (seed {}), config {}", m.dataset_id, m.dataset_seed, m.config_hash);
+            println!("config: {}", serde_json::to_string(&m.config)?);
+        }
+        Err(e) => println!("no valid manifest ({e})"),
+    }
+    Ok(())
+}
+
+fn inspect(path: &str) -> anyhow::Result<()> {
+    let files: Vec<String> = if is_shard(path) {
         vec![path.to_owned()]
+    } else if is_url(path) {
+        let dest = Dest::parse(path).map_err(|e| bad_input(e.to_string()))?;
+        print_manifest(Manifest::load_from(dest.store()))?;
+        let base = path.trim_end_matches('/');
+        shard_names(dest.store())?.into_values().map(|n| format!("{base}/{n}")).collect()
+    } else {
+        print_manifest(Manifest::load(Path::new(path)))?;
+        list_shards(Path::new(path))?.into_values().map(|p| p.display().to_string()).collect()
     };
     let (mut samples, mut bytes, mut maps, mut paths, mut failed) = (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut families: BTreeMap<String, u64> = BTreeMap::new();
     for file in &files {
-        let r = ShardReader::open(file)?;
+        let r = open_shard(file)?;
         let stats = r.verify()?;
         println!(
             "{}: {} samples, {} maps, {} chunks, {} bytes ({:.0} B/sample), shard {} of {}",
-            file.display(),
+            r.name(),
             stats.samples,
             stats.maps,
             stats.chunks,
@@ -139,7 +175,7 @@ fn verify(dir: &str) -> anyhow::Result<()> {
 }
 
 fn export(a: &ExportArgs) -> anyhow::Result<()> {
-    let r = ShardReader::open(&a.file)?;
+    let r = open_shard(&a.file)?;
     let s = r.get(a.sample)?;
     let mut canvas = Canvas::of_map(&s.grid, 804);
     canvas.region(&s.region, GREEN);
@@ -150,7 +186,7 @@ fn export(a: &ExportArgs) -> anyhow::Result<()> {
     canvas.save(&a.png).with_context(|| format!("writing {}", a.png.display()))?;
     println!(
         "{} sample {}: {} map {} task {}, {} paths ({} of {} runs failed), region {} cells → {}",
-        a.file.display(),
+        r.name(),
         s.ordinal,
         s.map_family,
         s.map_index,

@@ -4,10 +4,11 @@ use crate::exit::bad_input;
 use clap::Args;
 use lodestar_gan::Preset;
 use lodestar_generate::Dest;
+use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
 use lodestar_pipeline::train_options;
 use lodestar_shards::Dataset;
-use lodestar_trainer::train;
+use lodestar_trainer::{RemoteRun, train};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -25,9 +26,11 @@ pub struct TrainArgs {
     /// Run name: checkpoints go to CHECKPOINTS/RUN.
     #[arg(long, default_value = "default")]
     pub run: String,
-    /// Folder of runs: the run's checkpoints go to CHECKPOINTS/RUN.
+    /// Folder of runs, or an object-store URL (s3://bucket/runs): the run's checkpoints go to
+    /// CHECKPOINTS/RUN. With a URL, training works in a temporary staging folder (under TMPDIR)
+    /// and publishes each checkpoint to the store, where --resume finds it.
     #[arg(long, default_value = "checkpoints")]
-    pub checkpoints: PathBuf,
+    pub checkpoints: String,
     /// Continue from the run's `latest` checkpoint (starts fresh when it has none).
     #[arg(long)]
     pub resume: bool,
@@ -77,8 +80,16 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let summary = train_run(&args)?;
     let iou = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{x:.3}"));
-    println!("run        {}", summary.run_dir.display());
-    println!("checkpoint {}", summary.latest.display());
+    match &summary.published {
+        Some((run, latest)) => {
+            println!("run        {run}");
+            println!("checkpoint {latest}");
+        }
+        None => {
+            println!("run        {}", summary.run_dir.display());
+            println!("checkpoint {}", summary.latest.display());
+        }
+    }
     println!("steps      {} → {}", summary.start_step, summary.final_step);
     println!(
         "throughput {:.1} samples/s (data wait {:.1}% of the time)",
@@ -98,8 +109,18 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSumm
         .map(|d| Dest::parse(d).map(Dest::into_shared).map_err(|e| bad_input(e.to_string())))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let dataset = Arc::new(Dataset::open_parts(stores)?);
-    let mut opts = train_options(&config, &args.run, &args.checkpoints, args.resume, std::io::stderr().is_terminal())?;
+    // A run in an object store is trained in a staging folder that lives as long as the run.
+    let (staging, remote) = if is_url(&args.checkpoints) {
+        let url = format!("{}/{}", args.checkpoints.trim_end_matches('/'), args.run);
+        let store = Dest::parse(&url).map_err(|e| bad_input(e.to_string()))?.into_shared();
+        (Some(tempfile::Builder::new().prefix("lodestar-staging-").tempdir()?), Some(RemoteRun::new(store)))
+    } else {
+        (None, None)
+    };
+    let checkpoints = staging.as_ref().map_or_else(|| PathBuf::from(&args.checkpoints), |s| s.path().to_owned());
+    let mut opts = train_options(&config, &args.run, &checkpoints, args.resume, std::io::stderr().is_terminal())?;
     opts.stop = Some(stop_on_signals()?);
+    opts.remote = remote;
     Ok(train(dataset, &opts)?)
 }
 

@@ -1,0 +1,175 @@
+#!/usr/bin/env bash
+# Multi-host generation for real (run by .ci/run): Compose starts a Slurm controller, two compute
+# hosts and an S3 server (moto), each a container with its own filesystem. The test submits
+# pipeline/slurm/submit.sh from the controller with an s3:// destination, kills a compute host
+# (`docker kill`) while it runs a task, and checks that
+#   - Slurm requeues the lost task and the array completes on the other host;
+#   - the manifest job starts only after every shard is committed, and `shards verify` passes;
+#   - every object is byte-identical to the local engine's output for the same config;
+#   - no object under a final name is ever partial (a watcher opens each one as it appears);
+#   - with the host back, a second array over the same destination changes nothing.
+#   LODESTAR=/path/to/lodestar bash tests/cluster/run.sh   (a binary inside the repository)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+binary=$(realpath "${LODESTAR:?LODESTAR names the host-built lodestar binary}")
+rel=$(realpath --relative-to=. "$binary")
+case "$rel" in ../*) echo "$binary is outside the build context"; exit 1 ;; esac
+project=lodestar-cluster-$$
+compose=(docker-compose -p "$project" -f tests/cluster/compose.yaml)
+num_shards=$(sed -n 's/^num_shards *= *\([0-9]*\)/\1/p' tests/cluster/cluster.toml)
+url=s3://lodestar/cluster
+work=$(mktemp -d /tmp/lodestar-cluster.XXXXXX)
+t0=$SECONDS
+log() { echo "[cluster +$((SECONDS - t0))s] $*"; }
+fail() { echo "[cluster] FAILED: $*" >&2; exit 1; }
+
+cleanup() {
+    local status=$?
+    touch "$work/stop"
+    if [ "$status" -ne 0 ]; then
+        echo "---- logs (the test failed) ----" >&2
+        for host in ctl node1 node2; do
+            "${compose[@]}" exec -T "$host" bash -c 'tail -n 40 /var/log/slurm/*.log' >&2 2>/dev/null || true
+        done
+        "${compose[@]}" logs --tail 20 >&2 2>/dev/null || true
+        cat "$work/watch.log" >&2 2>/dev/null || true
+    fi
+    "${compose[@]}" down -v -t 1 >/dev/null 2>&1 || true
+    rm -rf "$work"
+}
+trap cleanup EXIT
+
+# ---- images: lodestar:latest with the host's binary, then the hosts' image on top
+bash scripts/base-image.sh lodestar-base:bookworm
+docker build -q --build-arg BASE=lodestar-base:bookworm --target prebuilt \
+    --build-arg BINARY="$rel" -t lodestar:latest . >/dev/null
+ctx=$work/context
+mkdir -p "$ctx"
+cp tests/cluster/{Dockerfile,entrypoint.sh,slurm.conf,cluster.toml} "$ctx/"
+cp -r pipeline/slurm "$ctx/slurm"
+# moto's S3 server for Debian's python3 (3.11, as here): the pinned version, S3 only.
+moto_pin=$(grep -m1 '^moto' scripts/test-requirements.txt | sed 's/\[server\]/[s3]/')
+python3 -m pip install --quiet --disable-pip-version-check --target "$ctx/moto" \
+    "$moto_pin" flask==3.1.3 flask-cors==6.0.5 >"$work/pip.log" 2>&1 || { cat "$work/pip.log"; fail "pip install moto"; }
+docker build -q --network host -t lodestar-cluster:test "$ctx" >/dev/null
+log "images built"
+
+# ---- the cluster
+"${compose[@]}" up -d >/dev/null 2>&1
+on() { local host=$1; shift; "${compose[@]}" exec -T "$host" "$@"; }
+as_user() { on ctl runuser -u lodestar -- bash -c "cd /work && $1"; }
+wait_until() { # SECONDS WHAT CMD...
+    local secs=$1 what=$2; shift 2
+    local end=$((SECONDS + secs))
+    until "$@" >/dev/null 2>&1; do
+        [ $SECONDS -lt $end ] || fail "timeout (${secs} s) waiting for $what"
+        sleep 1
+    done
+}
+both_idle() { [ "$(on ctl sinfo -h -N -o '%N %T' | grep -c ' idle$')" = 2 ]; }
+wait_until 90 "two idle compute hosts" both_idle
+port=$("${compose[@]}" port s3 5000 | sed 's/.*://')
+endpoint=http://127.0.0.1:$port
+curl -sf -X PUT "$endpoint/lodestar" >/dev/null || fail "creating the bucket"
+log "cluster up: $(on ctl sinfo -h -N -o '%N %T' | tr '\n' ' ')"
+
+# The host's view of the store (the same credentials the hosts have).
+export AWS_ACCESS_KEY_ID=testing AWS_SECRET_ACCESS_KEY=testing-secret-never-printed \
+    AWS_REGION=us-east-1 AWS_ENDPOINT=$endpoint AWS_ALLOW_HTTP=true LODESTAR_LOG=warn
+# "KEY LASTMODIFIED ETAG" per object under the dataset's prefix (boto3 from the moto install).
+s3() { PYTHONPATH=$ctx/moto python3 tests/cluster/s3.py "$@"; }
+listing() { s3 list cluster/; }
+
+# ---- the reference: the local engine on the host, same config
+"$binary" generate --config tests/cluster/cluster.toml --out "$work/local" --jobs 2 >/dev/null
+log "local engine: $(ls "$work/local" | wc -l) files"
+
+# ---- a watcher opens every shard object the moment it is listed: none may be partial
+(
+    seen=" "
+    while [ ! -e "$work/stop" ]; do
+        for key in $(listing 2>/dev/null | awk '{print $1}' | grep '\.mcap$' || true); do
+            case "$seen" in *" $key "*) continue ;; esac
+            if "$binary" shards inspect "s3://lodestar/$key" >/dev/null 2>"$work/inspect.err"; then
+                echo "whole $key" >>"$work/watch.log"
+            else
+                echo "PARTIAL $key: $(cat "$work/inspect.err")" >>"$work/watch.log"
+            fi
+            seen="$seen$key "
+        done
+        sleep 0.3
+    done
+) &
+watcher=$!
+
+# ---- submit from the controller; lose node1 while it runs a task
+ids=$(as_user "/opt/lodestar/slurm/submit.sh /etc/lodestar/cluster.toml $url $num_shards")
+array=$(sed -n 's/^array \([0-9,]*\) manifest \([0-9]*\)$/\1/p' <<<"$ids")
+manifest=$(sed -n 's/^array \([0-9,]*\) manifest \([0-9]*\)$/\2/p' <<<"$ids")
+[ -n "$array" ] && [ -n "$manifest" ] || fail "submit.sh printed: $ids"
+log "submitted: array $array, manifest job $manifest"
+running_on_node1() {
+    lost=$(on ctl squeue -h -j "$array" -t R -o '%i %N' | awk '$2 == "node1" {print $1}')
+    [ -n "$lost" ]
+}
+wait_until 120 "a task running on node1" running_on_node1
+running_on_node1 || fail "the task on node1 ended before it could be lost: make the shards longer"
+# A shard takes several seconds (cluster.toml): this kill lands in the middle of one.
+sleep 2
+docker kill "$("${compose[@]}" ps -q node1)" >/dev/null
+log "killed node1 while it ran task $lost"
+node1_down() { on ctl sinfo -h -n node1 -o '%T' | grep -Eq 'down|fail|unk'; }
+wait_until 90 "node1 marked down" node1_down
+log "node1 is $(on ctl sinfo -h -n node1 -o '%T')"
+queue_empty() { [ -z "$(on ctl squeue -h -j "$array,$manifest")" ]; }
+wait_until 600 "the array and the manifest job to finish" queue_empty
+log "queue empty"
+
+# ---- checks
+jobs=$(on ctl scontrol -o show job "$array")
+[ "$(grep -c 'JobState=COMPLETED' <<<"$jobs")" = "$num_shards" ] || fail "not every task completed: $jobs"
+grep -q 'Restarts=[1-9]' <<<"$jobs" || fail "no task was requeued: $jobs"
+grep 'Restarts=[1-9]' <<<"$jobs" | grep -q 'NodeList=node2' || fail "the requeued task did not end on node2"
+mjob=$(on ctl scontrol -o show job "$manifest")
+grep -q 'JobState=COMPLETED' <<<"$mjob" || fail "manifest job: $mjob"
+log "every task COMPLETED; requeued: $(grep -o 'JobId=[0-9]* ArrayJobId=[0-9]* ArrayTaskId=[0-9]*' <<<"$(grep 'Restarts=[1-9]' <<<"$jobs")" | tr '\n' ' ')"
+# The manifest job started after the last shard was committed (S3's LastModified, UTC; the
+# containers' clocks are the host's, also UTC).
+mstart=$(sed -n 's/.* StartTime=\([^ ]*\) .*/\1/p' <<<"$mjob")
+last_shard=$(listing | awk '$1 ~ /\.mcap$/ {print $2}' | sort | tail -n1)
+python3 - "$mstart" "$last_shard" <<'EOF' || fail "the manifest job started ($mstart) before the last shard was committed ($last_shard)"
+import sys, datetime as d
+start = d.datetime.fromisoformat(sys.argv[1]).replace(tzinfo=d.timezone.utc)
+last = d.datetime.fromisoformat(sys.argv[2])
+sys.exit(0 if start >= last.replace(microsecond=0) else 1)
+EOF
+log "manifest job started $mstart, last shard committed $last_shard"
+on ctl lodestar shards verify "$url" | tail -n1 | grep -q "^$num_shards of $num_shards shards good" || fail "shards verify"
+# Byte-identical to the local engine, and nothing else under the prefix.
+names=$(listing | awk '{print $1}' | sed 's|^cluster/||' | sort)
+[ "$names" = "$(ls "$work/local" | sort)" ] || fail "the store holds other names than the local dataset: $names"
+for name in $names; do
+    s3 get "cluster/$name" "$work/object"
+    cmp -s "$work/object" "$work/local/$name" || fail "$name differs from the local engine's"
+done
+log "$(wc -w <<<"$names") objects byte-identical to the local engine's"
+touch "$work/stop"
+wait "$watcher" || true
+grep -q PARTIAL "$work/watch.log" && fail "a partial object was visible: $(grep PARTIAL "$work/watch.log")"
+[ "$(grep -c '^whole' "$work/watch.log")" = "$num_shards" ] || fail "the watcher saw $(grep -c '^whole' "$work/watch.log") shards"
+log "the watcher opened every shard as it appeared: all whole"
+
+# ---- the lost host comes back; a second array over the same destination is a no-op
+before=$(listing)
+docker start "$("${compose[@]}" ps -q node1)" >/dev/null
+wait_until 120 "node1 back in service" both_idle
+log "node1 is back"
+ids=$(as_user "/opt/lodestar/slurm/submit.sh /etc/lodestar/cluster.toml $url $num_shards")
+array=$(sed -n 's/^array \([0-9,]*\) manifest \([0-9]*\)$/\1/p' <<<"$ids")
+manifest=$(sed -n 's/^array \([0-9,]*\) manifest \([0-9]*\)$/\2/p' <<<"$ids")
+wait_until 300 "the second array" queue_empty
+jobs=$(on ctl scontrol -o show job "$array"; on ctl scontrol -o show job "$manifest")
+[ "$(grep -c 'JobState=COMPLETED' <<<"$jobs")" = $((num_shards + 1)) ] || fail "second array: $jobs"
+[ "$(listing)" = "$before" ] || fail "the second array changed the store: $(diff <(echo "$before") <(listing))"
+log "second array: every task completed and no object changed"
+echo "multi-host Slurm over S3: $num_shards shards, node1 lost mid-task and requeued, byte-identical to the local engine, second array a no-op ($((SECONDS - t0)) s)"
