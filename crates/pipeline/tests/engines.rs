@@ -1,5 +1,6 @@
-//! The engine recipes in pipeline/ agree with the worker's contract (a Kubernetes cluster is not
-//! available here; Slurm's recipe runs for real in tests/slurm/array_vs_local.sh).
+//! The engine recipes in pipeline/ agree with the worker's contract and, for Kubernetes, with the
+//! API's own schemas (a Kubernetes cluster and kubectl are not available here; Slurm's recipes run
+//! for real in tests/slurm/array_vs_local.sh and tests/cluster/run.sh).
 
 use lodestar_generate::PERMANENT_FAILURE_CODE;
 
@@ -88,4 +89,27 @@ fn the_training_job_resumes_from_the_store_and_never_retries_bad_input() {
     assert!(on_code("FailJob", 3), "exit 3 is bad input");
     assert!(on_code("Ignore", 75), "exit 75 is a stop with a checkpoint: resume, do not count it");
     assert_eq!(job["spec"]["template"]["spec"]["restartPolicy"], "Never");
+}
+
+/// Every manifest against the Kubernetes 1.37 OpenAPI schemas, rejecting unknown fields
+/// (`kubernetes-validate --strict`, pinned in scripts/test-requirements.txt): what
+/// `kubectl apply --dry-run=client` would check, without a kubectl.
+#[test]
+fn every_manifest_validates_against_the_kubernetes_schemas() {
+    let dir = format!("{}/../../pipeline/k8s", env!("CARGO_MANIFEST_DIR"));
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path().display().to_string())
+        .filter(|p| p.ends_with(".yaml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 4, "{files:?}");
+    let out = std::process::Command::new("kubernetes-validate")
+        .args(["--strict", "--kubernetes-version", "1.37.0"])
+        .args(&files)
+        .output()
+        .expect("kubernetes-validate (scripts/test.sh installs it into .venv)");
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{text}");
+    assert_eq!(text.matches(" passed for resource ").count(), files.len(), "{text}");
 }
