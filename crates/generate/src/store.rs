@@ -128,6 +128,24 @@ fn secrets_of(location: &str, options: &[(String, String)]) -> Vec<String> {
     secrets
 }
 
+/// An S3 error answer's XML body (which object_store quotes whole, request ids and all) reduced
+/// to its code and message: `…: 404 Not Found: NoSuchBucket (The specified bucket does not exist)`.
+fn without_xml_body(text: &str) -> String {
+    let Some(start) = text.find("<?xml").or_else(|| text.find("<Error>")) else { return text.to_owned() };
+    let tag = |name: &str| {
+        let open = format!("<{name}>");
+        let from = text[start..].find(&open)? + start + open.len();
+        let to = text[from..].find(&format!("</{name}>"))? + from;
+        Some(text[from..to].trim().to_owned())
+    };
+    let head = text[..start].trim_end();
+    match (tag("Code"), tag("Message")) {
+        (Some(code), Some(message)) => format!("{head} {code} ({message})"),
+        (Some(code), None) => format!("{head} {code}"),
+        _ => text.to_owned(),
+    }
+}
+
 /// `text` with every secret replaced by `***`.
 pub fn scrub(text: &str, secrets: &[String]) -> String {
     secrets.iter().fold(text.to_owned(), |t, s| t.replace(s.as_str(), "***"))
@@ -152,7 +170,7 @@ impl std::fmt::Debug for ObjectDir {
 
 impl ObjectDir {
     fn io(&self, e: object_store::Error) -> std::io::Error {
-        std::io::Error::other(scrub(&e.to_string(), &self.secrets))
+        std::io::Error::other(scrub(&without_xml_body(&e.to_string()), &self.secrets))
     }
 
     /// `name` under the prefix; a `/` in it separates folders.
@@ -230,6 +248,18 @@ impl DatasetStore for ObjectDir {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_s3_error_body_is_reduced_to_its_code_and_message() {
+        let raw = "Object at location x/s.mcap not found: Error performing PUT http://h/b/x/s.mcap in 5ms - \
+                   Server returned non-2xx status code: 404 Not Found: <?xml version=\"1.0\" encoding=\"utf-8\"?>\n\
+                   <Error><Code>NoSuchBucket</Code><Message>The specified bucket does not exist</Message>\
+                   <BucketName>b</BucketName><RequestId>R123</RequestId><HostId>H456</HostId></Error>";
+        let tidy = without_xml_body(raw);
+        assert!(tidy.ends_with("404 Not Found: NoSuchBucket (The specified bucket does not exist)"), "{tidy}");
+        assert!(!tidy.contains("R123") && !tidy.contains('<'), "{tidy}");
+        assert_eq!(without_xml_body("plain text"), "plain text");
+    }
 
     #[test]
     fn credentials_never_show() {
