@@ -3,7 +3,8 @@
 # each stage makes per shard, counted from a real S3 server's request log (moto, whose HTTP
 # server logs one line per request).
 #   bash scripts/bench-scale.sh [NUM_SHARDS]    (default 16; needs moto: scripts/test.sh's .venv)
-# Set LODESTAR to the binary (default target/release/lodestar).
+# Set LODESTAR to the binary (default target/release/lodestar). With LATENCY_MS=20, the manifest
+# build and verification run again through a proxy that delays every request (a store 20 ms away).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 shards=${1:-16}
@@ -50,5 +51,15 @@ stage index "$binary" shards index "$url"
 stage verify "$binary" shards verify "$url"
 samples=$(sed -n 's/.*: \([0-9]*\) shards, \([0-9]*\) samples.*/\2/p' "$work/index.out")
 stage train "$binary" train --config pipeline/tiny.toml --data "$url" --checkpoints "$work/ck" --batch-size 16 --steps 10 --checkpoint-every 10
+if [ -n "${LATENCY_MS:-}" ]; then
+    $python scripts/slow-proxy.py $((port + 1)) "$port" "$(echo "scale=3; $LATENCY_MS / 1000" | bc)" &
+    proxy=$!
+    trap 'kill $moto $proxy 2>/dev/null; rm -rf "$work"' EXIT
+    sleep 1
+    export AWS_ENDPOINT=http://127.0.0.1:$((port + 1))
+    echo "through a proxy adding ${LATENCY_MS} ms to every request:"
+    stage index+${LATENCY_MS}ms "$binary" shards index "$url"
+    stage verify+${LATENCY_MS}ms "$binary" shards verify "$url"
+fi
 echo "samples: $samples ($(echo "scale=1; $samples / $shards" | bc) per shard)"
 awk -v s="$samples" '$1 != "train" {printf "  %-9s %9.0f samples/s\n", $1, s / $2}' "$work/times"

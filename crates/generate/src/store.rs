@@ -151,6 +151,10 @@ pub fn scrub(text: &str, secrets: &[String]) -> String {
     secrets.iter().fold(text.to_owned(), |t, s| t.replace(s.as_str(), "***"))
 }
 
+/// Requests [`DatasetStore::read_many`] keeps in flight: enough to hide a round trip of tens of
+/// milliseconds behind the reader's own work, few enough that the shards held at once stay small.
+pub const READ_AHEAD: usize = 8;
+
 /// A dataset folder in an object store. Calls block on a private runtime, so they must not be
 /// made from inside another tokio runtime.
 pub struct ObjectDir {
@@ -178,6 +182,15 @@ impl ObjectDir {
         name.split('/').filter(|p| !p.is_empty()).fold(self.prefix.clone(), |p, part| p.join(part))
     }
 
+    async fn get(&self, name: &str) -> std::io::Result<Option<Vec<u8>>> {
+        let got = match self.store.get(&self.path(name)).await {
+            Ok(r) => r.bytes().await.map(Some),
+            Err(object_store::Error::NotFound { .. }) => Ok(None),
+            Err(e) => Err(e),
+        };
+        got.map(|b| b.map(|b| b.to_vec())).map_err(|e| self.io(e))
+    }
+
     /// A name from the prefix, for an object's location.
     fn name_of(&self, location: &ObjectPath) -> Option<String> {
         let parts: Vec<String> = location.prefix_match(&self.prefix)?.map(|p| p.as_ref().to_owned()).collect();
@@ -200,14 +213,14 @@ impl DatasetStore for ObjectDir {
     }
 
     fn read(&self, name: &str) -> std::io::Result<Option<Vec<u8>>> {
-        let got = self.runtime.block_on(async {
-            match self.store.get(&self.path(name)).await {
-                Ok(r) => r.bytes().await.map(Some),
-                Err(object_store::Error::NotFound { .. }) => Ok(None),
-                Err(e) => Err(e),
-            }
-        });
-        got.map(|b| b.map(|b| b.to_vec())).map_err(|e| self.io(e))
+        self.runtime.block_on(self.get(name))
+    }
+
+    /// Up to [`READ_AHEAD`] requests in flight at once, answers in order.
+    fn read_many(&self, names: &[String]) -> Vec<std::io::Result<Option<Vec<u8>>>> {
+        use futures_util::StreamExt;
+        let requests = futures_util::stream::iter(names).map(|n| self.get(n)).buffered(READ_AHEAD);
+        self.runtime.block_on(requests.collect())
     }
 
     fn write(&self, name: &str, bytes: &[u8]) -> std::io::Result<()> {

@@ -85,12 +85,37 @@ pub fn shard_names(store: &dyn DatasetStore) -> Result<BTreeMap<u32, String>, Ma
     Ok(names.into_iter().filter_map(|n| parse_shard_file_name(&n).map(|i| (i, n))).collect())
 }
 
-fn open_shard(store: &dyn DatasetStore, name: &str) -> Result<Option<ShardReader>, ManifestError> {
-    let location = store.locate(name);
-    match store.read(name) {
-        Ok(Some(bytes)) => Ok(Some(ShardReader::from_bytes(location, bytes)?)),
-        Ok(None) => Ok(None),
-        Err(source) => Err(ManifestError::Io { location, source }),
+/// The shards of a dataset, read in order a batch ahead (`DatasetStore::read_many`), so an object
+/// store's round trips overlap.
+struct ShardsAhead<'a> {
+    store: &'a dyn DatasetStore,
+    names: std::vec::IntoIter<String>,
+    ready: std::collections::VecDeque<(String, std::io::Result<Option<Vec<u8>>>)>,
+}
+
+/// Shards fetched per batch: as many as an object store keeps in flight.
+const BATCH: usize = 8;
+
+impl<'a> ShardsAhead<'a> {
+    fn new(store: &'a dyn DatasetStore, names: Vec<String>) -> Self {
+        Self { store, names: names.into_iter(), ready: Default::default() }
+    }
+
+    /// The next shard of the list, which must be `name`.
+    fn open(&mut self, name: &str) -> Result<Option<ShardReader>, ManifestError> {
+        if self.ready.is_empty() {
+            let batch: Vec<String> = self.names.by_ref().take(BATCH).collect();
+            let got = self.store.read_many(&batch);
+            self.ready.extend(batch.into_iter().zip(got));
+        }
+        let (next, got) = self.ready.pop_front().expect("open follows the list it was given");
+        debug_assert_eq!(next, name);
+        let location = self.store.locate(name);
+        match got {
+            Ok(Some(bytes)) => Ok(Some(ShardReader::from_bytes(location, bytes)?)),
+            Ok(None) => Ok(None),
+            Err(source) => Err(ManifestError::Io { location, source }),
+        }
     }
 }
 
@@ -107,9 +132,10 @@ impl Manifest {
         let files = shard_names(store)?;
         let mut shards = Vec::with_capacity(files.len());
         let mut first: Option<crate::reader::ShardMeta> = None;
+        let mut ahead = ShardsAhead::new(store, files.values().cloned().collect());
         for (&index, file) in &files {
             let name = store.locate(file);
-            let Some(reader) = open_shard(store, file)? else { continue };
+            let Some(reader) = ahead.open(file)? else { continue };
             let meta = reader.meta().clone();
             if meta.shard_index != index {
                 return Err(ManifestError::Inconsistent {
@@ -306,6 +332,7 @@ pub fn verify_store(store: &dyn DatasetStore) -> DatasetReport {
     let listed: BTreeMap<u32, &ManifestShard> =
         manifest.iter().flat_map(|m| m.shards.iter().map(|s| (s.index, s))).collect();
     let indices: std::collections::BTreeSet<u32> = files.keys().chain(listed.keys()).copied().collect();
+    let mut ahead = ShardsAhead::new(store, indices.iter().filter_map(|i| files.get(i).cloned()).collect());
     for index in indices {
         let file = shard_file_name(index);
         let mut problems = Vec::new();
@@ -316,7 +343,7 @@ pub fn verify_store(store: &dyn DatasetStore) -> DatasetReport {
                 if entry.is_none() && manifest.is_some() {
                     problems.push(format!("{file}: present but not listed in the manifest"));
                 }
-                match open_shard(store, name) {
+                match ahead.open(name) {
                     Err(e) => problems.push(e.to_string()),
                     Ok(None) => problems.push(format!("{file}: listed by the store but not readable")),
                     Ok(Some(reader)) => {

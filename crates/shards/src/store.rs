@@ -22,6 +22,12 @@ pub trait DatasetStore {
     fn names(&self) -> std::io::Result<Vec<String>>;
     /// A file's bytes, `Ok(None)` when it does not exist.
     fn read(&self, name: &str) -> std::io::Result<Option<Vec<u8>>>;
+    /// Several files' bytes, in order. An object store overlaps the requests (a manifest job
+    /// reading every shard would otherwise wait for each round trip in turn); a folder reads
+    /// them one by one.
+    fn read_many(&self, names: &[String]) -> Vec<std::io::Result<Option<Vec<u8>>>> {
+        names.iter().map(|n| self.read(n)).collect()
+    }
     /// Writes a file whole, replacing any old one atomically.
     fn write(&self, name: &str, bytes: &[u8]) -> std::io::Result<()>;
     /// Writes a file whole only if nothing exists under `name`: of two writers, exactly one wins.
