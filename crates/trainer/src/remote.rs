@@ -16,7 +16,7 @@
 //! local lock file stops on one disk) must be kept apart by the scheduler.
 
 use crate::run_dir::{BEST, LATEST, RunDir, fault_point, parse_step_name, step_name};
-use lodestar_shards::{Created, DatasetStore, SharedStore};
+use lodestar_shards::{Created, DatasetStore, LocalDir, SharedStore};
 use std::path::Path;
 
 const META: &str = "meta.json";
@@ -66,9 +66,8 @@ impl RemoteRun {
         self.store.locate(name)
     }
 
-    fn io(&self, name: &str) -> impl FnOnce(std::io::Error) -> RemoteError + '_ {
-        let location = self.store.locate(name);
-        move |source| RemoteError::Io { location, source }
+    fn io(&self, name: &str) -> impl FnOnce(std::io::Error) -> RemoteError + use<> {
+        store_io(self.store.as_ref(), name)
     }
 
     fn read(&self, name: &str) -> Result<Option<Vec<u8>>, RemoteError> {
@@ -97,14 +96,10 @@ impl RemoteRun {
         }
         // The pointer last: the staging folder's `latest` too names only a complete checkpoint.
         names.push(LATEST.to_owned());
+        let staging = LocalDir::new(root);
         for name in &names {
             if let Some(bytes) = self.read(name)? {
-                let path = root.join(name);
-                let write = |p: &Path| -> std::io::Result<()> {
-                    std::fs::create_dir_all(p.parent().unwrap_or(root))?;
-                    lodestar_world::atomic_write(p, &bytes)
-                };
-                write(&path).map_err(|source| RemoteError::Io { location: path.display().to_string(), source })?;
+                staging.write(name, &bytes).map_err(store_io(&staging, name))?;
             }
         }
         tracing::info!(checkpoint = %self.locate(&latest), "restored from the store");
@@ -204,18 +199,22 @@ impl RemoteRun {
     }
 }
 
+/// An I/O error on `name` in `store`, named by its location.
+fn store_io(store: &dyn DatasetStore, name: &str) -> impl FnOnce(std::io::Error) -> RemoteError + use<> {
+    let location = store.locate(name);
+    move |source| RemoteError::Io { location, source }
+}
+
 /// The checkpoint a pointer file names, checked complete.
 fn pointer(store: &dyn DatasetStore, file: &str) -> Result<Option<String>, RemoteError> {
-    let location = store.locate(file);
-    let Some(bytes) = store.read(file).map_err(|source| RemoteError::Io { location: location.clone(), source })? else {
+    let Some(bytes) = store.read(file).map_err(store_io(store, file))? else {
         return Ok(None);
     };
     let name = String::from_utf8_lossy(&bytes).trim().to_owned();
     let meta = format!("{name}/{META}");
-    let complete = parse_step_name(&name).is_some()
-        && store.read(&meta).map_err(|source| RemoteError::Io { location: store.locate(&meta), source })?.is_some();
+    let complete = parse_step_name(&name).is_some() && store.read(&meta).map_err(store_io(store, &meta))?.is_some();
     if !complete {
-        return Err(RemoteError::BadPointer { location, name });
+        return Err(RemoteError::BadPointer { location: store.locate(file), name });
     }
     Ok(Some(name))
 }
@@ -232,10 +231,7 @@ fn read_local(path: &Path) -> Result<Vec<u8>, RemoteError> {
 /// `plan`): the store is rooted at a checkpoint (it has `meta.json`) or at a run (its `latest`).
 /// Returns the checkpoint's step folder name, or "" when the store is the checkpoint itself.
 pub fn fetch_checkpoint(store: &dyn DatasetStore, into: &Path) -> Result<String, RemoteError> {
-    let io = |name: &str| {
-        let location = store.locate(name);
-        move |source| RemoteError::Io { location, source }
-    };
+    let io = |name: &str| store_io(store, name);
     let prefix = if store.read(META).map_err(io(META))?.is_some() {
         String::new()
     } else {
@@ -251,10 +247,8 @@ pub fn fetch_checkpoint(store: &dyn DatasetStore, into: &Path) -> Result<String,
             continue;
         }
         let bytes = store.read(&name).map_err(io(&name))?.unwrap_or_default();
-        let path = into.join(rel);
-        std::fs::create_dir_all(path.parent().unwrap_or(into))
-            .and_then(|()| std::fs::write(&path, &bytes))
-            .map_err(|source| local_io(&path, source))?;
+        let local = LocalDir::new(into);
+        local.write(rel, &bytes).map_err(store_io(&local, rel))?;
     }
     Ok(prefix)
 }
@@ -262,7 +256,6 @@ pub fn fetch_checkpoint(store: &dyn DatasetStore, into: &Path) -> Result<String,
 #[cfg(test)]
 mod tests {
     use super::*;
-    use lodestar_shards::LocalDir;
     use std::sync::Arc;
 
     fn fake(dir: &Path, weights: &[u8]) -> Result<(), String> {
