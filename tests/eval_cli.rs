@@ -67,7 +67,8 @@ fn oracle_bounds_hold_reruns_are_identical_and_plots_are_pngs() {
     let maps = maps_dir.to_str().unwrap();
     let (a, b) = (t.path().join("a"), t.path().join("b"));
     ok(eval(&cfg, &ck, &data, &a, &["--data-unseen", maps]));
-    ok(eval(&cfg, &ck, &data, &b, &["--data-unseen", maps]));
+    // The run's folder stands for its latest checkpoint (the same one here).
+    ok(eval(&cfg, ck.parent().unwrap(), &data, &b, &["--data-unseen", maps]));
     let (ja, jb) = (json(&a.join("eval.json")), json(&b.join("eval.json")));
     assert_eq!(timeless(&ja), timeless(&jb), "reruns differ beyond wall-clock fields");
     let test = &ja["sets"][0];

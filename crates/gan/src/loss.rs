@@ -29,12 +29,29 @@ pub fn dynamic_weights(l_dmap: f64, l_dpoint: f64, k: f64) -> (f64, f64) {
     (k * l_dmap / denom, l_dpoint / denom)
 }
 
-/// Optional pixel loss against the ground truth.
+/// Optional pixel loss against the ground truth (both images in [−1, 1]).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum PixelLoss {
     L1,
     Mse,
+    /// Binary cross-entropy of each channel read as a probability, `q = (y + 1) / 2` against
+    /// `t = (real + 1) / 2`. Through the generator's tanh its gradient is `2(q − t)` per
+    /// pre-activation, so unlike MSE it does not vanish on a confidently wrong pixel.
+    Bce,
+}
+
+/// Probabilities are kept this far from 0 and 1, so `ln` stays finite in f32.
+const BCE_CLAMP: f64 = 1e-6;
+
+/// Mean BCE of `fake` against `real`, both in [−1, 1] (see [`PixelLoss::Bce`]).
+fn pixel_bce(fake: &Tensor, real: &Tensor) -> Result<Tensor> {
+    let q = ((fake + 1.0)? * 0.5)?.clamp(BCE_CLAMP, 1.0 - BCE_CLAMP)?;
+    let t = ((real + 1.0)? * 0.5)?;
+    let one_minus_q = q.affine(-1.0, 1.0)?;
+    let one_minus_t = t.affine(-1.0, 1.0)?;
+    let per = ((t * q.log()?)? + (one_minus_t * one_minus_q.log()?)?)?;
+    mean_all(&per.neg()?)
 }
 
 /// The generator loss parts.
@@ -62,10 +79,10 @@ pub fn generator_loss(
     if let Some((kind, lambda, fake, real)) = pixel
         && lambda > 0.0
     {
-        let diff = (fake - real)?;
         let p = match kind {
-            PixelLoss::L1 => mean_all(&diff.abs()?)?,
-            PixelLoss::Mse => mean_all(&diff.sqr()?)?,
+            PixelLoss::L1 => mean_all(&(fake - real)?.abs()?)?,
+            PixelLoss::Mse => mean_all(&(fake - real)?.sqr()?)?,
+            PixelLoss::Bce => pixel_bce(fake, real)?,
         };
         pixel_value = p.to_scalar::<f32>()? as f64;
         total = (total + (p * lambda)?)?;

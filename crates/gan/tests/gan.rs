@@ -232,6 +232,37 @@ fn bce_is_stable_at_extreme_logits() {
 }
 
 #[test]
+fn pixel_losses_follow_their_formulas_and_bce_keeps_its_gradient_on_confident_mistakes() {
+    let dev = Device::Cpu;
+    let zero = Tensor::new(&[0f32], &dev).unwrap();
+    let pixel_of = |kind, fake: &Tensor, real: &Tensor| {
+        let gl = generator_loss(&zero, &zero, (0.0, 0.0), Some((kind, 1.0, fake, real))).unwrap();
+        (gl.pixel, gl.total)
+    };
+    let fake = Tensor::new(&[0.5f32, -0.5, 0.0, 1.0], &dev).unwrap();
+    let real = Tensor::new(&[1f32, -1.0, 1.0, -1.0], &dev).unwrap();
+    let (l1, _) = pixel_of(PixelLoss::L1, &fake, &real);
+    let (mse, _) = pixel_of(PixelLoss::Mse, &fake, &real);
+    assert!((l1 - (0.5 + 0.5 + 1.0 + 2.0) / 4.0).abs() < 1e-6, "{l1}");
+    assert!((mse - (0.25 + 0.25 + 1.0 + 4.0) / 4.0).abs() < 1e-6, "{mse}");
+    // q = (0.75, 0.25, 0.5, 1 − 1e-6 clamped) against t = (1, 0, 1, 0).
+    let (bce, _) = pixel_of(PixelLoss::Bce, &fake, &real);
+    let want = (-(0.75f64.ln()) - 0.75f64.ln() - 0.5f64.ln() - 1e-6f64.ln()) / 4.0;
+    // (f32 holds 1 − 1e-6 only to ~6e-8, so the clamped pixel's ln is off by ~1%.)
+    assert!((bce - want).abs() < 1e-2, "{bce} against {want}");
+    // Through tanh, a confidently wrong pixel (pre-activation −3, target +1): BCE's gradient is
+    // 2(q − t) ≈ −2, MSE's is 2(y − t)(1 − y²) ≈ −0.04.
+    let var = candle_core::Var::new(&[-3f32], &dev).unwrap();
+    let grad_of = |kind| {
+        let (_, total) = pixel_of(kind, &var.as_tensor().tanh().unwrap(), &Tensor::new(&[1f32], &dev).unwrap());
+        total.backward().unwrap().get(var.as_tensor()).unwrap().to_vec1::<f32>().unwrap()[0]
+    };
+    let (g_bce, g_mse) = (grad_of(PixelLoss::Bce), grad_of(PixelLoss::Mse));
+    assert!((g_bce + 2.0 * (1.0 - 1.0 / (1.0 + (6f32).exp()))).abs() < 1e-3, "BCE gradient {g_bce}");
+    assert!(g_mse > -0.05 && g_mse < 0.0, "MSE gradient {g_mse}");
+}
+
+#[test]
 fn seeded_initialisation_is_reproducible() {
     let a = Gan::new(Preset::Tiny, 42, &Device::Cpu).unwrap();
     let b = Gan::new(Preset::Tiny, 42, &Device::Cpu).unwrap();

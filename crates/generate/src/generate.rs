@@ -227,9 +227,14 @@ fn write_shard(
         let checker = CollisionChecker::new(&map.grid);
         let pairs: Vec<_> = map.tasks.iter().map(|t| (t.start, t.goal)).collect();
         let truths = ground_truth_tasks(&checker, &pairs, &gt, d.seed, &[index as u64, m as u64, RUNS]);
-        let mut bands =
-            if g.near_optimal { near_optimal_bands(&map.grid, &pairs, g.near_optimal_delta) } else { Vec::new() }
-                .into_iter();
+        let mut bands = if g.near_optimal {
+            // The shortcut RRT paths bound c*, so the band's fronts prune from their first step.
+            let upper: Vec<Option<f64>> = truths.iter().map(|t| t.upper_bound(&checker)).collect();
+            near_optimal_bands(&map.grid, &pairs, &upper, g.near_optimal_delta)
+        } else {
+            Vec::new()
+        }
+        .into_iter();
         for (t, (task, truth)) in map.tasks.iter().zip(truths).enumerate() {
             let sample = Sample {
                 dataset_id: d.name.clone(),

@@ -71,21 +71,41 @@ fn ground_truth_sample(c: &mut Criterion) {
         p90 * 1e3
     );
     // The near-optimal band (two fast-marching fields) on the same samples, per family: the
-    // cost of the `near-optimal` target against the 50-run union above.
-    let mut band_per_family: Vec<Vec<f64>> = vec![Vec::new(); MapFamily::ALL.len()];
+    // cost of the `near-optimal` target against the 50-run union above. Twice: alone, and as
+    // generation computes it, beside the union, whose shortest path (shortcut, timed with the
+    // band) bounds c* so the fronts prune from their first step.
+    let mut band_per_family: Vec<(Vec<f64>, Vec<f64>)> = vec![(Vec::new(), Vec::new()); MapFamily::ALL.len()];
     let grids: Vec<lodestar_world::Grid> = MapFamily::ALL
         .iter()
         .flat_map(|&family| (0..4u64).map(move |m| family.generate(201, 201, &mut stream(2024, &[m, family as u64]))))
         .collect();
-    for (i, (_, s, g)) in tasks.iter().enumerate() {
+    for (i, (checker, s, g)) in tasks.iter().enumerate() {
         let grid = &grids[i / 5];
+        let truth = ground_truth(checker, *s, *g, &opts, 7, &[i as u64]);
         let t = std::time::Instant::now();
-        black_box(near_optimal_band(grid, *s, *g, 0.05));
-        band_per_family[i / (tasks.len() / MapFamily::ALL.len())].push(t.elapsed().as_secs_f64());
+        let alone = black_box(near_optimal_band(grid, *s, *g, 0.05));
+        let alone_s = t.elapsed().as_secs_f64();
+        let t = std::time::Instant::now();
+        let bounded = black_box(near_optimal_band_within(grid, *s, *g, 0.05, truth.upper_bound(checker)));
+        let bounded_s = t.elapsed().as_secs_f64();
+        assert_eq!(alone.cells, bounded.cells, "task {i}: the bound changed the band");
+        let f = &mut band_per_family[i / (tasks.len() / MapFamily::ALL.len())];
+        f.0.push(alone_s);
+        f.1.push(bounded_s);
     }
-    for (family, v) in MapFamily::ALL.iter().zip(&band_per_family) {
-        let (mean, median, _) = stats(v);
-        println!("near_optimal_band {family:>10}: mean {:.3} ms, median {:.3} ms per sample", mean * 1e3, median * 1e3);
+    for ((family, v), (_, union)) in MapFamily::ALL.iter().zip(&band_per_family).zip(&per_family) {
+        let (mean, median, _) = stats(&v.0);
+        let (bounded, bounded_median, _) = stats(&v.1);
+        let (union_mean, _, _) = stats(union);
+        println!(
+            "near_optimal_band {family:>10}: mean {:.3} ms, median {:.3} ms per sample; with the union's shortcut path as bound {:.3} ms, median {:.3} ms ({:.2}x the union's {:.3} ms)",
+            mean * 1e3,
+            median * 1e3,
+            bounded * 1e3,
+            bounded_median * 1e3,
+            bounded / union_mean,
+            union_mean * 1e3
+        );
     }
     let mut group = c.benchmark_group("ground_truth");
     group.throughput(Throughput::Elements(tasks.len() as u64));

@@ -35,6 +35,31 @@ impl GroundTruth {
     pub fn region(&self, map_w: u32, map_h: u32, size: u32, line_width: u32) -> RegionMask {
         RegionMask::from_polylines(&self.polylines, map_w, map_h, size, line_width)
     }
+
+    /// The cost of the shortest path, shortcut ([`shortcut_cost`]): an upper bound of the
+    /// optimum, usually within a few percent of it (`None` when every run failed).
+    pub fn upper_bound(&self, checker: &CollisionChecker) -> Option<f64> {
+        let length = |p: &Vec<Point>| p.windows(2).map(|w| w[0].distance(w[1])).sum::<f64>();
+        let shortest = self.polylines.iter().min_by(|a, b| length(a).total_cmp(&length(b)))?;
+        Some(shortcut_cost(checker, shortest))
+    }
+}
+
+/// The length of a collision-free polyline after a greedy shortcut: from each kept point, go
+/// straight to the last point of the run of later points it sees. One segment check per point,
+/// and never longer than the polyline (each skipped stretch is replaced by its chord).
+pub fn shortcut_cost(checker: &CollisionChecker, path: &[Point]) -> f64 {
+    let Some(&first) = path.first() else { return 0.0 };
+    let (mut cost, mut anchor, mut last) = (0.0, first, first);
+    for &p in &path[1..] {
+        if !checker.segment_free(anchor, p) {
+            // `last` sees `p`: they are consecutive points of the free polyline.
+            cost += anchor.distance(last);
+            anchor = last;
+        }
+        last = p;
+    }
+    cost + anchor.distance(last)
 }
 
 /// Runs `opts.runs` RRTs for one task; run `r` draws from `stream(seed, [stream_path…, r])`, so
@@ -80,4 +105,36 @@ pub fn ground_truth_tasks(
             ground_truth(checker, s, g, opts, seed, &p)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optimal_path;
+    use lodestar_world::{MapFamily, TaskOptions, sample_tasks};
+
+    #[test]
+    fn the_shortcut_bounds_the_optimum_from_above_and_the_path_from_below() {
+        for family in MapFamily::ALL {
+            let grid = family.generate(201, 201, &mut stream(40, &[family as u64]));
+            let checker = CollisionChecker::new(&grid);
+            let opts = TaskOptions { min_tasks: 3, max_tasks: 3, ..TaskOptions::default() };
+            for t in sample_tasks(&grid, &opts, &mut stream(40, &[family as u64, 1])).unwrap() {
+                let truth = ground_truth(&checker, t.start, t.goal, &GroundTruthOptions::default(), 40, &[1]);
+                let exact = optimal_path(&checker, t.start, t.goal).unwrap().unwrap().cost;
+                let upper = truth.upper_bound(&checker).expect("some run succeeds");
+                let shortest = truth
+                    .polylines
+                    .iter()
+                    .map(|p| p.windows(2).map(|w| w[0].distance(w[1])).sum::<f64>())
+                    .fold(f64::INFINITY, f64::min);
+                assert!(upper >= exact - 1e-9, "{family}: shortcut {upper} below the optimum {exact}");
+                assert!(upper <= shortest + 1e-9, "{family}: shortcut {upper} above the path {shortest}");
+            }
+        }
+        // A detour around nothing collapses to the straight line.
+        let checker = CollisionChecker::new(&lodestar_world::Grid::new(50, 50));
+        let detour = [Point::new(5.0, 5.0), Point::new(25.0, 40.0), Point::new(45.0, 5.0)];
+        assert!((shortcut_cost(&checker, &detour) - 40.0).abs() < 1e-12);
+    }
 }

@@ -15,8 +15,10 @@ pub mod rrt;
 pub mod sampling;
 
 pub use collision::CollisionChecker;
-pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks};
-pub use near_optimal::{NearOptimalBand, distance_field, near_optimal_band, near_optimal_bands};
+pub use ground_truth::{GroundTruth, GroundTruthOptions, ground_truth, ground_truth_tasks, shortcut_cost};
+pub use near_optimal::{
+    NearOptimalBand, distance_field, near_optimal_band, near_optimal_band_within, near_optimal_bands,
+};
 pub use nn::BucketIndex;
 pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, optimal_path, optimal_path_within};
 pub use rrt::{

@@ -168,10 +168,20 @@ impl NearOptimalBand {
     }
 }
 
-/// [`near_optimal_band`] for many tasks of one map on the rayon pool, in task order.
-pub fn near_optimal_bands(grid: &Grid, tasks: &[(Point, Point)], delta: f64) -> Vec<NearOptimalBand> {
+/// [`near_optimal_band_within`] for many tasks of one map on the rayon pool, in task order;
+/// `upper[i]` (if any) is the cost of a known path of task `i`.
+pub fn near_optimal_bands(
+    grid: &Grid,
+    tasks: &[(Point, Point)],
+    upper: &[Option<f64>],
+    delta: f64,
+) -> Vec<NearOptimalBand> {
     use rayon::prelude::*;
-    tasks.par_iter().map(|&(s, g)| near_optimal_band(grid, s, g, delta)).collect()
+    tasks
+        .par_iter()
+        .enumerate()
+        .map(|(i, &(s, g))| near_optimal_band_within(grid, s, g, delta, upper.get(i).copied().flatten()))
+        .collect()
 }
 
 /// Fast marching's overestimate is below this share of a distance (1.8% measured on an open
@@ -179,30 +189,48 @@ pub fn near_optimal_bands(grid: &Grid, tasks: &[(Point, Point)], delta: f64) -> 
 const MARCHING_SLACK: f64 = 0.05;
 
 /// The cells through which a start–goal path costs at most (1 + δ)·c*.
+pub fn near_optimal_band(grid: &Grid, start: Point, goal: Point, delta: f64) -> NearOptimalBand {
+    near_optimal_band_within(grid, start, goal, delta, None)
+}
+
+/// [`near_optimal_band`], given the cost `upper` of some collision-free start–goal path if one
+/// is known (ground truth has 50: [`crate::shortcut_cost`] of the shortest). The band is the
+/// same either way; the bound only saves work.
 ///
 /// The two fronts march towards each other until they meet, which bounds c* from above; each
 /// then goes on only through cells `x` with `d(x) + |x − other end| ≤ (1 + δ)·bound` (with
 /// slack for marching's error): no cell beyond can be in the band, since the other field is at
 /// least the straight-line distance. On a 201×201 map that leaves a third to a half of the work
-/// of two full fields.
-pub fn near_optimal_band(grid: &Grid, start: Point, goal: Point, delta: f64) -> NearOptimalBand {
+/// of two full fields. With `upper`, the fronts prune that way from the first step (marching's
+/// c* is within its error of the true one, so `upper` plus the slack bounds it too), and meet
+/// inside the ellipse instead of growing two disks of radius c*/2 first.
+pub fn near_optimal_band_within(
+    grid: &Grid,
+    start: Point,
+    goal: Point,
+    delta: f64,
+    upper: Option<f64>,
+) -> NearOptimalBand {
     let map = Padded::new(grid);
     let mut from_start = Front::new(&map, start);
     let mut from_goal = Front::new(&map, goal);
-    let mut bound = f64::INFINITY;
+    let mut bound = upper.filter(|u| u.is_finite()).map_or(f64::INFINITY, |u| u * (1.0 + MARCHING_SLACK));
+    let limit_of = |bound: f64| (1.0 + delta) * bound * (1.0 + MARCHING_SLACK);
     loop {
         let (ts, tg) = (from_start.top(), from_goal.top());
         if ts + tg >= bound || (ts.is_infinite() && tg.is_infinite()) {
             break;
         }
-        let (this, other) = if ts <= tg { (&mut from_start, &from_goal) } else { (&mut from_goal, &from_start) };
-        if let Some(i) = this.step(&map, |_, _| true)
+        let limit = limit_of(bound);
+        let (this, other, end) =
+            if ts <= tg { (&mut from_start, &from_goal, goal) } else { (&mut from_goal, &from_start, start) };
+        if let Some(i) = this.step(&map, |i, d| d + map.centre(i).distance(end) <= limit)
             && other.known[i]
         {
             bound = bound.min(this.dist[i] + other.dist[i]);
         }
     }
-    let limit = (1.0 + delta) * bound * (1.0 + MARCHING_SLACK);
+    let limit = limit_of(bound);
     for (front, end) in [(&mut from_start, goal), (&mut from_goal, start)] {
         while front.step(&map, |i, d| d + map.centre(i).distance(end) <= limit).is_some() {}
     }
@@ -247,16 +275,22 @@ mod tests {
     }
 
     #[test]
-    fn the_pruned_band_equals_the_band_of_two_full_fields() {
+    fn the_pruned_band_equals_the_band_of_two_full_fields_with_or_without_a_known_path() {
         for family in MapFamily::ALL {
             let grid = family.generate(201, 201, &mut stream(32, &[family as u64]));
+            let checker = CollisionChecker::new(&grid);
             let opts = TaskOptions { min_tasks: 4, max_tasks: 4, ..TaskOptions::default() };
             for t in sample_tasks(&grid, &opts, &mut stream(32, &[family as u64, 1])).unwrap() {
+                // A known path as tight as the optimum itself (the hardest case for the pruning:
+                // marching's own c* lies above it) and a loose one.
+                let exact = optimal_path(&checker, t.start, t.goal).unwrap().unwrap().cost;
                 for delta in [0.05, 0.2] {
-                    let pruned = near_optimal_band(&grid, t.start, t.goal, delta);
                     let full = full_band(&grid, t.start, t.goal, delta);
-                    let differ = pruned.cells.iter().zip(&full).filter(|(a, b)| a != b).count();
-                    assert_eq!(differ, 0, "{family}, δ = {delta}: {differ} cells differ");
+                    for upper in [None, Some(exact), Some(1.5 * exact)] {
+                        let pruned = near_optimal_band_within(&grid, t.start, t.goal, delta, upper);
+                        let differ = pruned.cells.iter().zip(&full).filter(|(a, b)| a != b).count();
+                        assert_eq!(differ, 0, "{family}, δ = {delta}, known path {upper:?}: {differ} cells differ");
+                    }
                 }
             }
         }

@@ -17,8 +17,8 @@ pub struct EvalArgs {
     /// Pipeline config (TOML) for `[evaluation]`; without it, the embedded default.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// One checkpoint folder (checkpoints/RUN/step-NNNNNN), or its object-store URL; a run's URL
-    /// (s3://bucket/runs/RUN) means its `latest` checkpoint.
+    /// One checkpoint folder (checkpoints/RUN/step-NNNNNN), or its object-store URL; a run's
+    /// folder (checkpoints/RUN) or URL (s3://bucket/runs/RUN) means its `latest` checkpoint.
     #[arg(long, required_unless_present = "checkpoints", conflicts_with = "checkpoints")]
     pub checkpoint: Option<String>,
     /// A glob of checkpoint folders, e.g. 'checkpoints/default/step-*'.

@@ -37,7 +37,7 @@ pub(crate) struct CheckpointSource {
 
 pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource> {
     if !lodestar_generate::store::is_url(location) {
-        return Ok(CheckpointSource { dir: PathBuf::from(location), url: None, _fetched: None });
+        return Ok(CheckpointSource { dir: local_checkpoint(Path::new(location))?, url: None, _fetched: None });
     }
     let dest = lodestar_generate::Dest::parse(location).map_err(|e| bad_input(e.to_string()))?;
     let tmp = tempfile::Builder::new().prefix("lodestar-checkpoint-").tempdir()?;
@@ -45,6 +45,25 @@ pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource
     let url = if step.is_empty() { dest.store().locate("") } else { dest.store().locate(&step) };
     tracing::info!(checkpoint = %url, "fetched from the store");
     Ok(CheckpointSource { dir: tmp.path().to_owned(), url: Some(url), _fetched: Some(tmp) })
+}
+
+/// A local checkpoint folder. A run's folder (no `meta.json`, a `latest` pointer) stands for the
+/// checkpoint `latest` names, as a run's URL does; read without the run's lock, so it works
+/// beside a trainer.
+fn local_checkpoint(dir: &Path) -> anyhow::Result<PathBuf> {
+    let pointer = dir.join("latest");
+    if dir.join("meta.json").is_file() || !pointer.is_file() {
+        return Ok(dir.to_owned());
+    }
+    let name = std::fs::read_to_string(&pointer)?.trim().to_owned();
+    let step = dir.join(&name);
+    if lodestar_trainer::parse_step_name(&name).is_none() || !step.join("meta.json").is_file() {
+        return Err(bad_input(format!(
+            "{}: names {name:?}: expected a checkpoint of the run (step-NNNNNN, with meta.json)",
+            pointer.display()
+        )));
+    }
+    Ok(step)
 }
 
 /// Loads a config (the embedded default for `None`) and resolves its paths once: a relative

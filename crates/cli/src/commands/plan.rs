@@ -54,8 +54,8 @@ pub struct PlanArgs {
     /// Region picture for heuristic RRT* (green = region), any resolution.
     #[arg(long, conflicts_with = "checkpoint")]
     region: Option<PathBuf>,
-    /// A checkpoint folder (or its object-store URL, or a run's for its `latest`): its generator
-    /// predicts the region, and the planner defaults to heuristic RRT*.
+    /// A checkpoint folder (or its object-store URL, or a run's folder or URL for its `latest`):
+    /// its generator predicts the region, and the planner defaults to heuristic RRT*.
     #[arg(long)]
     checkpoint: Option<String>,
     /// Share of uniform samples in heuristic RRT*.
