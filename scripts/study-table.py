@@ -9,12 +9,14 @@ import pathlib
 import sys
 
 
-def last_val(metrics: pathlib.Path):
-    """The last validation line and the mean samples/s of the run's training lines."""
+def val_at(metrics: pathlib.Path, step: int):
+    """The validation line at `step` and the mean samples/s of the training lines up to it."""
     val, rates = None, []
     for line in metrics.read_text().splitlines():
         m = json.loads(line)
-        if m.get("kind") == "val":
+        if m.get("step", 0) > step:
+            continue
+        if m.get("kind") == "val" and m["step"] == step:
             val = m
         elif m.get("kind") == "train" and "samples_per_s" in m:
             rates.append(m["samples_per_s"])
@@ -44,7 +46,9 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|")
     for arm in arms:
         e = json.loads((root / "eval" / arm / "eval.json").read_text())
-        val, rate = last_val(root / "checkpoints" / arm / "metrics.jsonl")
+        # An arm continued to more steps is evaluated again as ARM-STEPS (e.g. bce-20-1200).
+        run = arm.rsplit("-", 1)[0] if arm.count("-") >= 2 and arm.rsplit("-", 1)[1].isdigit() else arm
+        val, rate = val_at(root / "checkpoints" / run / "metrics.jsonl", e["step"])
         sets = {s["name"]: s for s in e["sets"]}
         test, unseen = sets.get("test"), sets.get("unseen")
 

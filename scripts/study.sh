@@ -17,7 +17,7 @@ shift || true
 steps=${STUDY_STEPS:-600}
 # MOVINGAI= (empty) scores the held-out set only.
 movingai=${MOVINGAI-../shared/maps/movingai}
-all_arms=(mse-20 l1-20 bce-20 none mse-80 lr-x2 half-data delta-0.02)
+all_arms=(mse-20 l1-20 bce-20 none mse-80 lr-x2 half-data delta-0.02 delta-0.02-ft)
 arms=("${@:-${all_arms[@]}}")
 mkdir -p "$work/configs" "$work/eval"
 
@@ -85,6 +85,11 @@ pixel_weight = 20.0" why="half the dataset (16 of the 32 shards: the same first 
     delta-0.02) body="$lr
 pixel_loss = \"mse\"
 pixel_weight = 20.0" why="the target: the band at delta = 0.02 (its own dataset)" gen="near_optimal_delta = 0.02" ;;
+    delta-0.02-ft) body="lr_generator = 0.0005
+lr_discriminator = 0.00005
+pixel_loss = \"mse\"
+pixel_weight = 20.0
+init_from = \"models/near-optimal-small\"" why="the delta = 0.02 target, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = 0.02" ;;
     *) echo "unknown arm $arm (one of ${all_arms[*]})" >&2; exit 2 ;;
   esac
   config "$body" "$shards" "$why" "$gen" > "$work/configs/$arm.toml"
@@ -96,14 +101,14 @@ $L generate --config "$work/configs/mse-20.toml" --eval-set --out "$work/shards/
 if [[ " ${arms[*]} " == *" half-data "* ]]; then
   $L generate --config "$work/configs/half-data.toml" --out "$work/shards/half"
 fi
-if [[ " ${arms[*]} " == *" delta-0.02 "* ]]; then
+if [[ " ${arms[*]} " == *" delta-0.02"* ]]; then
   $L generate --config "$work/configs/delta-0.02.toml" --out "$work/shards/delta-0.02"
 fi
 
 for arm in "${arms[@]}"; do
   data="$work/shards/near-optimal"
   [ "$arm" = half-data ] && data="$work/shards/half"
-  [ "$arm" = delta-0.02 ] && data="$work/shards/delta-0.02"
+  [[ "$arm" = delta-0.02* ]] && data="$work/shards/delta-0.02"
   $L train --config "$work/configs/$arm.toml" --data "$data" --checkpoints "$work/checkpoints" --run "$arm" --resume
   if [ ! -f "$work/eval/$arm/eval.json" ]; then
     latest=$(cat "$work/checkpoints/$arm/latest")

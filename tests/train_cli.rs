@@ -307,3 +307,58 @@ fn a_stop_signal_checkpoints_and_resuming_is_bit_exact() {
         "weights after a stop and a resume differ from one run's"
     );
 }
+
+#[test]
+fn fine_tuning_takes_the_weights_keeps_its_own_read_out_and_refuses_another_network() {
+    let t = tempfile::tempdir().unwrap();
+    let data = dataset(t.path());
+    let ck = t.path().join("ck");
+    ok(train(&data, &ck, "base", &["--steps", "1"]));
+    let base = ck.join("base/step-000001");
+    let tiny = std::fs::read_to_string(TINY).unwrap();
+    let with = |model: &str| {
+        let cfg = t.path().join(format!("ft-{}.toml", model.len()));
+        let text = tiny
+            .replace("[model]\npreset = \"tiny\"", model)
+            .replace("[training]\n", &format!("[training]\ninit_from = {:?}\n", base.to_str().unwrap()));
+        std::fs::write(&cfg, text).unwrap();
+        cfg
+    };
+    // Another threshold and repair: the same network, read out differently, so it fine-tunes.
+    let cfg = with("[model]\npreset = \"tiny\"\nthreshold = -0.5\nrepair = \"connect\"");
+    let o = run_train(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        "ft",
+        "--steps",
+        "1",
+    ]);
+    ok(o);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.join("ft/step-000001/meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["model"]["threshold"], -0.5, "the run keeps its own read-out: {}", meta["model"]);
+    assert_eq!(meta["model"]["repair"], "connect");
+    // Another width is another network: refused, naming the field, as bad input.
+    let cfg = with("[model]\npreset = \"small\"");
+    let o = run_train(&[
+        "train",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--checkpoints",
+        ck.to_str().unwrap(),
+        "--run",
+        "other",
+        "--steps",
+        "1",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("model.preset"), "{}", text(&o));
+}

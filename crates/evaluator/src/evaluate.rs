@@ -487,7 +487,8 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
             set
         })
         .collect();
-    let repaired = predictor.repair != Repair::None;
+    // The network's own output is scored too whenever the planners get something else.
+    let post_processed = predictor.repair != Repair::None || predictor.threshold != 0.0;
     let mut clock = BTreeMap::new();
     let mut reports = Vec::new();
     let mut all_runs = Vec::new();
@@ -504,7 +505,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
             }
         }
         let seconds = t.elapsed().as_secs_f64();
-        tracing::info!(set = %set.name, tasks = set.tasks.len(), seconds, repaired, "predicted");
+        tracing::info!(set = %set.name, tasks = set.tasks.len(), seconds, post_processed, "predicted");
         clock.insert(format!("{}_predict_seconds", set.name), seconds);
         let t = Instant::now();
         let total = planner_runs(set, c, target);
@@ -516,7 +517,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         );
         bar.set_prefix(format!("eval {}", set.name));
         tracing::info!(set = %set.name, tasks = set.tasks.len(), rrt_star_runs = total, "scoring");
-        let scored = Predictions { regions: predicted.clone(), raw: repaired.then_some(raw), target };
+        let scored = Predictions { regions: predicted.clone(), raw: post_processed.then_some(raw), target };
         // Without a terminal the bar is hidden: a log line every 10 s says how far scoring is.
         let last_log = std::sync::Mutex::new(Instant::now());
         let progress = || {

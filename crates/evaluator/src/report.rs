@@ -172,8 +172,8 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
     if s.connectivity.contains_key("predicted_raw") {
         let _ = writeln!(
             md,
-            "\n`predicted` is after the checkpoint's repair (start and goal bridged, stray parts dropped); \
-             `predicted_raw` is the thresholded output before it."
+            "\n`predicted` is after the checkpoint's post-processing (its threshold, and its repair: start and goal \
+             bridged, stray parts dropped); `predicted_raw` is the network's own output (cut at 0) before it."
         );
     }
     let _ = writeln!(md, "\nTarget `{}`: IoU {} · Dice {}\n", s.target, opt(s.iou, 3), opt(s.dice, 3));

@@ -15,7 +15,9 @@ pub struct Region {
     pub mask: RegionMask,
     /// Indices `y * width + x` of free map cells in the region (what heuristic RRT* samples).
     pub cells: Vec<u32>,
-    /// The thresholded region before the predictor's repair (equal to `mask` without one).
+    /// The network's own output: its pixels below the neutral cut 0 (the sign of its tanh),
+    /// before the post-processing, the checkpoint's threshold and repair (equal to `mask` with
+    /// threshold 0 and no repair).
     pub raw: RegionMask,
 }
 
@@ -30,10 +32,11 @@ pub fn noise_image(seed: u64, path: &[u64]) -> Vec<f32> {
 pub struct RegionPredictor {
     gan: Gan,
     device: Device,
-    /// Pixels with (R + B)/2 below this (in [-1, 1]) are in the region.
+    /// Pixels with (R + B)/2 below this (in [-1, 1]) are in the region: 0 takes the network's
+    /// own cut, a negative value only the pixels it is confident of.
     pub threshold: f32,
     pub point_radius: u32,
-    /// Applied after thresholding; `Region::raw` keeps the region before it.
+    /// Applied after thresholding; `Region::raw` keeps the output before both.
     pub repair: Repair,
     /// The checkpoint's `meta.json` as read by [`RegionPredictor::load`] (`None` without one).
     pub meta: Option<crate::checkpoint::ModelMeta>,
@@ -98,8 +101,17 @@ impl RegionPredictor {
             .enumerate()
             .map(|(i, (grid, start, goal))| {
                 let image = &out[i * 3 * s * s..(i + 1) * 3 * s * s];
-                let raw = RegionMask::from_model_image(image, MODEL_SIZE, self.threshold);
-                let mask = self.repair.apply(&raw, grid, *start, *goal);
+                let raw = RegionMask::from_model_image(image, MODEL_SIZE, 0.0);
+                let mask = if self.threshold == 0.0 {
+                    self.repair.apply(&raw, grid, *start, *goal)
+                } else {
+                    self.repair.apply(
+                        &RegionMask::from_model_image(image, MODEL_SIZE, self.threshold),
+                        grid,
+                        *start,
+                        *goal,
+                    )
+                };
                 let cells = mask.free_cells(grid);
                 Region { mask, cells, raw }
             })

@@ -380,9 +380,18 @@ impl<'a> Trainer<'a> {
         let mut optim = Optimisers::new(&gan, t)?;
         let mut position = Position::default();
         let mut step = 0u64;
+        // A warm start needs the same network and inputs; the read-out (threshold, repair) is
+        // the new run's own.
+        let network = |m: &ModelConfig| {
+            let mut v = serde_json::to_value(m).expect("ser");
+            if let Some(o) = v.as_object_mut() {
+                o.remove("threshold");
+                o.remove("repair");
+            }
+            v
+        };
         let same_model = |dir: &Path, meta: &CheckpointMeta| {
-            let (was, now) =
-                (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
+            let (was, now) = (network(&meta.model), network(&opts.model));
             match diff("model", &was, &now) {
                 Some((field, found, expected)) => {
                     Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })

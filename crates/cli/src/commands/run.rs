@@ -61,7 +61,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     println!("| validation IoU | {} |", summary.final_val_iou.map_or("-".into(), |v| format!("{v:.3}")));
     match head.connectivity.get("predicted_raw") {
         Some(raw) => println!(
-            "| connectivity (strict / paper) | {} / {} after the repair; {} / {} as predicted |",
+            "| connectivity (strict / paper) | {} / {} after the post-processing; {} / {} as predicted |",
             pct(c.map(|c| c.strict)),
             pct(c.map(|c| c.paper)),
             pct(Some(raw.strict)),
