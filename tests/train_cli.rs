@@ -65,10 +65,14 @@ fn loader_order_is_the_same_for_any_thread_count_and_resumes_from_its_position()
 }
 
 fn train(data: &Path, ck: &Path, run: &str, extra: &[&str]) -> Output {
+    train_with(TINY, data, ck, run, extra)
+}
+
+fn train_with(config: &str, data: &Path, ck: &Path, run: &str, extra: &[&str]) -> Output {
     let mut args = vec![
         "train",
         "--config",
-        TINY,
+        config,
         "--data",
         data.to_str().unwrap(),
         "--checkpoints",
@@ -326,19 +330,7 @@ fn fine_tuning_takes_the_weights_keeps_its_own_read_out_and_refuses_another_netw
     };
     // Another threshold and repair: the same network, read out differently, so it fine-tunes.
     let cfg = with("[model]\npreset = \"tiny\"\nthreshold = -0.5\nrepair = \"connect\"");
-    let o = run_train(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--checkpoints",
-        ck.to_str().unwrap(),
-        "--run",
-        "ft",
-        "--steps",
-        "1",
-    ]);
+    let o = train_with(cfg.to_str().unwrap(), &data, &ck, "ft", &["--steps", "1"]);
     ok(o);
     let meta: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ck.join("ft/step-000001/meta.json")).unwrap()).unwrap();
@@ -346,19 +338,7 @@ fn fine_tuning_takes_the_weights_keeps_its_own_read_out_and_refuses_another_netw
     assert_eq!(meta["model"]["repair"], "connect");
     // Another width is another network: refused, naming the field, as bad input.
     let cfg = with("[model]\npreset = \"small\"");
-    let o = run_train(&[
-        "train",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--checkpoints",
-        ck.to_str().unwrap(),
-        "--run",
-        "other",
-        "--steps",
-        "1",
-    ]);
+    let o = train_with(cfg.to_str().unwrap(), &data, &ck, "other", &["--steps", "1"]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("model.preset"), "{}", text(&o));
 }
