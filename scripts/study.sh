@@ -17,7 +17,10 @@ shift || true
 steps=${STUDY_STEPS:-600}
 # MOVINGAI= (empty) scores the held-out set only.
 movingai=${MOVINGAI-../shared/maps/movingai}
-all_arms=(mse-20 l1-20 bce-20 none mse-80 lr-x2 half-data delta-0.02 delta-0.02-ft)
+all_arms=(mse-20 l1-20 bce-20 none mse-80 lr-x2 half-data delta-0.02 delta-0.02-ft delta-0.02-ft-bce
+  delta-0.01-ft-bce)
+# Fine-tunes that continue the shipped model train longer: STUDY_FT_STEPS (default 1200).
+ft_steps=${STUDY_FT_STEPS:-1200}
 arms=("${@:-${all_arms[@]}}")
 mkdir -p "$work/configs" "$work/eval"
 
@@ -25,7 +28,7 @@ mkdir -p "$work/configs" "$work/eval"
 # lines, $2 the dataset's shard count, $3 what the arm changes, $4 extra [generation] lines.
 config() {
   cat <<TOML
-# Study arm written by scripts/study.sh: pipeline/near-optimal.toml, $steps steps, with
+# Study arm written by scripts/study.sh: pipeline/near-optimal.toml, ${5:-$steps} steps, with
 # [training] changed by: ${3:-nothing (the baseline)}
 [dataset]
 name = "near-optimal"
@@ -40,7 +43,7 @@ ${4:-}
 repair = "connect"
 
 [training]
-steps = $steps
+steps = ${5:-$steps}
 validation_fraction = 0.2
 validation_samples = 64
 log_every = 50
@@ -59,8 +62,9 @@ TOML
 
 lr="lr_generator = 0.001
 lr_discriminator = 0.0001"
-for arm in "${arms[@]}"; do
-  shards=32 gen=""
+# Every arm's config is written, since the datasets below are made from some of them.
+for arm in "${all_arms[@]}"; do
+  shards=32 gen="" arm_steps=""
   case $arm in
     mse-20) body="$lr
 pixel_loss = \"mse\"
@@ -90,13 +94,22 @@ lr_discriminator = 0.00005
 pixel_loss = \"mse\"
 pixel_weight = 20.0
 init_from = \"models/near-optimal-small\"" why="the delta = 0.02 target, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = 0.02" ;;
+    delta-0.0[12]-ft-bce) delta=${arm#delta-} delta=${delta%-ft-bce} arm_steps=$ft_steps body="lr_generator = 0.0005
+lr_discriminator = 0.00005
+pixel_loss = \"bce\"
+pixel_weight = 20.0
+init_from = \"models/near-optimal-small\"" why="the delta = $delta target with BCE, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = $delta" ;;
     *) echo "unknown arm $arm (one of ${all_arms[*]})" >&2; exit 2 ;;
   esac
-  config "$body" "$shards" "$why" "$gen" > "$work/configs/$arm.toml"
+  config "$body" "$shards" "$why" "$gen" "$arm_steps" > "$work/configs/$arm.toml"
 done
 
-# The dataset, the half dataset and the held-out set: generated once, skipped when committed.
-$L generate --config "$work/configs/mse-20.toml" --out "$work/shards/near-optimal"
+# The datasets each arm needs and the held-out set: generated once, skipped when committed.
+needs_base=false
+for arm in "${arms[@]}"; do [[ $arm = delta-* ]] || needs_base=true; done
+if $needs_base; then
+  $L generate --config "$work/configs/mse-20.toml" --out "$work/shards/near-optimal"
+fi
 $L generate --config "$work/configs/mse-20.toml" --eval-set --out "$work/shards/near-optimal-eval"
 if [[ " ${arms[*]} " == *" half-data "* ]]; then
   $L generate --config "$work/configs/half-data.toml" --out "$work/shards/half"
@@ -104,11 +117,15 @@ fi
 if [[ " ${arms[*]} " == *" delta-0.02"* ]]; then
   $L generate --config "$work/configs/delta-0.02.toml" --out "$work/shards/delta-0.02"
 fi
+if [[ " ${arms[*]} " == *" delta-0.01"* ]]; then
+  $L generate --config "$work/configs/delta-0.01-ft-bce.toml" --out "$work/shards/delta-0.01"
+fi
 
 for arm in "${arms[@]}"; do
   data="$work/shards/near-optimal"
   [ "$arm" = half-data ] && data="$work/shards/half"
   [[ "$arm" = delta-0.02* ]] && data="$work/shards/delta-0.02"
+  [[ "$arm" = delta-0.01* ]] && data="$work/shards/delta-0.01"
   $L train --config "$work/configs/$arm.toml" --data "$data" --checkpoints "$work/checkpoints" --run "$arm" --resume
   if [ ! -f "$work/eval/$arm/eval.json" ]; then
     latest=$(cat "$work/checkpoints/$arm/latest")

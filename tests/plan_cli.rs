@@ -189,3 +189,35 @@ fn plan_reads_movingai_maps() {
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("path found"), "{}", text(&o));
 }
+
+/// Every model shipped under models/ loads (its meta.json's read-out included), predicts a
+/// non-empty region on a corridors map, and guides heuristic Informed RRT* to a near-optimal path.
+#[test]
+fn every_shipped_model_answers_a_query() {
+    let models = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let mut shipped: Vec<_> =
+        std::fs::read_dir(models).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+    shipped.sort();
+    assert!(!shipped.is_empty(), "no model under {}", models.display());
+    for model in shipped {
+        let json = dir.path().join("guided.json");
+        let (model_arg, json_arg) = (model.to_str().unwrap(), json.to_str().unwrap());
+        let guided: [&str; 5] = ["--planner", "heuristic-informed-rrt-star", "--checkpoint", model_arg, "--optimum"];
+        let query: [&str; 9] = ["plan", "--map", &map, "--start", &s, "--goal", &g, "--json", json_arg];
+        let o = lodestar(&[&query[..], &guided[..]].concat());
+        let out = text(&o);
+        assert!(o.status.success(), "{}: {out}", model.display());
+        let pixels: u32 = out
+            .lines()
+            .find_map(|l| l.strip_prefix("region: ")?.split(' ').next()?.parse().ok())
+            .unwrap_or_else(|| panic!("{}: no region line in {out}", model.display()));
+        assert!(pixels > 0, "{}: an empty region", model.display());
+        assert!(out.contains("path found"), "{}: {out}", model.display());
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
+        assert!(cost >= optimum - 1e-9 && cost <= 1.1 * optimum, "{}: cost {cost}, optimum {optimum}", model.display());
+    }
+}
