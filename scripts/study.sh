@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Issue 16's training study: arms of the near-optimal recipe trained from scratch on the same
-# dataset, seed and step budget, each changing one thing, then scored by the evaluator on the
-# same held-out set and the MovingAI maps. About 10 minutes an arm on 2 idle cores.
+# Issue 16's training study: arms of the near-optimal recipe trained on the same dataset, seed
+# and step budget, each changing one thing (the -ft arms fine-tune models/near-optimal-small
+# instead of starting from nothing), then scored by the evaluator on the same held-out set and
+# the MovingAI maps. About 15 minutes a 600-step arm on 2 idle cores, 25 a 1,200-step fine-tune.
 #
 #   bash scripts/study.sh [WORKDIR] [ARM ...]      (default: study, every arm)
 #
