@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Issue 16's training study: arms of the near-optimal recipe trained on the same dataset, seed
 # and step budget, each changing one thing (the -ft arms fine-tune models/near-optimal-small
-# instead of starting from nothing), then scored by the evaluator on the same held-out set and
-# the MovingAI maps. About 15 minutes a 600-step arm on 2 idle cores, 25 a 1,200-step fine-tune.
+# instead of starting from nothing, -ft-tight models/near-optimal-tight-small), then scored by
+# the evaluator on the same held-out set and the MovingAI maps. About 15 minutes a 600-step arm
+# on 2 idle cores, 25 a 1,200-step fine-tune.
 #
 #   bash scripts/study.sh [WORKDIR] [ARM ...]      (default: study, every arm)
 #
@@ -19,7 +20,7 @@ steps=${STUDY_STEPS:-600}
 # MOVINGAI= (empty) scores the held-out set only.
 movingai=${MOVINGAI-../shared/maps/movingai}
 all_arms=(mse-20 l1-20 bce-20 none mse-80 lr-x2 half-data delta-0.02 delta-0.02-ft delta-0.02-ft-bce
-  delta-0.01-ft-bce)
+  delta-0.01-ft-bce delta-0.01-ft-tight-bce)
 # Fine-tunes that continue the shipped model train longer: STUDY_FT_STEPS (default 1200).
 ft_steps=${STUDY_FT_STEPS:-1200}
 arms=("${@:-${all_arms[@]}}")
@@ -100,6 +101,11 @@ lr_discriminator = 0.00005
 pixel_loss = \"bce\"
 pixel_weight = 20.0
 init_from = \"models/near-optimal-small\"" why="the delta = $delta target with BCE, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = $delta" ;;
+    delta-0.01-ft-tight-bce) arm_steps=$ft_steps body="lr_generator = 0.0005
+lr_discriminator = 0.00005
+pixel_loss = \"bce\"
+pixel_weight = 20.0
+init_from = \"models/near-optimal-tight-small\"" why="the delta = 0.01 target with BCE, fine-tuning the tight-band model (a second stage after delta = 0.02)" gen="near_optimal_delta = 0.01" ;;
     *) echo "unknown arm $arm (one of ${all_arms[*]})" >&2; exit 2 ;;
   esac
   config "$body" "$shards" "$why" "$gen" "$arm_steps" > "$work/configs/$arm.toml"
