@@ -3,7 +3,7 @@
 # and step budget, each changing one thing (the -ft arms fine-tune models/near-optimal-small
 # instead of starting from nothing, -ft-tight models/near-optimal-tight-small), then scored by
 # the evaluator on the same held-out set and the MovingAI maps. About 15 minutes a 600-step arm
-# on 2 idle cores, 25 a 1,200-step fine-tune.
+# on 2 idle cores, 25-35 a 1,200-step fine-tune.
 #
 #   bash scripts/study.sh [WORKDIR] [ARM ...]      (default: study, every arm)
 #
@@ -64,6 +64,11 @@ TOML
 
 lr="lr_generator = 0.001
 lr_discriminator = 0.0001"
+# The BCE fine-tunes' training section, less the model they start from.
+ft_bce="lr_generator = 0.0005
+lr_discriminator = 0.00005
+pixel_loss = \"bce\"
+pixel_weight = 20.0"
 # Every arm's config is written, since the datasets below are made from some of them.
 for arm in "${all_arms[@]}"; do
   shards=32 gen="" arm_steps=""
@@ -96,15 +101,9 @@ lr_discriminator = 0.00005
 pixel_loss = \"mse\"
 pixel_weight = 20.0
 init_from = \"models/near-optimal-small\"" why="the delta = 0.02 target, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = 0.02" ;;
-    delta-0.0[12]-ft-bce) delta=${arm#delta-} delta=${delta%-ft-bce} arm_steps=$ft_steps body="lr_generator = 0.0005
-lr_discriminator = 0.00005
-pixel_loss = \"bce\"
-pixel_weight = 20.0
+    delta-0.0[12]-ft-bce) delta=${arm#delta-} delta=${delta%-ft-bce} arm_steps=$ft_steps body="$ft_bce
 init_from = \"models/near-optimal-small\"" why="the delta = $delta target with BCE, fine-tuning the shipped model at half the learning rates" gen="near_optimal_delta = $delta" ;;
-    delta-0.01-ft-tight-bce) arm_steps=$ft_steps body="lr_generator = 0.0005
-lr_discriminator = 0.00005
-pixel_loss = \"bce\"
-pixel_weight = 20.0
+    delta-0.01-ft-tight-bce) arm_steps=$ft_steps body="$ft_bce
 init_from = \"models/near-optimal-tight-small\"" why="the delta = 0.01 target with BCE, fine-tuning the tight-band model (a second stage after delta = 0.02)" gen="near_optimal_delta = 0.01" ;;
     *) echo "unknown arm $arm (one of ${all_arms[*]})" >&2; exit 2 ;;
   esac
