@@ -203,5 +203,44 @@ fn nearest(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, ground_truth_sample, collision_checks, rrt_star_iterations, nearest);
+/// Car planning's hot paths: steering lengths and the footprint checks (pose, and a motion of
+/// 8 cells checked every 0.5), on a clutter map at random free poses.
+fn car(c: &mut Criterion) {
+    use lodestar_planner::car::{Car, FootprintChecker, MOTION_RESOLUTION, Motion};
+    use lodestar_world::Pose;
+    use std::f64::consts::PI;
+    let grid = MapFamily::Clutter.generate(201, 201, &mut stream(5, &[]));
+    let car = Car::default();
+    let checker = FootprintChecker::new(&grid, car, MOTION_RESOLUTION).unwrap();
+    let mut rng = stream(6, &[]);
+    let pose = |rng: &mut lodestar_world::rng::StreamRng| {
+        Pose::new(rng.random::<f64>() * 201.0, rng.random::<f64>() * 201.0, rng.random_range(-PI..PI))
+    };
+    let pairs: Vec<(Pose, Pose)> = (0..1024).map(|_| (pose(&mut rng), pose(&mut rng))).collect();
+    let free: Vec<Pose> =
+        (0..100_000).map(|_| pose(&mut rng)).filter(|&p| checker.pose_free_grown(p)).take(1024).collect();
+    let motions: Vec<_> = free
+        .iter()
+        .map(|&a| {
+            let b = Pose::new(a.x + 8.0 * a.theta.cos(), a.y + 8.0 * a.theta.sin(), a.theta + 0.5);
+            Motion::ReedsShepp.path(a, b, car.turning_radius)
+        })
+        .collect();
+    let mut group = c.benchmark_group("car");
+    group.throughput(Throughput::Elements(pairs.len() as u64));
+    for motion in [Motion::ReedsShepp, Motion::Dubins] {
+        group.bench_function(format!("{}_length", motion.name()), |b| {
+            b.iter(|| pairs.iter().map(|&(a, g)| motion.distance(a, g, 8.0)).sum::<f64>())
+        });
+    }
+    group.throughput(Throughput::Elements(free.len() as u64));
+    group.bench_function("footprint_pose_exact", |b| b.iter(|| free.iter().filter(|&&p| checker.pose_free(p)).count()));
+    group.throughput(Throughput::Elements(motions.len() as u64));
+    group.bench_function("footprint_motion_8_cells", |b| {
+        b.iter(|| motions.iter().filter(|m| checker.path_free(m)).count())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, ground_truth_sample, collision_checks, rrt_star_iterations, nearest, car);
 criterion_main!(benches);

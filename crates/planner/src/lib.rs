@@ -4,8 +4,12 @@
 //! the exact optimal cost of a task (visibility graph), and the ground truth of a task (the union
 //! of many RRT paths).
 //!
+//! For a car-like robot ([`car`]): Dubins and Reeds–Shepp steering, footprint checking along
+//! curves, Hybrid A* and RRT* / Informed RRT* in SE(2).
+//!
 //! This crate owns planning. It must not know about GANs, models or shard files.
 
+pub mod car;
 pub mod collision;
 pub mod ground_truth;
 pub mod near_optimal;

@@ -156,23 +156,36 @@ impl Tree {
     }
 
     fn reparent(&mut self, id: u32, new_parent: u32, new_cost: f64) {
-        let old = self.parent[id as usize];
-        let kids = &mut self.children[old as usize];
-        if let Some(pos) = kids.iter().position(|&k| k == id) {
-            kids.swap_remove(pos);
-        }
-        self.parent[id as usize] = new_parent;
-        self.children[new_parent as usize].push(id);
-        let delta = new_cost - self.cost[id as usize];
-        let mut stack = vec![id];
-        while let Some(n) = stack.pop() {
-            self.cost[n as usize] += delta;
-            stack.extend_from_slice(&self.children[n as usize]);
-        }
+        reparent(&mut self.parent, &mut self.children, &mut self.cost, id, new_parent, new_cost);
     }
 
     fn edges(&self) -> Vec<(Point, Point)> {
         (1..self.parent.len()).map(|i| (self.index.point(self.parent[i]), self.index.point(i as u32))).collect()
+    }
+}
+
+/// Moves node `id` of a tree (parents, child lists, costs) under `new_parent` at `new_cost`,
+/// shifting its subtree's costs by the same amount (RRT*'s rewiring, in 2-D and SE(2)).
+pub(crate) fn reparent(
+    parent: &mut [u32],
+    children: &mut [Vec<u32>],
+    cost: &mut [f64],
+    id: u32,
+    new_parent: u32,
+    new_cost: f64,
+) {
+    let old = parent[id as usize];
+    let kids = &mut children[old as usize];
+    if let Some(pos) = kids.iter().position(|&k| k == id) {
+        kids.swap_remove(pos);
+    }
+    parent[id as usize] = new_parent;
+    children[new_parent as usize].push(id);
+    let delta = new_cost - cost[id as usize];
+    let mut stack = vec![id];
+    while let Some(n) = stack.pop() {
+        cost[n as usize] += delta;
+        stack.extend_from_slice(&children[n as usize]);
     }
 }
 

@@ -5,6 +5,8 @@ use lodestar_world::rng::stream;
 use lodestar_world::{Grid, MapFamily, Point, TaskOptions, sample_tasks};
 use proptest::prelude::*;
 
+mod car;
+
 /// Independent oracle: does the segment meet the open interior of cell (cx, cy)? (Liang–Barsky.)
 fn meets_open_cell(a: Point, b: Point, cx: i64, cy: i64) -> bool {
     let (dx, dy) = (b.x - a.x, b.y - a.y);

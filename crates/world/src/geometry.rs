@@ -38,6 +38,54 @@ impl Point {
     }
 }
 
+/// A pose `(x, y, θ)`: a point in cell units and a heading in radians, counter-clockwise from +x
+/// (the map's column direction), normalised to (−π, π].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+impl Pose {
+    /// A pose with its heading normalised to (−π, π].
+    pub fn new(x: f64, y: f64, theta: f64) -> Self {
+        Self { x, y, theta: normalize_angle(theta) }
+    }
+
+    pub fn point(self) -> Point {
+        Point::new(self.x, self.y)
+    }
+
+    /// Parses `x,y,θ` (θ in radians), as the CLI takes a pose; `None` unless three finite numbers.
+    pub fn parse(text: &str) -> Option<Self> {
+        let v: Vec<f64> = text.split(',').map(|t| t.trim().parse::<f64>()).collect::<Result<_, _>>().ok()?;
+        match v[..] {
+            [x, y, theta] if v.iter().all(|c| c.is_finite()) => Some(Self::new(x, y, theta)),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Pose {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{},{}", self.x, self.y, self.theta)
+    }
+}
+
+/// An angle in (−π, π].
+#[inline]
+pub fn normalize_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut v = a % TAU;
+    if v <= -PI {
+        v += TAU;
+    } else if v > PI {
+        v -= TAU;
+    }
+    v
+}
+
 /// Total length of a polyline.
 pub fn polyline_length(points: &[Point]) -> f64 {
     points.windows(2).map(|w| w[0].distance(w[1])).sum()

@@ -16,7 +16,7 @@ pub mod rng;
 pub mod tasks;
 
 pub use families::{FamilyMix, MapFamily};
-pub use geometry::Point;
+pub use geometry::{Point, Pose, normalize_angle};
 pub use grid::{Components, DEFAULT_SIZE, Grid};
 pub use io::{
     MapError, PngImport, ResizeRule, RosMapSpec, atomic_write, decode_png_map, decode_region_png, load_map,

@@ -1,0 +1,232 @@
+//! The lodestar half of the car comparison (`benches/ompl/car.sh`).
+//!
+//! `car_tasks write FILE [--maps-per-family N] [--tasks-per-map K] [--min-distance D]` writes
+//! seeded 201² maps of the five families and car tasks on them (start and goal poses free with
+//! the grown 4×2 footprint, at least D cells apart, in one free component); `car_tasks run FILE
+//! [--runs R] [--budget S] [--planners a,b]` plans each task R times on one thread and prints
+//! one CSV line per run with every improvement of the best cost, the columns the C++ harness
+//! prints for OMPL, so one script compares both.
+//!
+//! Planners: `hybrid-astar` (Hybrid A*, 72 headings, weight 1.5 unless `--hybrid-weight`, then
+//! shortcut), `hybrid-anytime` (Hybrid A* at weights 1.5, 1.2, 1, the best kept),
+//! `hybrid-informed` (anytime Hybrid A*'s path seeding Informed RRT* for the rest of the budget),
+//! `rrtstar`, `informed-rrtstar`.
+//!
+//! File format (text): `lodestar-car-tasks 1`, `car LENGTH WIDTH REFERENCE RADIUS MOTION
+//! RESOLUTION`, `maps M`, each map as `map FAMILY W H` and H rows of W characters (`#` obstacle,
+//! `.` free; row y = 0 first), then `tasks N` and one `task MAP SX SY STHETA GX GY GTHETA` each.
+
+use lodestar_planner::car::*;
+use lodestar_world::rng::stream;
+use lodestar_world::{Grid, MapFamily, Pose};
+use std::fmt::Write as _;
+use std::time::Instant;
+
+struct Task {
+    map: usize,
+    start: Pose,
+    goal: Pose,
+}
+
+fn arg<T: std::str::FromStr>(args: &[String], flag: &str, default: T) -> T {
+    args.windows(2).find(|w| w[0] == flag).map_or(default, |w| w[1].parse().ok().expect("a value after the flag"))
+}
+
+fn write(path: &str, maps_per_family: u64, tasks_per_map: usize, min_distance: f64) {
+    let car = Car::default();
+    let mut out = String::from("lodestar-car-tasks 1\n");
+    let _ = writeln!(
+        out,
+        "car {} {} {} {} {} {}",
+        car.length,
+        car.width,
+        car.reference.name(),
+        car.turning_radius,
+        car.motion.name(),
+        MOTION_RESOLUTION
+    );
+    let mut maps = Vec::new();
+    let mut tasks = Vec::new();
+    for family in MapFamily::ALL {
+        for m in 0..maps_per_family {
+            let grid = family.generate(201, 201, &mut stream(2929, &[family as u64, m]));
+            let checker = FootprintChecker::new(&grid, car, MOTION_RESOLUTION).expect("the car fits");
+            let mut rng = stream(2929, &[family as u64, m, 1]);
+            for (start, goal) in sample_car_tasks(&grid, &checker, tasks_per_map, min_distance, &mut rng) {
+                tasks.push((maps.len(), start, goal));
+            }
+            maps.push((family, grid));
+        }
+    }
+    let _ = writeln!(out, "maps {}", maps.len());
+    for (family, grid) in &maps {
+        let _ = writeln!(out, "map {family} {} {}", grid.width(), grid.height());
+        for y in 0..grid.height() {
+            let row: String =
+                (0..grid.width()).map(|x| if grid.is_obstacle(x as i64, y as i64) { '#' } else { '.' }).collect();
+            let _ = writeln!(out, "{row}");
+        }
+    }
+    let _ = writeln!(out, "tasks {}", tasks.len());
+    for (m, s, g) in &tasks {
+        let _ =
+            writeln!(out, "task {m} {:.17} {:.17} {:.17} {:.17} {:.17} {:.17}", s.x, s.y, s.theta, g.x, g.y, g.theta);
+    }
+    std::fs::write(path, out).expect("write the task file");
+    eprintln!("wrote {} maps, {} tasks to {path}", maps.len(), tasks.len());
+}
+
+fn read(path: &str) -> (Vec<(String, Grid)>, Vec<Task>) {
+    let text = std::fs::read_to_string(path).expect("read the task file");
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("lodestar-car-tasks 1"), "not a car task file");
+    let _car = lines.next().expect("car line");
+    let n: usize = lines.next().and_then(|l| l.strip_prefix("maps ")).expect("maps N").parse().unwrap();
+    let mut maps = Vec::new();
+    for _ in 0..n {
+        let head: Vec<&str> = lines.next().expect("map line").split(' ').collect();
+        let (w, h): (u32, u32) = (head[2].parse().unwrap(), head[3].parse().unwrap());
+        let mut cells = Vec::new();
+        for _ in 0..h {
+            cells.extend(lines.next().expect("row").chars().map(|c| c == '#'));
+        }
+        maps.push((head[1].to_string(), Grid::from_cells(w, h, cells).expect("rows")));
+    }
+    let n: usize = lines.next().and_then(|l| l.strip_prefix("tasks ")).expect("tasks N").parse().unwrap();
+    let tasks = (0..n)
+        .map(|_| {
+            let v: Vec<f64> = lines.next().expect("task").split(' ').skip(1).map(|t| t.parse().unwrap()).collect();
+            Task { map: v[0] as usize, start: Pose::new(v[1], v[2], v[3]), goal: Pose::new(v[4], v[5], v[6]) }
+        })
+        .collect();
+    (maps, tasks)
+}
+
+fn run(path: &str, runs: u64, budget: f64, planners: &[String], hybrid: HybridAStarOptions) {
+    let (maps, tasks) = read(path);
+    let car = Car::default();
+    println!("planner,family,task,run,solved,first_s,final_cost,seconds,history,iterations");
+    for (t, task) in tasks.iter().enumerate() {
+        let (family, grid) = &maps[task.map];
+        let checker = FootprintChecker::new(grid, car, MOTION_RESOLUTION).expect("the car fits");
+        for planner in planners {
+            for r in 0..runs {
+                let mut rng = stream(7, &[t as u64, r]);
+                let clock = Instant::now();
+                let rrt = CarRrtOptions { time_limit: Some(budget), ..CarRrtOptions::default() };
+                let result = match planner.as_str() {
+                    "hybrid-astar" => hybrid_a_star(
+                        grid,
+                        &checker,
+                        task.start,
+                        task.goal,
+                        &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
+                    ),
+                    "hybrid-anytime" => anytime_hybrid_a_star(
+                        grid,
+                        &checker,
+                        task.start,
+                        task.goal,
+                        &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
+                        &ANYTIME_WEIGHTS,
+                        clock,
+                    ),
+                    "hybrid-informed" => {
+                        let seed = anytime_hybrid_a_star(
+                            grid,
+                            &checker,
+                            task.start,
+                            task.goal,
+                            &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
+                            &ANYTIME_WEIGHTS,
+                            clock,
+                        );
+                        let mut r = car_rrt_star_timed(
+                            &checker,
+                            task.start,
+                            task.goal,
+                            &rrt,
+                            &CarSampler::Uniform,
+                            seed.path.as_ref(),
+                            &mut rng,
+                            clock,
+                        );
+                        // The seed's own improvements (its search and shortcut) came first.
+                        let mut history = seed.history.clone();
+                        for i in &r.history {
+                            if history.last().is_none_or(|l| i.cost < l.cost - 1e-9) {
+                                history.push(*i);
+                            }
+                        }
+                        r.history = history;
+                        r
+                    }
+                    "rrtstar" => car_rrt_star_timed(
+                        &checker,
+                        task.start,
+                        task.goal,
+                        &CarRrtOptions { informed: false, ..rrt },
+                        &CarSampler::Uniform,
+                        None,
+                        &mut rng,
+                        clock,
+                    ),
+                    "informed-rrtstar" => car_rrt_star_timed(
+                        &checker,
+                        task.start,
+                        task.goal,
+                        &rrt,
+                        &CarSampler::Uniform,
+                        None,
+                        &mut rng,
+                        clock,
+                    ),
+                    other => panic!("unknown planner {other}"),
+                };
+                let seconds = clock.elapsed().as_secs_f64();
+                let history: Vec<String> =
+                    result.history.iter().map(|i| format!("{:.6}:{:.6}", i.seconds, i.cost)).collect();
+                println!(
+                    "lodestar_{},{family},{t},{r},{},{},{},{seconds:.6},{},{}",
+                    planner.replace('-', "_"),
+                    result.solved() as u8,
+                    result.history.first().map_or(String::new(), |i| format!("{:.6}", i.seconds)),
+                    result.cost.map_or(String::new(), |c| format!("{c:.6}")),
+                    history.join(";"),
+                    result.iterations,
+                );
+            }
+        }
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    match args.get(1).map(String::as_str) {
+        Some("write") => write(
+            &args[2],
+            arg(&args, "--maps-per-family", 2),
+            arg(&args, "--tasks-per-map", 1),
+            arg(&args, "--min-distance", 100.0),
+        ),
+        Some("run") => {
+            let planners: String = arg(
+                &args,
+                "--planners",
+                "hybrid-astar,hybrid-anytime,hybrid-informed,rrtstar,informed-rrtstar".to_string(),
+            );
+            let planners: Vec<String> = planners.split(',').map(str::to_string).collect();
+            let hybrid = HybridAStarOptions {
+                heuristic_weight: arg(&args, "--hybrid-weight", 1.5),
+                step: arg(&args, "--hybrid-step", HybridAStarOptions::default().step),
+                ..HybridAStarOptions::default()
+            };
+            run(&args[2], arg(&args, "--runs", 3), arg(&args, "--budget", 1.0), &planners, hybrid)
+        }
+        _ => {
+            eprintln!("usage: car_tasks write FILE [--maps-per-family N] [--tasks-per-map K] [--min-distance D]");
+            eprintln!("       car_tasks run FILE [--runs R] [--budget S] [--planners a,b]");
+            std::process::exit(2);
+        }
+    }
+}
