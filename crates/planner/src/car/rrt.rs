@@ -213,7 +213,8 @@ pub fn car_rrt_star_timed(
             break;
         }
         iterations = it;
-        let sample = if rng.random::<f64>() < opts.goal_bias {
+        let goal_sample = rng.random::<f64>() < opts.goal_bias;
+        let sample = if goal_sample {
             goal
         } else {
             let p = match (sampler, &ellipse) {
@@ -245,8 +246,24 @@ pub fn car_rrt_star_timed(
         if reach < 1e-6 || !checker.path_prefix_free(&to_sample, reach) {
             continue;
         }
+        if goal_sample && reach >= to_sample.length() {
+            // The goal itself is reached: a link, not a node (the same pose added again and again
+            // would pile up in the nearest-neighbour index).
+            if !goal_links.iter().any(|&(g, _)| g == from) {
+                goal_links.push((from, reach));
+                record(&mut best, &goal_links, &tree, &mut history, &mut ellipse, it);
+            }
+            continue;
+        }
         let new = to_sample.pose_at(reach);
         if !checker.pose_free_grown(new) {
+            continue;
+        }
+        // A pose already in the tree adds nothing (and the same point again and again would
+        // overflow the kd-tree's leaves): repeated goal samples extend the same node the same way.
+        let twin = tree.index.nearest(new.point()).expect("the tree has its root");
+        let old = tree.poses[twin as usize];
+        if old.point().distance_squared(new.point()) < 1e-18 {
             continue;
         }
         let n = tree.poses.len() as f64 + 1.0;
