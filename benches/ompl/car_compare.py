@@ -19,17 +19,11 @@ import os
 import sys
 from collections import defaultdict
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from compare import median  # noqa: E402  (the same failure-aware median as the 2-D comparison)
+
 BASELINE = "ompl_bitstar"
 EPS = 0.05
-
-
-def median(values):
-    v = sorted(values)
-    if not v:
-        return math.inf
-    mid = (len(v) - 1) / 2
-    lo, hi = v[math.floor(mid)], v[math.ceil(mid)]
-    return lo if lo == hi else (lo + hi) / 2
 
 
 def history(row):

@@ -171,6 +171,8 @@ const STEPS: [(isize, isize, f32); 8] = [
 struct Node {
     pose: Pose,
     g: f64,
+    /// Steering length to the goal without obstacles (computed once, for the heuristic).
+    to_goal: f64,
     parent: u32,
     /// The primitive from the parent (unused at the root).
     motion: SteerPath,
@@ -251,10 +253,12 @@ pub fn hybrid_a_star_with(
         let b = ((p.theta + std::f64::consts::PI) / bin_width) as usize % bins;
         (y * w + x) * bins + b
     };
+    // (heuristic, steering length): the steering length also decides when to try the analytic
+    // expansion, so it is kept with the node rather than computed again.
     let heuristic = |p: Pose| {
         let steering = car.motion.distance(p, goal, car.turning_radius);
         let geodesic = goal_distance.at(p.point());
-        if geodesic.is_finite() { steering.max(geodesic) } else { steering }
+        (if geodesic.is_finite() { steering.max(geodesic) } else { steering }, steering)
     };
     // Discrete state → node id + 1 (top bit: closed). A hash map, not a dense array over every
     // cell and heading: a search touches a small part of them, and a 12 MB array costs more in
@@ -263,9 +267,10 @@ pub fn hybrid_a_star_with(
     let mut nodes: Vec<Node> = Vec::new();
     let mut open = BinaryHeap::new();
     let root_motion = SteerPath::single(start, car.turning_radius, Turn::Straight, 0.0);
-    nodes.push(Node { pose: start, g: 0.0, parent: NONE, motion: root_motion });
+    let (h0, to_goal0) = heuristic(start);
+    nodes.push(Node { pose: start, g: 0.0, to_goal: to_goal0, parent: NONE, motion: root_motion });
     slot.insert(key(start), 1);
-    open.push(Open { f: opts.heuristic_weight * heuristic(start), g: 0.0, node: 0 });
+    open.push(Open { f: opts.heuristic_weight * h0, g: 0.0, node: 0 });
     let directions: &[f64] = match car.motion {
         Motion::Dubins => &[1.0],
         Motion::ReedsShepp => &[1.0, -1.0],
@@ -288,14 +293,15 @@ pub fn hybrid_a_star_with(
             if expansions > opts.max_expansions || out_of_time(expansions) {
                 break;
             }
-            let to_goal = car.motion.path(n.pose, goal, car.turning_radius);
-            if (expansions == 1
+            if expansions == 1
                 || expansions.is_multiple_of(opts.analytic_every.max(1))
-                || to_goal.length() < 4.0 * car.turning_radius)
-                && checker.path_free(&to_goal)
+                || n.to_goal < 4.0 * car.turning_radius
             {
-                found = Some((node, to_goal));
-                break;
+                let to_goal = car.motion.path(n.pose, goal, car.turning_radius);
+                if checker.path_free(&to_goal) {
+                    found = Some((node, to_goal));
+                    break;
+                }
             }
             for &dir in directions {
                 for turn in turns {
@@ -311,9 +317,9 @@ pub fn hybrid_a_star_with(
                     if !checker.path_free(&motion) {
                         continue;
                     }
-                    let hv = heuristic(end);
+                    let (hv, to_goal) = heuristic(end);
                     let id = nodes.len() as u32;
-                    nodes.push(Node { pose: end, g, parent: node, motion });
+                    nodes.push(Node { pose: end, g, to_goal, parent: node, motion });
                     slot.insert(k, id + 1);
                     open.push(Open { f: g + opts.heuristic_weight * hv, g, node: id });
                 }

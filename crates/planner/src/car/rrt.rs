@@ -132,7 +132,7 @@ pub fn car_rrt_star_timed(
     };
     tree.add(start, NO_PARENT, 0.0);
     // γ for SE(2) (d = 3, free volume = free area × 2π), as Karaman and Frazzoli give it.
-    let volume = checker_free_area(checker) * std::f64::consts::TAU;
+    let volume = checker.free_cells() as f64 * std::f64::consts::TAU;
     let unit_ball = 4.0 / 3.0 * std::f64::consts::PI;
     let gamma = opts.rewire_factor * 2.0 * (4.0f64 / 3.0).cbrt() * (volume / unit_ball).cbrt();
     let sorted;
@@ -255,10 +255,8 @@ pub fn car_rrt_star_timed(
             }
             continue;
         }
+        // path_prefix_free checked this end pose too.
         let new = to_sample.pose_at(reach);
-        if !checker.pose_free_grown(new) {
-            continue;
-        }
         // A pose already in the tree adds nothing (and the same point again and again would
         // overflow the kd-tree's leaves): repeated goal samples extend the same node the same way.
         let twin = tree.index.nearest(new.point()).expect("the tree has its root");
@@ -336,8 +334,4 @@ pub fn car_rrt_star_timed(
         seconds: clock.elapsed().as_secs_f64(),
         history,
     }
-}
-
-fn checker_free_area(checker: &FootprintChecker) -> f64 {
-    checker.free_cells() as f64
 }
