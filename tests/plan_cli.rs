@@ -221,3 +221,96 @@ fn every_shipped_model_answers_a_query() {
         assert!(cost >= optimum - 1e-9 && cost <= 1.1 * optimum, "{}: cost {cost}, optimum {optimum}", model.display());
     }
 }
+
+/// A 100×100 map split by a wall at x = 50 with a 10-cell gap at y ∈ [40, 50).
+fn gap_map(dir: &Path) -> String {
+    let path = dir.join("gap.png");
+    let mut img = image::GrayImage::from_pixel(100, 100, image::Luma([255]));
+    for y in (0..100).filter(|y| !(40..50).contains(y)) {
+        img.put_pixel(50, y, image::Luma([0]));
+    }
+    img.save(&path).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn a_car_plans_through_the_gap_with_its_footprint_clear() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = gap_map(dir.path());
+    for (motion, planner) in
+        [("reeds-shepp", "hybrid-informed"), ("dubins", "hybrid-a-star"), ("reeds-shepp", "informed-rrt-star")]
+    {
+        let json = dir.path().join(format!("{motion}-{planner}.json"));
+        let png = dir.path().join(format!("{motion}-{planner}.png"));
+        let o = lodestar(&[
+            "plan",
+            "--map",
+            &map,
+            "--robot",
+            "car",
+            "--motion",
+            motion,
+            "--planner",
+            planner,
+            "--start",
+            "20.5,20.5,0",
+            "--goal",
+            "80.5,80.5,1.5",
+            "--time",
+            "2",
+            "--json",
+            json.to_str().unwrap(),
+            "--png",
+            png.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{motion} {planner}: {}", text(&o));
+        assert!(text(&o).contains(&format!("{}: path found", planner)), "{}", text(&o));
+        assert!(image_ok(&png));
+        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let poses = doc["poses"].as_array().unwrap();
+        let at =
+            |p: &serde_json::Value| (p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap(), p["theta"].as_f64().unwrap());
+        let (first, last) = (at(&poses[0]), at(poses.last().unwrap()));
+        assert!((first.0 - 20.5).abs() < 1e-9 && (first.1 - 20.5).abs() < 1e-9 && first.2.abs() < 1e-9);
+        assert!((last.0 - 80.5).abs() < 1e-6 && (last.1 - 80.5).abs() < 1e-6 && (last.2 - 1.5).abs() < 1e-6);
+        // The reference point crosses the wall's column only inside the gap.
+        for p in poses.iter().map(at).filter(|p| (50.0..51.0).contains(&p.0)) {
+            assert!((40.0..50.0).contains(&p.1), "{motion} {planner}: crosses the wall at {p:?}");
+        }
+        let cost = doc["cost"].as_f64().unwrap();
+        assert!(cost >= 60.0 * 2f64.sqrt(), "{cost} is below the straight-line distance");
+        if motion == "dubins" {
+            assert_eq!(doc["reverses"], serde_json::json!(false));
+        }
+    }
+}
+
+#[test]
+fn bad_car_queries_name_the_input_with_code_3() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = gap_map(dir.path());
+    let base = ["plan", "--map", map.as_str(), "--robot", "car"];
+    let cases: [(&[&str], &str); 7] = [
+        (&["--start", "20.5,20.5", "--goal", "80.5,80.5,0"], "--start 20.5,20.5 needs a heading"),
+        (
+            &["--start", "20.5,20.5,0", "--goal", "80.5,80.5,0", "--turning-radius", "0"],
+            "`turning_radius` must be a positive",
+        ),
+        (&["--start", "20.5,20.5,0", "--goal", "80.5,80.5,0", "--footprint", "150x2"], "does not fit the 100×100 map"),
+        (&["--start", "20.5,20.5,0", "--goal", "80.5,80.5,0", "--footprint", "wide"], "expected LENGTHxWIDTH"),
+        (&["--start", "1,20.5,0", "--goal", "80.5,80.5,0"], "--start 1,20.5,0: the 4×2 footprint overlaps"),
+        (&["--start", "20.5,20.5,0", "--goal", "50.5,60.5,0"], "--goal 50.5,60.5,0: the 4×2 footprint overlaps"),
+        (&["--start", "20.5,20.5,0", "--goal", "80.5,80.5,0", "--planner", "rrt"], "plans for a point robot"),
+    ];
+    for (extra, want) in cases {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        let o = lodestar(&args);
+        assert_eq!(o.status.code(), Some(3), "{extra:?}: {}", text(&o));
+        assert!(text(&o).contains(want), "{extra:?}: {}", text(&o));
+    }
+    let o =
+        lodestar(&["plan", "--map", &map, "--start", "20.5,20.5", "--goal", "80.5,80.5", "--planner", "hybrid-a-star"]);
+    assert_eq!(o.status.code(), Some(3));
+    assert!(text(&o).contains("add --robot car"), "{}", text(&o));
+}

@@ -32,6 +32,6 @@ echo "== lodestar: the same tasks and runs, 5 planners"
 "$bin" run "$out/tasks.txt" --runs "$runs" --budget "$budget" > "$out/lodestar.csv"
 echo "== reference runs: ${long}s, 2 seeds, OMPL BIT* and RRT*, lodestar hybrid-informed and informed RRT*"
 "$out/car_harness" "$out/tasks.txt" 2 "$long" bitstar,rrtstar > "$out/ompl-long.csv"
-"$bin" run "$out/tasks.txt" --runs 2 --budget "$long" --planners hybrid-informed,informed-rrtstar > "$out/lodestar-long.csv"
+"$bin" run "$out/tasks.txt" --runs 2 --budget "$long" --planners hybrid-informed,informed-rrt-star > "$out/lodestar-long.csv"
 python3 benches/ompl/car_compare.py "$budget" "$out/ompl.csv" "$out/lodestar.csv" \
     --reference-only "$out/ompl-long.csv" "$out/lodestar-long.csv" | tee "$out/report.md"

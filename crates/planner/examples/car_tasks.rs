@@ -7,10 +7,10 @@
 //! one CSV line per run with every improvement of the best cost, the columns the C++ harness
 //! prints for OMPL, so one script compares both.
 //!
-//! Planners: `hybrid-astar` (Hybrid A*, 72 headings, weight 1.5 unless `--hybrid-weight`, then
+//! Planners: `hybrid-a-star` (Hybrid A*, 72 headings, weight 1.5 unless `--hybrid-weight`, then
 //! shortcut), `hybrid-anytime` (Hybrid A* at weights 1.5, 1.2, 1, the best kept),
 //! `hybrid-informed` (anytime Hybrid A*'s path seeding Informed RRT* for the rest of the budget),
-//! `rrtstar`, `informed-rrtstar`.
+//! `rrt-star`, `informed-rrt-star`.
 //!
 //! File format (text): `lodestar-car-tasks 1`, `car LENGTH WIDTH REFERENCE RADIUS MOTION
 //! RESOLUTION`, `maps M`, each map as `map FAMILY W H` and H rows of W characters (`#` obstacle,
@@ -113,76 +113,16 @@ fn run(path: &str, runs: u64, budget: f64, planners: &[String], hybrid: HybridAS
             for r in 0..runs {
                 let mut rng = stream(7, &[t as u64, r]);
                 let clock = Instant::now();
-                let rrt = CarRrtOptions { time_limit: Some(budget), ..CarRrtOptions::default() };
-                let result = match planner.as_str() {
-                    "hybrid-astar" => hybrid_a_star(
-                        grid,
-                        &checker,
-                        task.start,
-                        task.goal,
-                        &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
-                    ),
-                    "hybrid-anytime" => anytime_hybrid_a_star(
-                        grid,
-                        &checker,
-                        task.start,
-                        task.goal,
-                        &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
-                        &ANYTIME_WEIGHTS,
-                        clock,
-                    ),
-                    "hybrid-informed" => {
-                        let seed = anytime_hybrid_a_star(
-                            grid,
-                            &checker,
-                            task.start,
-                            task.goal,
-                            &HybridAStarOptions { time_limit: Some(budget), ..hybrid },
-                            &ANYTIME_WEIGHTS,
-                            clock,
-                        );
-                        let mut r = car_rrt_star_timed(
-                            &checker,
-                            task.start,
-                            task.goal,
-                            &rrt,
-                            &CarSampler::Uniform,
-                            seed.path.as_ref(),
-                            &mut rng,
-                            clock,
-                        );
-                        // The seed's own improvements (its search and shortcut) came first.
-                        let mut history = seed.history.clone();
-                        for i in &r.history {
-                            if history.last().is_none_or(|l| i.cost < l.cost - 1e-9) {
-                                history.push(*i);
-                            }
-                        }
-                        r.history = history;
-                        r
-                    }
-                    "rrtstar" => car_rrt_star_timed(
-                        &checker,
-                        task.start,
-                        task.goal,
-                        &CarRrtOptions { informed: false, ..rrt },
-                        &CarSampler::Uniform,
-                        None,
-                        &mut rng,
-                        clock,
-                    ),
-                    "informed-rrtstar" => car_rrt_star_timed(
-                        &checker,
-                        task.start,
-                        task.goal,
-                        &rrt,
-                        &CarSampler::Uniform,
-                        None,
-                        &mut rng,
-                        clock,
-                    ),
-                    other => panic!("unknown planner {other}"),
+                let query = CarQuery {
+                    start: task.start,
+                    goal: task.goal,
+                    planner: CarPlanner::from_name(planner).unwrap_or_else(|| panic!("unknown planner {planner}")),
+                    budget,
+                    hybrid,
+                    rrt: CarRrtOptions::default(),
+                    sampler: CarSampler::Uniform,
                 };
+                let result = plan_car(grid, &checker, &query, &mut rng, clock);
                 let seconds = clock.elapsed().as_secs_f64();
                 let history: Vec<String> =
                     result.history.iter().map(|i| format!("{:.6}:{:.6}", i.seconds, i.cost)).collect();
@@ -210,11 +150,7 @@ fn main() {
             arg(&args, "--min-distance", 100.0),
         ),
         Some("run") => {
-            let planners: String = arg(
-                &args,
-                "--planners",
-                "hybrid-astar,hybrid-anytime,hybrid-informed,rrtstar,informed-rrtstar".to_string(),
-            );
+            let planners: String = arg(&args, "--planners", CarPlanner::ALL.map(CarPlanner::name).join(","));
             let planners: Vec<String> = planners.split(',').map(str::to_string).collect();
             let hybrid = HybridAStarOptions {
                 heuristic_weight: arg(&args, "--hybrid-weight", 1.5),

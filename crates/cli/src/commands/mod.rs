@@ -227,12 +227,14 @@ pub(crate) const DEVICES: ListedValues =
     ListedValues(&[("cpu", "the CPU"), ("cuda", "GPU 0 (a build with --features cuda)"), ("cuda:N", "GPU N")]);
 
 /// Parses `X,Y` into a point.
-pub(crate) fn parse_point(s: &str) -> Result<lodestar_world::Point, String> {
-    let (x, y) = s.split_once(',').ok_or_else(|| format!("expected X,Y (e.g. 10.5,20.5), found {s:?}"))?;
-    let num = |v: &str| v.trim().parse::<f64>().ok().filter(|f| f.is_finite());
-    match (num(x), num(y)) {
-        (Some(x), Some(y)) => Ok(lodestar_world::Point::new(x, y)),
-        _ => Err(format!("expected two finite numbers X,Y, found {s:?}")),
+pub(crate) fn parse_query_pose(s: &str) -> Result<plan::QueryPose, String> {
+    let nums: Option<Vec<f64>> = s.split(',').map(|v| v.trim().parse::<f64>().ok().filter(|f| f.is_finite())).collect();
+    match nums.as_deref() {
+        Some(&[x, y]) => Ok(plan::QueryPose { point: lodestar_world::Point::new(x, y), theta: None }),
+        Some(&[x, y, theta]) => Ok(plan::QueryPose { point: lodestar_world::Point::new(x, y), theta: Some(theta) }),
+        _ => Err(format!(
+            "expected X,Y (e.g. 10.5,20.5), or X,Y,θ for a car (θ in radians), as finite numbers, found {s:?}"
+        )),
     }
 }
 

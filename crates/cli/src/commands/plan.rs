@@ -1,4 +1,7 @@
-//! `lodestar plan`: answer one query (map, start, goal) with a path.
+//! `lodestar plan`: answer one query (map, start, goal) with a path, for a point robot or (in
+//! `car.rs`) a car.
+
+mod car;
 
 use crate::exit::bad_input;
 use anyhow::Context;
@@ -24,16 +27,53 @@ pub enum PlannerKind {
     HeuristicRrtStar,
     /// Informed RRT* sampling the region's cells inside the ellipse with probability 1 − μ.
     HeuristicInformedRrtStar,
+    /// Car only: Hybrid A* (72 headings, analytic expansion), then shortcut.
+    HybridAStar,
+    /// Car only, its default: anytime Hybrid A* seeding Informed RRT* for the rest of --time.
+    HybridInformed,
+}
+
+/// The robot a query plans for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RobotKind {
+    /// A point (poses X,Y).
+    Point,
+    /// A car: --footprint, --turning-radius, --motion, --reference (poses X,Y,θ).
+    Car,
+}
+
+/// Which way a car may drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MotionKind {
+    /// Forward only (Dubins).
+    Dubins,
+    /// Forward and reverse (Reeds–Shepp).
+    ReedsShepp,
+}
+
+/// Where a car's pose sits on its footprint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReferenceKind {
+    Centre,
+    /// The middle of the rear edge (no rear overhang).
+    RearAxle,
 }
 
 impl PlannerKind {
-    fn name(self) -> String {
+    pub(super) fn name(self) -> String {
         self.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default()
     }
 
-    fn heuristic(self) -> bool {
+    pub(super) fn heuristic(self) -> bool {
         matches!(self, Self::HeuristicRrtStar | Self::HeuristicInformedRrtStar)
     }
+}
+
+/// A query's start or goal: X,Y, or X,Y,θ for a car.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QueryPose {
+    pub point: Point,
+    pub theta: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -41,16 +81,32 @@ pub struct PlanArgs {
     /// Map file: .png (dark = obstacle), .map (MovingAI) or .yaml (ROS map_server).
     #[arg(long)]
     map: PathBuf,
-    /// Start as X,Y in cells (continuous; 10.5,20.5 is the centre of cell (10, 20)).
-    #[arg(long, value_parser = super::parse_point, allow_hyphen_values = true)]
-    start: Point,
-    /// Goal as X,Y in cells.
-    #[arg(long, value_parser = super::parse_point, allow_hyphen_values = true)]
-    goal: Point,
+    /// Start as X,Y in cells (continuous; 10.5,20.5 is the centre of cell (10, 20)); for a car
+    /// X,Y,θ, θ in radians counter-clockwise from +x.
+    #[arg(long, value_parser = super::parse_query_pose, allow_hyphen_values = true)]
+    start: QueryPose,
+    /// Goal as X,Y in cells (a car: X,Y,θ).
+    #[arg(long, value_parser = super::parse_query_pose, allow_hyphen_values = true)]
+    goal: QueryPose,
     /// Default: heuristic-informed-rrt-star with --checkpoint or --region, informed-rrt-star
-    /// otherwise.
+    /// otherwise; for a car, hybrid-informed.
     #[arg(long, value_enum)]
     planner: Option<PlannerKind>,
+    /// The robot: a point, or a car with a rectangular footprint and a turning radius.
+    #[arg(long, value_enum, default_value_t = RobotKind::Point)]
+    robot: RobotKind,
+    /// A car's footprint, LENGTHxWIDTH in cells.
+    #[arg(long, default_value = "4x2")]
+    footprint: String,
+    /// A car's minimum turning radius in cells.
+    #[arg(long, default_value_t = 8.0)]
+    turning_radius: f64,
+    /// A car's motion model.
+    #[arg(long, value_enum, default_value_t = MotionKind::ReedsShepp)]
+    motion: MotionKind,
+    /// Where a car's pose sits on its footprint.
+    #[arg(long, value_enum, default_value_t = ReferenceKind::Centre)]
+    reference: ReferenceKind,
     /// Region picture for heuristic RRT* (green = region), any resolution.
     #[arg(long, conflicts_with = "checkpoint")]
     region: Option<PathBuf>,
@@ -126,6 +182,16 @@ fn check_point(grid: &Grid, checker: &CollisionChecker, p: Point, flag: &str, ma
 }
 
 pub fn run(a: PlanArgs) -> anyhow::Result<()> {
+    if a.robot == RobotKind::Car {
+        return car::run(a);
+    }
+    if let Some(p) = a.planner.filter(|p| matches!(p, PlannerKind::HybridAStar | PlannerKind::HybridInformed)) {
+        return Err(bad_input(format!("--planner {} plans for a car: add --robot car", p.name())));
+    }
+    if a.start.theta.is_some() || a.goal.theta.is_some() {
+        tracing::warn!("a point robot has no heading: the θ of --start/--goal is ignored (--robot car uses it)");
+    }
+    let (start, goal) = (a.start.point, a.goal.point);
     let planner = a.planner.unwrap_or(if a.checkpoint.is_some() || a.region.is_some() {
         PlannerKind::HeuristicInformedRrtStar
     } else {
@@ -133,15 +199,15 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     });
     let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
     let checker = CollisionChecker::new(&grid);
-    check_point(&grid, &checker, a.start, "start", &a.map)?;
-    check_point(&grid, &checker, a.goal, "goal", &a.map)?;
-    if !grid.components().connected(a.start, a.goal) {
+    check_point(&grid, &checker, start, "start", &a.map)?;
+    check_point(&grid, &checker, goal, "goal", &a.map)?;
+    if !grid.components().connected(start, goal) {
         return Err(bad_input(format!(
             "the goal {},{} cannot be reached from the start {},{} on {}: no continuous free path joins them",
-            a.goal.x,
-            a.goal.y,
-            a.start.x,
-            a.start.y,
+            goal.x,
+            goal.y,
+            start.x,
+            start.y,
             a.map.display()
         )));
     }
@@ -181,7 +247,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             let source = super::open_checkpoint(location)?;
             // The checkpoint's meta.json sets the threshold, point radius and repair.
             let predictor = lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
-            let predicted = predictor.predict(&grid, a.start, a.goal, a.seed)?;
+            let predicted = predictor.predict(&grid, start, goal, a.seed)?;
             let shown = source.url.clone().unwrap_or_else(|| source.dir.display().to_string());
             println!("region: {} of 64×64 pixels predicted by {shown}", predicted.mask.count());
             Some(predicted.mask)
@@ -192,23 +258,24 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         (None, None, _) => None,
     };
     let region_cells = region.as_ref().map(|r| r.free_cells(&grid)).unwrap_or_default();
-    let region_cells = RegionCells::new(region_cells, grid.width(), a.start, a.goal);
+    let region_cells = RegionCells::new(region_cells, grid.width(), start, goal);
     let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();
     let result = match planner {
-        PlannerKind::Rrt => rrt(&checker, a.start, a.goal, &opts, keep_tree, &mut rng),
+        PlannerKind::Rrt => rrt(&checker, start, goal, &opts, keep_tree, &mut rng),
         PlannerKind::RrtStar | PlannerKind::InformedRrtStar => {
-            rrt_star(&checker, a.start, a.goal, &opts, &star, &Sampler::Uniform, keep_tree, &mut rng)
+            rrt_star(&checker, start, goal, &opts, &star, &Sampler::Uniform, keep_tree, &mut rng)
         }
+        PlannerKind::HybridAStar | PlannerKind::HybridInformed => unreachable!("refused above"),
         PlannerKind::HeuristicRrtStar | PlannerKind::HeuristicInformedRrtStar => {
             if region_cells.is_empty() {
                 tracing::warn!("the region holds no free cell of the map; sampling uniformly");
             }
             let sampler = Sampler::Region { region: &region_cells, mu: a.mu };
-            rrt_star(&checker, a.start, a.goal, &opts, &star, &sampler, keep_tree, &mut rng)
+            rrt_star(&checker, start, goal, &opts, &star, &sampler, keep_tree, &mut rng)
         }
     };
-    let optimum = match a.optimum.then(|| optimal_path(&checker, a.start, a.goal)) {
+    let optimum = match a.optimum.then(|| optimal_path(&checker, start, goal)) {
         Some(Ok(o)) => o.map(|o| o.cost),
         Some(Err(e)) => {
             tracing::warn!("no exact optimum to compare with: {e}");
@@ -218,11 +285,11 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     };
     report(planner, &result, optimum, &opts);
     if let Some(path) = &a.png {
-        draw(&grid, region.as_ref(), &result, a.start, a.goal, path)?;
+        draw(&grid, region.as_ref(), &result, start, goal, path)?;
     }
     if let Some(path) = &a.json {
         let doc = serde_json::json!({
-            "map": a.map, "start": a.start, "goal": a.goal,
+            "map": a.map, "start": start, "goal": goal,
             "planner": planner.name(), "options": opts, "rrt_star": star, "seed": a.seed,
             "optimum": optimum, "result": result,
         });

@@ -4,6 +4,7 @@
 
 pub mod footprint;
 pub mod hybrid;
+pub mod query;
 pub mod robot;
 pub mod rrt;
 pub mod steer;
@@ -12,6 +13,7 @@ pub use footprint::{FootprintChecker, MOTION_RESOLUTION};
 pub use hybrid::{
     ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, anytime_hybrid_a_star, hybrid_a_star, hybrid_a_star_with,
 };
+pub use query::{CarPlanner, CarQuery, plan_car};
 pub use robot::{Car, Reference, RobotError};
 pub use rrt::{CarRrtOptions, CarSampler, car_rrt_star, car_rrt_star_timed};
 pub use steer::{Motion, SteerPath, Turn, dubins, reeds_shepp};
