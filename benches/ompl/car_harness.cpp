@@ -2,6 +2,7 @@
 // BIT* in its Reeds–Shepp (or Dubins) state space on the tasks `car_tasks write` made.
 //
 // usage: car_harness TASKS_FILE [RUNS] [BUDGET_SECONDS] [PLANNERS=rrtstar,informed,bitstar]
+//        car_harness MOTIONS_FILE REPEAT 0 motions   (times si->checkMotion over each start → goal)
 //
 // The validity checker is lodestar's exact footprint test in C++: the rectangle rasterised row by
 // row, each row's cells summed from per-row prefix sums; off the map is invalid. Motions are
@@ -159,6 +160,40 @@ int main(int argc, char **argv) {
     std::vector<Map> maps;
     std::vector<Task> tasks;
     read_tasks(argv[1], car, maps, tasks);
+    if (planners.size() == 1 && planners[0] == "motions") {
+        // OMPL's discrete motion validator along the shortest Reeds–Shepp path, every 0.5 cells.
+        const Map &m = maps[0];
+        auto space = std::make_shared<ob::ReedsSheppStateSpace>(car.radius);
+        ob::RealVectorBounds bounds(2);
+        bounds.setLow(0, 0);
+        bounds.setHigh(0, m.width);
+        bounds.setLow(1, 0);
+        bounds.setHigh(1, m.height);
+        space->setBounds(bounds);
+        auto si = std::make_shared<ob::SpaceInformation>(space);
+        si->setStateValidityChecker(std::make_shared<FootprintChecker>(si, m, car));
+        si->setStateValidityCheckingResolution(car.resolution / space->getMaximumExtent());
+        si->setup();
+        std::vector<ob::ScopedState<ob::SE2StateSpace>> from, to;
+        for (const auto &t : tasks) {
+            from.emplace_back(space);
+            to.emplace_back(space);
+            from.back()->setXY(t.sx, t.sy);
+            from.back()->setYaw(t.st);
+            to.back()->setXY(t.gx, t.gy);
+            to.back()->setYaw(t.gt);
+        }
+        size_t accepted = 0, n = 0;
+        for (size_t i = 0; i < tasks.size(); ++i) accepted += si->checkMotion(from[i].get(), to[i].get());
+        const auto clock = std::chrono::steady_clock::now();
+        for (int r = 0; r < runs; ++r)
+            for (size_t i = 0; i < tasks.size(); ++i) n += si->checkMotion(from[i].get(), to[i].get());
+        const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - clock).count();
+        std::printf("OMPL DiscreteMotionValidator (exact pose test every 0.5 cells, not conservative): %.0f ns per motion, "
+                    "%zu of %zu accepted (%zu)\n",
+                    1e9 * s / (static_cast<double>(runs) * tasks.size()), accepted, tasks.size(), n);
+        return 0;
+    }
     std::printf("planner,family,task,run,solved,first_s,final_cost,seconds,history,iterations\n");
     for (size_t i = 0; i < tasks.size(); ++i) {
         const Task &t = tasks[i];

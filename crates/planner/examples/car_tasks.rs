@@ -12,6 +12,10 @@
 //! `hybrid-informed` (anytime Hybrid A*'s path seeding Informed RRT* for the rest of the budget),
 //! `rrt-star`, `informed-rrt-star`.
 //!
+//! `car_tasks write-motions FILE` writes 1,024 short motions on a clutter map in the same format,
+//! and `car_tasks check FILE` times lodestar's motion check on them (`benches/ompl/car_motions.sh`
+//! times OMPL's discrete motion validator on the same file).
+//!
 //! File format (text): `lodestar-car-tasks 1`, `car LENGTH WIDTH REFERENCE RADIUS MOTION
 //! RESOLUTION`, `maps M`, each map as `map FAMILY W H` and H rows of W characters (`#` obstacle,
 //! `.` free; row y = 0 first), then `tasks N` and one `task MAP SX SY STHETA GX GY GTHETA` each.
@@ -32,7 +36,8 @@ fn arg<T: std::str::FromStr>(args: &[String], flag: &str, default: T) -> T {
     args.windows(2).find(|w| w[0] == flag).map_or(default, |w| w[1].parse().ok().expect("a value after the flag"))
 }
 
-fn write(path: &str, maps_per_family: u64, tasks_per_map: usize, min_distance: f64) {
+/// The task file of `maps` (family, grid) and `tasks` (map index, start, goal) for the default car.
+fn task_file(maps: &[(MapFamily, Grid)], tasks: &[(usize, Pose, Pose)]) -> String {
     let car = Car::default();
     let mut out = String::from("lodestar-car-tasks 1\n");
     let _ = writeln!(
@@ -45,6 +50,25 @@ fn write(path: &str, maps_per_family: u64, tasks_per_map: usize, min_distance: f
         car.motion.name(),
         MOTION_RESOLUTION
     );
+    let _ = writeln!(out, "maps {}", maps.len());
+    for (family, grid) in maps {
+        let _ = writeln!(out, "map {family} {} {}", grid.width(), grid.height());
+        for y in 0..grid.height() {
+            let row: String =
+                (0..grid.width()).map(|x| if grid.is_obstacle(x as i64, y as i64) { '#' } else { '.' }).collect();
+            let _ = writeln!(out, "{row}");
+        }
+    }
+    let _ = writeln!(out, "tasks {}", tasks.len());
+    for (m, s, g) in tasks {
+        let _ =
+            writeln!(out, "task {m} {:.17} {:.17} {:.17} {:.17} {:.17} {:.17}", s.x, s.y, s.theta, g.x, g.y, g.theta);
+    }
+    out
+}
+
+fn write(path: &str, maps_per_family: u64, tasks_per_map: usize, min_distance: f64) {
+    let car = Car::default();
     let mut maps = Vec::new();
     let mut tasks = Vec::new();
     for family in MapFamily::ALL {
@@ -58,22 +82,48 @@ fn write(path: &str, maps_per_family: u64, tasks_per_map: usize, min_distance: f
             maps.push((family, grid));
         }
     }
-    let _ = writeln!(out, "maps {}", maps.len());
-    for (family, grid) in &maps {
-        let _ = writeln!(out, "map {family} {} {}", grid.width(), grid.height());
-        for y in 0..grid.height() {
-            let row: String =
-                (0..grid.width()).map(|x| if grid.is_obstacle(x as i64, y as i64) { '#' } else { '.' }).collect();
-            let _ = writeln!(out, "{row}");
+    std::fs::write(path, task_file(&maps, &tasks)).expect("write the task file");
+    eprintln!("wrote {} maps, {} tasks to {path}", maps.len(), tasks.len());
+}
+
+/// Motions for the collision-checking comparison: on one clutter map, from 1,024 poses where a
+/// motion can start, the shortest Reeds–Shepp path to the pose 8 cells ahead turned by 0.5 rad.
+fn write_motions(path: &str) {
+    use rand::Rng;
+    let grid = MapFamily::Clutter.generate(201, 201, &mut stream(5, &[]));
+    let checker = FootprintChecker::new(&grid, Car::default(), MOTION_RESOLUTION).expect("the car fits");
+    let mut rng = stream(6, &[]);
+    let mut motions = Vec::new();
+    while motions.len() < 1024 {
+        let a = Pose::new(
+            rng.random::<f64>() * 201.0,
+            rng.random::<f64>() * 201.0,
+            rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+        );
+        if checker.pose_free_grown(a) {
+            let b = Pose::new(a.x + 8.0 * a.theta.cos(), a.y + 8.0 * a.theta.sin(), a.theta + 0.5);
+            motions.push((0, a, b));
         }
     }
-    let _ = writeln!(out, "tasks {}", tasks.len());
-    for (m, s, g) in &tasks {
-        let _ =
-            writeln!(out, "task {m} {:.17} {:.17} {:.17} {:.17} {:.17} {:.17}", s.x, s.y, s.theta, g.x, g.y, g.theta);
+    std::fs::write(path, task_file(&[(MapFamily::Clutter, grid)], &motions)).expect("write the motion file");
+}
+
+/// Times lodestar's motion check over the file's tasks (each the shortest path start → goal).
+fn check_motions(path: &str, repeat: u32) {
+    let (maps, tasks) = read(path);
+    let checker = FootprintChecker::new(&maps[0].1, Car::default(), MOTION_RESOLUTION).expect("the car fits");
+    let paths: Vec<_> = tasks.iter().map(|t| Motion::ReedsShepp.path(t.start, t.goal, 8.0)).collect();
+    let accepted = paths.iter().filter(|p| checker.path_free(p)).count();
+    let clock = Instant::now();
+    let mut n = 0usize;
+    for _ in 0..repeat {
+        n += paths.iter().filter(|p| checker.path_free(std::hint::black_box(p))).count();
     }
-    std::fs::write(path, out).expect("write the task file");
-    eprintln!("wrote {} maps, {} tasks to {path}", maps.len(), tasks.len());
+    let ns = clock.elapsed().as_secs_f64() * 1e9 / (repeat as f64 * paths.len() as f64);
+    println!(
+        "lodestar path_free (grown rectangle every 0.5 cells, conservative): {ns:.0} ns per motion, {accepted} of {} accepted ({n})",
+        paths.len()
+    );
 }
 
 fn read(path: &str) -> (Vec<(String, Grid)>, Vec<Task>) {
@@ -149,6 +199,8 @@ fn main() {
             arg(&args, "--tasks-per-map", 1),
             arg(&args, "--min-distance", 100.0),
         ),
+        Some("write-motions") => write_motions(&args[2]),
+        Some("check") => check_motions(&args[2], arg(&args, "--repeat", 200)),
         Some("run") => {
             let planners: String = arg(&args, "--planners", CarPlanner::ALL.map(CarPlanner::name).join(","));
             let planners: Vec<String> = planners.split(',').map(str::to_string).collect();
@@ -162,6 +214,7 @@ fn main() {
         _ => {
             eprintln!("usage: car_tasks write FILE [--maps-per-family N] [--tasks-per-map K] [--min-distance D]");
             eprintln!("       car_tasks run FILE [--runs R] [--budget S] [--planners a,b]");
+            eprintln!("       car_tasks write-motions FILE | car_tasks check FILE [--repeat R]");
             std::process::exit(2);
         }
     }
