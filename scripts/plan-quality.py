@@ -3,9 +3,10 @@
 
 Takes the first task of seeded maps of the five generated families (201x201, `lodestar maps
 sample`) and draws seeded start/goal queries (free cells at least a quarter of the diagonal apart)
-on the MovingAI maps, runs `lodestar plan --optimum --json` on each with no other flag, and prints per family:
-queries, paths found, median / p90 / worst cost ratio, and the median / max wall time of the
-planner. Unconnected draws (plan exits 3) are redrawn.
+on the MovingAI maps, runs `lodestar plan --optimum --json` on each with no other flag (the exact
+planner), and prints per family: queries, paths found, queries where the exact planner fell back to
+Informed RRT*, median / p90 / worst cost ratio, and the median / max time of the planner (a
+fallback's includes the exact search before it). Unconnected draws (plan exits 3) are redrawn.
 
 usage: scripts/plan-quality.py [--lodestar target/release/lodestar] [--per-family 10]
        [--movingai ../shared/maps/movingai] [--per-map 3] [--extra-flags "..."]
@@ -66,7 +67,8 @@ def plan(lodestar, path, s, g, work, extra):
         sys.exit(f"lodestar plan failed ({r.returncode}): {r.stderr}")
     doc = json.loads(out.read_text())
     res = doc["result"]
-    return {"cost": res["cost"], "optimum": doc["optimum"], "seconds": res["seconds"]}
+    return {"cost": res["cost"], "optimum": doc["optimum"], "seconds": res["seconds"],
+            "fell_back": doc.get("fell_back") is not None, "planner": doc["planner"]}
 
 
 def summarise(name, results):
@@ -74,10 +76,11 @@ def summarise(name, results):
     ratios = sorted(r["cost"] / r["optimum"] for r in found)
     secs = [r["seconds"] for r in results]
     p90 = ratios[min(len(ratios) - 1, int(0.9 * len(ratios)))] if ratios else float("nan")
-    print(f"| {name} | {len(results)} | {len(found)} | "
+    fell_back = sum(r["fell_back"] for r in results)
+    print(f"| {name} | {len(results)} | {len(found)} | {fell_back} | "
           f"{statistics.median(ratios) if ratios else float('nan'):.4f} | {p90:.4f} | "
-          f"{max(ratios) if ratios else float('nan'):.4f} | {1e3 * statistics.median(secs):.0f} | "
-          f"{1e3 * max(secs):.0f} |")
+          f"{max(ratios) if ratios else float('nan'):.4f} | {1e3 * statistics.median(secs):.2f} | "
+          f"{1e3 * max(secs):.2f} |")
     return len(found) == len(results), (statistics.median(ratios) if ratios else math.inf)
 
 
@@ -92,8 +95,8 @@ def main():
     extra = a.extra_flags.split()
     rng = random.Random(2026)
     ok = True
-    print("| maps | queries | paths | median cost/c* | p90 | worst | median ms | max ms |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| maps | queries | paths | fell back | median cost/c* | p90 | worst | median ms | max ms |")
+    print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for family in FAMILIES:

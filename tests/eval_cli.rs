@@ -39,11 +39,15 @@ fn eval(cfg: &Path, ck: &Path, data: &Path, out: &Path, extra: &[&str]) -> Outpu
         .unwrap()
 }
 
-/// eval.json without its wall-clock figures (every key naming seconds) and output paths.
+/// eval.json without its wall-clock figures (every key naming seconds, and the method whose
+/// sampler switches by the clock) and output paths.
 fn timeless(v: &serde_json::Value) -> serde_json::Value {
     match v {
         serde_json::Value::Object(m) => serde_json::Value::Object(
-            m.iter().filter(|(k, _)| !k.contains("seconds")).map(|(k, v)| (k.clone(), timeless(v))).collect(),
+            m.iter()
+                .filter(|(k, _)| !k.contains("seconds") && *k != "predicted_concurrent")
+                .map(|(k, v)| (k.clone(), timeless(v)))
+                .collect(),
         ),
         serde_json::Value::Array(a) => serde_json::Value::Array(a.iter().map(timeless).collect()),
         other => other.clone(),
@@ -81,15 +85,42 @@ fn oracle_bounds_hold_reruns_are_identical_and_plots_are_pngs() {
     // Every method is compared on the same tasks against every uniform planner, the strongest
     // named; against itself a planner's speedup is exactly 1.
     let strongest = test["rrt_star"]["uniform"]["near_optimal"]["0.01"]["strongest_by_seconds"].as_str().unwrap();
-    assert!(["uniform", "informed", "uniform_paper"].contains(&strongest), "{strongest}");
-    for m in
-        ["uniform", "informed", "uniform_paper", "predicted", "predicted_paper", "oracle", "oracle_paper", "corridor"]
-    {
+    assert!(["uniform", "informed", "uniform_paper", "exact"].contains(&strongest), "{strongest}");
+    for m in [
+        "uniform",
+        "informed",
+        "uniform_paper",
+        "predicted",
+        "predicted_paper",
+        "oracle",
+        "oracle_paper",
+        "corridor",
+        "predicted_end_to_end",
+        "predicted_paper_end_to_end",
+        "predicted_concurrent",
+        "exact",
+    ] {
         let n = &test["rrt_star"][m]["near_optimal"]["0.01"];
         assert!(n["reached_share"].as_f64().is_some(), "{m}: {n}");
         let runs = test["rrt_star"][m]["runs"].as_u64().unwrap();
         assert_eq!(n["iterations"]["runs"].as_u64(), Some(runs), "{m}: failure-aware figures count every run");
     }
+    // The exact planner answers every query of these small maps within its budget, at c*.
+    assert_eq!(test["exact"]["finished_share"], 1.0, "{}", test["exact"]);
+    assert_eq!(test["rrt_star"]["exact"]["near_optimal"]["0.01"]["reached_share"], 1.0);
+    // End to end counts the prediction: the same runs as the planner alone, each later by its
+    // task's prediction, so never sooner and reaching no more often.
+    let p = &ja["prediction"];
+    assert_eq!((p["batch"].as_u64(), p["threads"].as_u64()), (Some(1), Some(1)), "{p}");
+    assert!(p["p50_seconds"].as_f64().unwrap() > 0.0 && p["p99_seconds"].as_f64() >= p["p50_seconds"].as_f64());
+    for (alone, whole) in [("predicted", "predicted_end_to_end"), ("predicted_paper", "predicted_paper_end_to_end")] {
+        let (a, w) = (&test["rrt_star"][alone], &test["rrt_star"][whole]);
+        assert_eq!(a["runs"], w["runs"]);
+        assert_eq!(a["near_optimal"]["0.01"]["nodes"], w["near_optimal"]["0.01"]["nodes"], "the same runs");
+        let first = |x: &serde_json::Value| x["first_seconds"]["q1"].as_f64().unwrap_or(f64::INFINITY);
+        assert!(first(w) > first(a), "{whole} must be later than {alone}");
+    }
+    assert!(std::fs::read_to_string(a.join("report.md")).unwrap().contains("End to end"));
     let own = &test["rrt_star"]["informed"]["near_optimal"]["0.01"]["speedups"]["informed"];
     assert_eq!(own["iterations"].as_f64(), Some(1.0), "{own}");
     assert!(test["rrt_star_groups"].as_object().unwrap().keys().any(|k| k == "hard" || k == "easy"));

@@ -81,13 +81,92 @@ fn plan_on_a_sampled_map_with_every_planner() {
 }
 
 #[test]
-fn the_default_planner_gives_a_near_optimal_path_and_times_its_improvements() {
+fn the_default_planner_is_the_exact_optimum() {
     let dir = tempfile::tempdir().unwrap();
     let map = sample_map(dir.path());
     let (s, g) = first_task(dir.path());
     let json = dir.path().join("plan.json");
     let o =
         lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--optimum", "--json", json.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = text(&o);
+    assert!(out.starts_with("exact: path found"), "{out}");
+    assert!(out.contains("(the optimum)"), "{out}");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(doc["planner"], "exact");
+    assert_eq!(doc["fell_back"], serde_json::Value::Null);
+    let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
+    assert_eq!(cost, optimum);
+    // The path is the optimum: its length is its cost, and it is collision-free on the map.
+    let grid = lodestar_world::load_map(Path::new(&map), Default::default()).unwrap();
+    let checker = lodestar_planner::CollisionChecker::new(&grid);
+    let path: Vec<lodestar_world::Point> = serde_json::from_value(doc["result"]["path"].clone()).unwrap();
+    assert!(path.windows(2).all(|w| checker.segment_free(w[0], w[1])));
+    let length: f64 = path.windows(2).map(|w| w[0].distance(w[1])).sum();
+    assert!((length - cost).abs() < 1e-9, "length {length}, cost {cost}");
+    // The exact planner takes no region.
+    let o = lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--planner", "exact", "--region", &map]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("takes no --region"), "{}", text(&o));
+}
+
+/// Isolated obstacle cells every third cell: tens of thousands of convex corners, more than the
+/// exact planner's budget, so it hands the query to Informed RRT* and says so.
+#[test]
+fn the_exact_planner_falls_back_on_a_map_beyond_its_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("speckled.png");
+    let mut img = image::GrayImage::from_pixel(450, 450, image::Luma([255]));
+    for y in (1..450).step_by(3) {
+        for x in (1..450).step_by(3) {
+            img.put_pixel(x, y, image::Luma([0]));
+        }
+    }
+    img.save(&path).unwrap();
+    let json = dir.path().join("plan.json");
+    let o = lodestar(&[
+        "plan",
+        "--map",
+        path.to_str().unwrap(),
+        "--start",
+        "0.5,0.5",
+        "--goal",
+        "448.5,447.5",
+        "--time",
+        "0.05",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = text(&o);
+    assert!(out.contains("fell back to informed-rrt-star"), "{out}");
+    assert!(out.contains("informed-rrt-star: path found"), "{out}");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(doc["planner"], "informed-rrt-star");
+    assert_eq!(doc["requested_planner"], "exact");
+    assert!(doc["fell_back"].as_str().unwrap().contains("visibility tests"), "{}", doc["fell_back"]);
+}
+
+#[test]
+fn informed_rrt_star_gives_a_near_optimal_path_and_times_its_improvements() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let json = dir.path().join("plan.json");
+    let o = lodestar(&[
+        "plan",
+        "--map",
+        &map,
+        "--start",
+        &s,
+        "--goal",
+        &g,
+        "--planner",
+        "informed-rrt-star",
+        "--optimum",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
     assert!(out.starts_with("informed-rrt-star: path found"), "{out}");
@@ -205,7 +284,15 @@ fn every_shipped_model_answers_a_query() {
     for model in shipped {
         let json = dir.path().join("guided.json");
         let (model_arg, json_arg) = (model.to_str().unwrap(), json.to_str().unwrap());
-        let guided: [&str; 5] = ["--planner", "heuristic-informed-rrt-star", "--checkpoint", model_arg, "--optimum"];
+        let guided: [&str; 7] = [
+            "--planner",
+            "heuristic-informed-rrt-star",
+            "--checkpoint",
+            model_arg,
+            "--optimum",
+            "--region-at-iteration",
+            "1",
+        ];
         let query: [&str; 9] = ["plan", "--map", &map, "--start", &s, "--goal", &g, "--json", json_arg];
         let o = lodestar(&[&query[..], &guided[..]].concat());
         let out = text(&o);
@@ -219,7 +306,59 @@ fn every_shipped_model_answers_a_query() {
         let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
         let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
         assert!(cost >= optimum - 1e-9 && cost <= 1.1 * optimum, "{}: cost {cost}, optimum {optimum}", model.display());
+        assert_eq!(doc["result"]["region_arrived"][0], 1, "the region is used from iteration 1");
+        // The same query with an iteration cap gives the same path twice: the switch is
+        // deterministic.
+        let o = lodestar(&[&query[..], &guided[..], &["--max-iterations", "3000"][..]].concat());
+        assert!(o.status.success(), "{}", text(&o));
+        let a: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let o = lodestar(&[&query[..], &guided[..], &["--max-iterations", "3000"][..]].concat());
+        assert!(o.status.success(), "{}", text(&o));
+        let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        assert_eq!(a["result"]["path"], b["result"]["path"], "{}", model.display());
     }
+}
+
+/// With a checkpoint and no fixed switch, the planner starts uniform at once and samples the
+/// region from the iteration the prediction (running beside it) arrives.
+#[test]
+fn a_checkpoint_guides_the_planner_from_when_its_prediction_arrives() {
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/near-optimal-tight-small");
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let json = dir.path().join("plan.json");
+    // Three seconds: far more than a prediction takes, even on a loaded machine.
+    let o = lodestar(&[
+        "plan",
+        "--map",
+        &map,
+        "--start",
+        &s,
+        "--goal",
+        &g,
+        "--checkpoint",
+        model,
+        "--time",
+        "3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let out = text(&o);
+    assert!(o.status.success(), "{out}");
+    assert!(out.contains("used from iteration"), "{out}");
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(doc["planner"], "heuristic-informed-rrt-star");
+    let (it, seconds) =
+        (doc["result"]["region_arrived"][0].as_u64().unwrap(), doc["result"]["region_arrived"][1].as_f64().unwrap());
+    assert!(it >= 1 && seconds > 0.0 && seconds < 3.0, "arrived at iteration {it}, {seconds} s");
+    assert!(doc["region"]["pixels"].as_u64().unwrap() > 0);
+    assert!(doc["region"]["predict_seconds"].as_f64().unwrap() > 0.0);
+    // A broken checkpoint is still refused, naming the file.
+    let o =
+        lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--checkpoint", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("generator.safetensors"), "{}", text(&o));
 }
 
 /// A 100×100 map split by a wall at x = 50 with a 10-cell gap at y ∈ [40, 50).
@@ -313,4 +452,216 @@ fn bad_car_queries_name_the_input_with_code_3() {
         lodestar(&["plan", "--map", &map, "--start", "20.5,20.5", "--goal", "80.5,80.5", "--planner", "hybrid-a-star"]);
     assert_eq!(o.status.code(), Some(3));
     assert!(text(&o).contains("add --robot car"), "{}", text(&o));
+}
+
+/// A `lodestar serve` on a free loopback port, stopped (SIGTERM) when dropped.
+struct Server {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Server {
+    fn start(args: &[&str]) -> Server {
+        use std::io::BufRead;
+        let mut child = common::lodestar()
+            .args(["serve", "--listen", "127.0.0.1:0"])
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        let addr = line
+            .strip_prefix("listening on http://")
+            .and_then(|l| l.split(' ').next())
+            .unwrap_or_else(|| panic!("no address in {line:?}"))
+            .to_owned();
+        Server { child, addr }
+    }
+
+    /// One HTTP/1.1 request on its own connection: (status, body).
+    fn request(&self, method: &str, path: &str, body: &[u8]) -> (u16, String) {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(&self.addr).unwrap();
+        s.set_read_timeout(Some(std::time::Duration::from_secs(60))).unwrap();
+        let head = format!(
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+            self.addr,
+            body.len()
+        );
+        s.write_all(head.as_bytes()).unwrap();
+        // A refused oversized body may close the connection before it is all sent.
+        let _ = s.write_all(body);
+        let mut out = Vec::new();
+        let _ = s.read_to_end(&mut out);
+        let text = String::from_utf8_lossy(&out).into_owned();
+        let status = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+        let body = text.split_once("\r\n\r\n").map(|x| x.1.to_owned()).unwrap_or_default();
+        (status, body)
+    }
+
+    fn plan(&self, query: serde_json::Value) -> (u16, serde_json::Value) {
+        let (status, body) = self.request("POST", "/v1/plan", query.to_string().as_bytes());
+        (status, serde_json::from_str(&body).unwrap_or_else(|e| panic!("{status} {body:?}: {e}")))
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("kill").arg(self.child.id().to_string()).status();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn serve_answers_concurrent_queries_and_refuses_bad_ones_by_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let (s, g) = first_task(dir.path());
+    let xy = |v: &str| -> Vec<f64> { v.split(',').map(|c| c.parse().unwrap()).collect() };
+    let (start, goal) = (xy(&s), xy(&g));
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/near-optimal-tight-small");
+    let server = Server::start(&["--map", &format!("corridors={map}"), "--model", &format!("tight={model}")]);
+    let (status, health) = server.request("GET", "/health", b"");
+    assert_eq!(status, 200, "{health}");
+    assert!(health.contains("corridors") && health.contains("tight"), "{health}");
+    // The default planner is exact: the optimum, as `plan` gives it.
+    let (status, doc) = server.plan(serde_json::json!({ "map": "corridors", "start": start, "goal": goal }));
+    assert_eq!(status, 200, "{doc}");
+    assert_eq!(doc["planner"], "exact");
+    let o = lodestar(&[
+        "plan",
+        "--map",
+        &map,
+        "--start",
+        &s,
+        "--goal",
+        &g,
+        "--json",
+        dir.path().join("p.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let cli: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("p.json")).unwrap()).unwrap();
+    assert_eq!(doc["cost"], cli["result"]["cost"], "the service and the CLI share one entry point");
+    // Guided: the prediction's and the planner's times are both reported.
+    let guided = serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "model": "tight", "time": 0.3 });
+    let (status, doc) = server.plan(guided.clone());
+    assert_eq!(status, 200, "{doc}");
+    assert_eq!(doc["planner"], "heuristic-informed-rrt-star");
+    assert!(doc["found"].as_bool().unwrap() && doc["predict_seconds"].as_f64().unwrap() > 0.0, "{doc}");
+    assert!(doc["plan_seconds"].as_f64().unwrap() > 0.0);
+    // Eight clients at once: every answer is a path.
+    let answers: Vec<(u16, serde_json::Value)> = std::thread::scope(|scope| {
+        let jobs: Vec<_> = (0..8)
+            .map(|i| {
+                let (server, guided) = (&server, &guided);
+                scope.spawn(move || {
+                    let mut q = guided.clone();
+                    q["seed"] = i.into();
+                    if i % 2 == 0 {
+                        q = serde_json::json!({ "map": "corridors", "start": q["start"], "goal": q["goal"] });
+                    }
+                    server.plan(q)
+                })
+            })
+            .collect();
+        jobs.into_iter().map(|j| j.join().unwrap()).collect()
+    });
+    for (status, doc) in &answers {
+        assert_eq!(*status, 200, "{doc}");
+        assert!(doc["found"].as_bool().unwrap(), "{doc}");
+    }
+    // Bad requests: a 4xx naming the field, and the service stays up.
+    let cases: [(serde_json::Value, u16, &str); 8] = [
+        (serde_json::json!({ "map": "nowhere", "start": start, "goal": goal }), 404, "`map`"),
+        (serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "model": "gone" }), 404, "`model`"),
+        (serde_json::json!({ "map": "corridors", "start": [-5.0, 1.0], "goal": goal }), 400, "`start`"),
+        (serde_json::json!({ "map": "corridors", "start": start, "goal": [1e300, 1.0] }), 400, "`goal`"),
+        (serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "time": 1e9 }), 400, "`time`"),
+        (
+            serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "planner": "a-star" }),
+            400,
+            "`planner`",
+        ),
+        (serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "speed": 3 }), 400, "speed"),
+        (serde_json::json!({ "map": "corridors", "start": start }), 400, "goal"),
+    ];
+    for (query, want_status, want) in cases {
+        let (status, doc) = server.plan(query.clone());
+        assert_eq!(status, want_status, "{query}: {doc}");
+        assert!(doc["error"].as_str().unwrap().contains(want), "{query}: {doc}");
+    }
+    let (status, body) = server.request("POST", "/v1/plan", b"{not json");
+    assert_eq!(status, 400, "{body}");
+    let (status, _) = server.request("POST", "/v1/plan", &vec![b' '; 1 << 20]);
+    assert_eq!(status, 413, "a body over --max-body is refused");
+    // The metrics count what happened, in Prometheus' text format.
+    let (status, metrics) = server.request("GET", "/metrics", b"");
+    assert_eq!(status, 200);
+    assert!(metrics.contains("# TYPE lodestar_plan_seconds histogram"), "{metrics}");
+    let ok_count: u64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("lodestar_requests_total{status=\"200\"} ")?.parse().ok())
+        .unwrap_or_else(|| panic!("{metrics}"));
+    assert_eq!(ok_count, 10);
+    assert!(metrics.contains("lodestar_requests_total{status=\"404\"} 2"), "{metrics}");
+    let (status, _) = server.request("GET", "/health", b"");
+    assert_eq!(status, 200, "still up after every bad request");
+}
+
+#[test]
+fn serve_refuses_a_missing_model_and_an_oversized_map_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = sample_map(dir.path());
+    let o = lodestar(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--map",
+        &format!("m={map}"),
+        "--model",
+        "x=/nonexistent/model",
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("/nonexistent/model"), "{}", text(&o));
+    let o = lodestar(&["serve", "--listen", "127.0.0.1:0", "--map", &format!("m={map}"), "--max-map-cells", "1000"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("more than --max-map-cells 1000") && text(&o).contains("map.png"), "{}", text(&o));
+    let o = lodestar(&["serve", "--listen", "127.0.0.1:0", "--map", "no-equals-sign"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("expected NAME=FILE"), "{}", text(&o));
+}
+
+/// The README's Python client, run as written against the server its section starts.
+#[test]
+fn the_readme_python_client_runs_against_a_live_server() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
+    let section = &readme[readme.find("## Planning service").expect("the section")..];
+    let client = section.split("```python\n").nth(1).and_then(|b| b.split("```").next()).expect("a python block");
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("rooms-map.png");
+    let o = lodestar(&[
+        "maps",
+        "sample",
+        "--family",
+        "rooms",
+        "--seed",
+        "3",
+        "--png",
+        dir.path().join("rooms.png").to_str().unwrap(),
+        "--map-out",
+        map.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/near-optimal-tight-small");
+    let server = Server::start(&["--map", &format!("rooms={}", map.display()), "--model", &format!("tight={model}")]);
+    let script = dir.path().join("client.py");
+    std::fs::write(&script, client).unwrap();
+    let o = std::process::Command::new("python3").arg(&script).arg(format!("http://{}", server.addr)).output().unwrap();
+    let out = text(&o);
+    assert!(o.status.success(), "{out}");
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(lines[0].starts_with("exact "), "{out}");
+    assert!(lines[1].starts_with("heuristic-informed-rrt-star ") && lines[1].contains("prediction"), "{out}");
+    assert!(lines[2].starts_with("400 `start`"), "{out}");
 }

@@ -69,7 +69,14 @@ pub struct NearOptimal {
     /// The strongest uniform planner on these tasks: the lowest failure-aware median time to this
     /// ε. Chosen by time, so (like every `seconds` field) it may change between reruns.
     pub strongest_by_seconds: Option<String>,
+    /// The share of runs that reached this ε within each budget (seconds, as a key), failures
+    /// counted: the reach a user with that budget gets.
+    #[serde(default)]
+    pub reached_within_seconds: BTreeMap<String, f64>,
 }
+
+/// The budgets of [`NearOptimal::reached_within_seconds`].
+pub const BUDGETS: [f64; 4] = [0.01, 0.1, 1.0, 2.0];
 
 impl NearOptimal {
     /// The speedup against the strongest uniform planner, and its name.
@@ -125,6 +132,37 @@ pub struct SetReport {
     /// family).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub per_map: BTreeMap<String, FamilyReport>,
+    /// The exact planner on the comparison's tasks: its time per query and whether it finished
+    /// within its work budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exact: Option<ExactReport>,
+}
+
+/// The exact planner's queries (each `runs` times per task).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExactReport {
+    pub runs: usize,
+    /// The share of queries the visibility graph answered within its budget (the rest fell back
+    /// to Informed RRT*, whose time is counted).
+    pub finished_share: f64,
+    /// Time per query, fallbacks included.
+    pub seconds: Option<Quartiles>,
+    pub max_seconds: Option<f64>,
+}
+
+/// Prediction latency as a user pays it per query: batch 1, one thread, the model loaded, the
+/// post-processing (threshold, repair, the region's cells sorted for the planner) included.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PredictionLatency {
+    pub preset: String,
+    pub queries: usize,
+    pub threads: usize,
+    pub batch: usize,
+    /// Loading the checkpoint (once per process; apart from the per-query figures).
+    pub load_seconds: f64,
+    pub p50_seconds: f64,
+    pub p99_seconds: f64,
+    pub mean_seconds: f64,
 }
 
 impl SetReport {
@@ -168,6 +206,9 @@ pub struct EvalReport {
     pub eval_set_digest: String,
     pub config: EvaluationConfig,
     pub sets: Vec<SetReport>,
+    /// What a prediction costs per query (the end-to-end methods add it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prediction: Option<PredictionLatency>,
     /// Wall-clock figures (the only fields that change between reruns).
     pub wall_clock_seconds: BTreeMap<String, f64>,
 }
@@ -192,13 +233,25 @@ pub struct Predictions {
     pub raw: Option<Vec<RegionMask>>,
     /// The region the checkpoint learned: the oracle, IoU and Dice use this ground truth.
     pub target: RegionKind,
+    /// Each task's prediction latency (indexed like the set's tasks; `None`: not measured, and
+    /// the end-to-end methods are left out).
+    pub latency: Option<Vec<f64>>,
 }
 
 impl Predictions {
     /// Predictions of a checkpoint with no repair, scored against the paper's target.
     pub fn plain(regions: Vec<RegionMask>) -> Self {
-        Self { regions, raw: None, target: RegionKind::RrtUnion }
+        Self { regions, raw: None, target: RegionKind::RrtUnion, latency: None }
     }
+}
+
+/// The seeded subset of a set's tasks the RRT* comparison runs on, in task order.
+pub fn comparison_tasks(set: &EvalSet, c: &EvaluationConfig) -> Vec<usize> {
+    let mut chosen: Vec<usize> = (0..set.tasks.len()).collect();
+    chosen.shuffle(&mut stream(c.seed, &[0x5355_4253, set.tasks.len() as u64]));
+    chosen.truncate(c.rrt_star_tasks);
+    chosen.sort();
+    chosen
 }
 
 /// A task's ground truth of a kind, if it has it.
@@ -236,7 +289,7 @@ pub fn set_report(
     c: &EvaluationConfig,
     progress: &(dyn Fn() + Sync),
 ) -> (SetReport, Vec<TaskRuns>) {
-    let Predictions { regions: predicted, raw, target } = predictions;
+    let Predictions { regions: predicted, raw, target, latency } = predictions;
     let regions =
         Regions { corridor: set.tasks.iter().map(|t| corridor(t, MODEL_SIZE, c.corridor_width)).collect(), predicted };
     let mut sources = vec![RegionSource::Predicted, RegionSource::Corridor];
@@ -326,13 +379,20 @@ pub fn set_report(
     let per_family = families.iter().map(|(f, idx)| (f.clone(), group_report(idx))).collect();
     let per_map = maps.iter().map(|(f, idx)| (f.clone(), group_report(idx))).collect();
     // The RRT* comparison on a seeded subset.
-    let mut chosen: Vec<usize> = (0..set.tasks.len()).collect();
-    chosen.shuffle(&mut stream(c.seed, &[0x5355_4253, set.tasks.len() as u64]));
-    chosen.truncate(c.rrt_star_tasks);
-    chosen.sort();
-    let methods = methods_for(set, target);
-    let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, c, progress);
+    let chosen = comparison_tasks(set, c);
+    let methods = methods_for(set, target, latency.is_some());
+    let runs = rrt_star_comparison(&set.tasks, &chosen, &region_of, &methods, latency.as_deref(), c, progress);
     let rrt_star = comparison(&runs, &methods, c);
+    let exact_runs: Vec<&RunOutcome> = runs.iter().flat_map(|tr| tr.of(Method::Exact)).collect();
+    let exact = (!exact_runs.is_empty()).then(|| {
+        let seconds: Vec<f64> = exact_runs.iter().map(|o| o.spent.seconds).collect();
+        ExactReport {
+            runs: exact_runs.len(),
+            finished_share: share(exact_runs.iter().map(|o| o.exact_finished == Some(true))),
+            seconds: quartiles(&seconds),
+            max_seconds: seconds.iter().copied().reduce(f64::max),
+        }
+    });
     let mut groups: BTreeMap<String, Vec<TaskRuns>> = BTreeMap::new();
     for tr in &runs {
         let hardness = if tr.hard() { "hard" } else { "easy" };
@@ -358,6 +418,7 @@ pub fn set_report(
         rrt_star,
         rrt_star_groups,
         per_map,
+        exact,
     };
     (report, runs)
 }
@@ -404,20 +465,31 @@ fn all_runs(runs: &[TaskRuns], m: Method) -> impl Iterator<Item = &RunOutcome> {
 fn speedup(runs: &[TaskRuns], m: Method, baseline: Method, k: usize) -> Speedup {
     // A miss counts as the most any run of any method spent on the task: more than every run
     // that reached, so a method that gives up fast (a cheap cap) cannot look fast.
-    let task_median = |tr: &TaskRuns, m: Method, f: &dyn Fn(&crate::score::Reach) -> f64| {
-        let worst = tr.runs.iter().flat_map(|r| r.1.iter()).map(|o| f(&o.spent)).fold(0.0f64, f64::max);
+    // Counts (nodes, iterations) leave out the clocked method's runs, so they stay reproducible.
+    let task_median = |tr: &TaskRuns, m: Method, f: &dyn Fn(&crate::score::Reach) -> f64, timed: bool| {
+        let worst = tr
+            .runs
+            .iter()
+            .filter(|r| timed || !r.0.clocked())
+            .flat_map(|r| r.1.iter())
+            .map(|o| f(&o.spent))
+            .fold(0.0f64, f64::max);
         quartiles(&tr.of(m).iter().map(|o| o.near_optimal[k].map_or(worst, |r| f(&r))).collect::<Vec<_>>())
             .map(|q| q.median)
     };
-    let ratios = |f: &dyn Fn(&crate::score::Reach) -> f64| -> Vec<f64> {
-        runs.iter().filter_map(|tr| Some(task_median(tr, baseline, f)? / task_median(tr, m, f)?.max(1e-12))).collect()
+    let ratios = |f: &dyn Fn(&crate::score::Reach) -> f64, timed: bool| -> Vec<f64> {
+        runs.iter()
+            .filter_map(|tr| Some(task_median(tr, baseline, f, timed)? / task_median(tr, m, f, timed)?.max(1e-12)))
+            .collect()
     };
-    let it = ratios(&|r| r.iterations as f64);
+    let it = ratios(&|r| r.iterations as f64, false);
+    // The exact planner draws no samples: counts against it mean nothing.
+    let counted = m != Method::Exact && baseline != Method::Exact;
     Speedup {
-        seconds: geometric_mean(&ratios(&|r| r.seconds)),
-        nodes: geometric_mean(&ratios(&|r| r.nodes as f64)),
-        iterations: geometric_mean(&it),
-        tasks: it.len(),
+        seconds: geometric_mean(&ratios(&|r| r.seconds, true)),
+        nodes: geometric_mean(&ratios(&|r| r.nodes as f64, false)).filter(|_| counted),
+        iterations: geometric_mean(&it).filter(|_| counted),
+        tasks: ratios(&|r| r.seconds, true).len(),
     }
 }
 
@@ -446,6 +518,13 @@ fn method_stats(
                 iterations: of(&|r| r.iterations as f64, &pick),
                 speedups: uniform.iter().map(|&b| (b.name().to_owned(), speedup(runs, m, b, k))).collect(),
                 strongest_by_seconds: strongest[k].map(|b| b.name().to_owned()),
+                reached_within_seconds: BUDGETS
+                    .iter()
+                    .map(|&b| {
+                        let n = all.iter().filter(|o| o.near_optimal[k].is_some_and(|r| r.seconds <= b)).count();
+                        (format!("{b}"), share(n))
+                    })
+                    .collect(),
             },
         );
     }
@@ -468,7 +547,9 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     // The predictor reads its threshold, point radius and repair from meta.json itself; a
     // checkpoint without one (a bare generator) is fine, a meta.json that does not load or breaks
     // a bound is an error, not a silent fallback to defaults.
+    let load_clock = Instant::now();
     let predictor = RegionPredictor::load(&opts.checkpoint)?;
+    let load_seconds = load_clock.elapsed().as_secs_f64();
     let meta = predictor.meta.clone();
     let target = match meta.as_ref().map(|m| &m.training["target"]) {
         None | Some(serde_json::Value::Null) => RegionKind::default(),
@@ -493,6 +574,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     let mut reports = Vec::new();
     let mut all_runs = Vec::new();
     let mut predictions = Vec::new();
+    let mut latencies = Vec::new();
     for (k, set) in sets.iter().enumerate() {
         let t = Instant::now();
         let (mut predicted, mut raw) = (Vec::with_capacity(set.tasks.len()), Vec::new());
@@ -507,6 +589,8 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         let seconds = t.elapsed().as_secs_f64();
         tracing::info!(set = %set.name, tasks = set.tasks.len(), seconds, post_processed, "predicted");
         clock.insert(format!("{}_predict_seconds", set.name), seconds);
+        let (latency, measured) = prediction_latency(&predictor, set, &comparison_tasks(set, c), c.seed)?;
+        latencies.extend(measured);
         let t = Instant::now();
         let total = planner_runs(set, c, target);
         let bar = indicatif::ProgressBar::new(total as u64).with_style(
@@ -517,7 +601,12 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         );
         bar.set_prefix(format!("eval {}", set.name));
         tracing::info!(set = %set.name, tasks = set.tasks.len(), rrt_star_runs = total, "scoring");
-        let scored = Predictions { regions: predicted.clone(), raw: post_processed.then_some(raw), target };
+        let scored = Predictions {
+            regions: predicted.clone(),
+            raw: post_processed.then_some(raw),
+            target,
+            latency: Some(latency),
+        };
         // Without a terminal the bar is hidden: a log line every 10 s says how far scoring is.
         let last_log = std::sync::Mutex::new(Instant::now());
         let progress = || {
@@ -545,6 +634,26 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         predictions.push(predicted);
     }
     clock.insert("total_seconds".into(), started.elapsed().as_secs_f64());
+    latencies.sort_by(f64::total_cmp);
+    let at = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize];
+    let prediction = (!latencies.is_empty()).then(|| PredictionLatency {
+        preset: predictor.preset().name().to_owned(),
+        queries: latencies.len(),
+        threads: 1,
+        batch: 1,
+        load_seconds,
+        p50_seconds: at(0.5),
+        p99_seconds: at(0.99),
+        mean_seconds: latencies.iter().sum::<f64>() / latencies.len() as f64,
+    });
+    if let Some(p) = &prediction {
+        tracing::info!(
+            p50_ms = p.p50_seconds * 1e3,
+            p99_ms = p.p99_seconds * 1e3,
+            load_ms = load_seconds * 1e3,
+            "prediction latency"
+        );
+    }
     let report = EvalReport {
         format_version: 2,
         checkpoint: opts.label.clone().unwrap_or_else(|| opts.checkpoint.display().to_string()),
@@ -555,6 +664,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         eval_set_digest: digest_of(&sets, c),
         config: c.clone(),
         sets: reports,
+        prediction,
         wall_clock_seconds: clock,
     };
     std::fs::create_dir_all(&opts.out).map_err(|e| EvalError::Io { path: opts.out.clone(), source: e })?;
@@ -570,15 +680,52 @@ fn has_truth(set: &EvalSet, kind: RegionKind) -> bool {
     !set.tasks.is_empty() && set.tasks.iter().all(|t| truth_of(t, kind).is_some())
 }
 
-/// The methods of a set's RRT* comparison: all, less the oracles where there is no ground truth.
-fn methods_for(set: &EvalSet, target: RegionKind) -> Vec<Method> {
+/// The methods of a set's RRT* comparison: all, less the oracles where there is no ground truth
+/// and the end-to-end ones without a measured latency.
+fn methods_for(set: &EvalSet, target: RegionKind, latency: bool) -> Vec<Method> {
     let truth = has_truth(set, target);
-    Method::ALL.into_iter().filter(|m| m.region() != Some(RegionSource::Oracle) || truth).collect()
+    Method::ALL
+        .into_iter()
+        .filter(|m| m.region() != Some(RegionSource::Oracle) || truth)
+        .filter(|m| latency || !m.needs_latency())
+        .collect()
 }
 
 /// An upper bound of the RRT* runs scoring a set takes (for the progress bar).
 fn planner_runs(set: &EvalSet, c: &EvaluationConfig, target: RegionKind) -> usize {
-    set.tasks.len().min(c.rrt_star_tasks) * methods_for(set, target).len() * c.runs as usize
+    let run = methods_for(set, target, true).iter().filter(|m| m.derived_from().is_none()).count();
+    set.tasks.len().min(c.rrt_star_tasks) * run * c.runs as usize
+}
+
+/// Times of [`prediction_latency`] per task: the median of this many predictions.
+const LATENCY_REPEATS: usize = 3;
+
+/// Each comparison task's prediction latency (indexed like the set's tasks, 0 elsewhere) and
+/// every single measurement: batch 1 on a one-thread pool, the post-processing included.
+fn prediction_latency(
+    predictor: &RegionPredictor,
+    set: &EvalSet,
+    chosen: &[usize],
+    seed: u64,
+) -> Result<(Vec<f64>, Vec<f64>), EvalError> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
+    let mut latency = vec![0.0; set.tasks.len()];
+    let mut all = Vec::new();
+    for &t in chosen {
+        let task = &set.tasks[t];
+        let mut times = Vec::with_capacity(LATENCY_REPEATS);
+        for r in 0..LATENCY_REPEATS {
+            let clock = Instant::now();
+            let region = pool.install(|| predictor.predict(&task.grid, task.start, task.goal, seed ^ r as u64))?;
+            let cells = lodestar_planner::RegionCells::new(region.cells, task.grid.width(), task.start, task.goal);
+            std::hint::black_box(&cells);
+            times.push(clock.elapsed().as_secs_f64());
+        }
+        all.extend_from_slice(&times);
+        times.sort_by(f64::total_cmp);
+        latency[t] = times[times.len() / 2];
+    }
+    Ok((latency, all))
 }
 
 /// δ of the band when a checkpoint does not say (`generation.near_optimal_delta`'s default).

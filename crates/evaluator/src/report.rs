@@ -204,6 +204,23 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
     );
     let _ = writeln!(
         md,
+        "End to end (what a user pays per query): `predicted_concurrent` plans while the network predicts \
+         (uniform Informed RRT* at once, the region from when the prediction lands); `*_end_to_end` predict, \
+         then plan. `predicted` and `predicted_paper` are the planner alone, the prediction left out. \
+         `exact` is the visibility graph (Informed RRT* where it exceeds its budget), timed whole.\n"
+    );
+    if let Some(e) = &s.exact {
+        let _ = writeln!(
+            md,
+            "Exact planner: {} queries, {} answered within the budget, median {} ms, max {} ms per query.\n",
+            e.runs,
+            pct(e.finished_share),
+            opt(e.seconds.map(|q| q.median * 1e3), 2),
+            opt(e.max_seconds.map(|v| v * 1e3), 2)
+        );
+    }
+    let _ = writeln!(
+        md,
         "| method | first found | first cost/c* | ε | reached | time (ms) | nodes | speedup (time) | speedup (nodes) | vs | paper speedup (iterations) |\n|---|---|---|---|---|---|---|---|---|---|---|"
     );
     for (m, st) in &s.rrt_star {
@@ -265,6 +282,19 @@ fn markdown(r: &EvalReport) -> String {
         r.seed,
         &r.eval_set_digest[..12]
     );
+    if let Some(p) = &r.prediction {
+        md.push_str(&format!(
+            "Prediction ({}): p50 {:.2} ms, p99 {:.2} ms per query over {} queries (batch {}, {} thread, model loaded; \
+             the load took {:.1} ms once).\n\n",
+            p.preset,
+            p.p50_seconds * 1e3,
+            p.p99_seconds * 1e3,
+            p.queries,
+            p.batch,
+            p.threads,
+            p.load_seconds * 1e3
+        ));
+    }
     for s in &r.sets {
         set_markdown(s, &format!("{}", r.config.tightest_epsilon()), &mut md);
     }
@@ -285,9 +315,13 @@ pub struct LeaderboardEntry {
     pub connectivity_paper: f64,
     pub iou: Option<f64>,
     pub dice: Option<f64>,
-    /// Heuristic Informed RRT*'s (`predicted`) failure-aware speedup in time to (1 + the
-    /// tightest ε)·c* against the strongest uniform planner.
+    /// lodestar's guided planner end to end (`predicted_concurrent`, the prediction counted):
+    /// its failure-aware speedup in time to (1 + the tightest ε)·c* against the strongest
+    /// planner without a region (the exact planner among them).
     pub speedup: Option<f64>,
+    /// The same for the planner alone (`predicted`, the prediction left out).
+    #[serde(default)]
+    pub speedup_planner_only: Option<f64>,
     /// The paper's figure: heuristic RRT* at step 5 against uniform RRT* at step 5, in iterations
     /// to (1 + the first ε)·c*.
     #[serde(default)]
@@ -313,7 +347,8 @@ impl LeaderboardEntry {
             connectivity_paper: head.and_then(|s| s.connectivity.get("predicted")).map_or(0.0, |c| c.paper),
             iou: head.and_then(|s| s.iou),
             dice: head.and_then(|s| s.dice),
-            speedup: head.and_then(|s| s.speedup("predicted", r.config.tightest_epsilon())).map(|s| s.0),
+            speedup: head.and_then(|s| s.speedup("predicted_concurrent", r.config.tightest_epsilon())).map(|s| s.0),
+            speedup_planner_only: head.and_then(|s| s.speedup("predicted", r.config.tightest_epsilon())).map(|s| s.0),
             speedup_paper: head
                 .and_then(|s| s.near("predicted_paper", first_eps))
                 .and_then(|n| n.speedups.get("uniform_paper"))

@@ -6,8 +6,8 @@
 use crate::config::EvaluationConfig;
 use crate::tasks::EvalTask;
 use lodestar_planner::{
-    CollisionChecker, PlanResult, RegionCells, RrtOptions, RrtStarOptions, Sampler, default_range, optimal_path, rrt,
-    rrt_star,
+    Arrival, CollisionChecker, PlanResult, PointPlanner, PointQuery, QUERY_WORK, RegionCells, RrtOptions,
+    RrtStarOptions, Sampler, default_range, optimal_path, plan_point, rrt, rrt_star,
 };
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, Point, RegionMask};
@@ -58,10 +58,23 @@ pub enum Method {
     Oracle,
     /// Heuristic Informed RRT* with a straight corridor at the range: the floor.
     Corridor,
+    /// `predicted` end to end: the task's prediction (batch 1, one thread, model loaded, its
+    /// post-processing included), then the planner. Derived from `predicted`'s runs.
+    PredictedEndToEnd,
+    /// `predicted_paper` end to end, the same way.
+    PredictedPaperEndToEnd,
+    /// Plan while predicting, end to end: uniform Informed RRT* from the first moment, sampling
+    /// the region once the run's clock passes the task's prediction latency (the prediction runs
+    /// on another core, as `lodestar plan --checkpoint` does). The switch follows the clock, so
+    /// its nodes and iterations vary between reruns like every time.
+    PredictedConcurrent,
+    /// The exact planner (visibility graph + A* within its work budget, else Informed RRT*,
+    /// timed whole): the answer for a point robot.
+    Exact,
 }
 
 impl Method {
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 12] = [
         Self::Uniform,
         Self::Informed,
         Self::UniformPaper,
@@ -70,6 +83,10 @@ impl Method {
         Self::OraclePaper,
         Self::Oracle,
         Self::Corridor,
+        Self::PredictedEndToEnd,
+        Self::PredictedPaperEndToEnd,
+        Self::PredictedConcurrent,
+        Self::Exact,
     ];
 
     pub fn name(self) -> &'static str {
@@ -82,6 +99,10 @@ impl Method {
             Self::OraclePaper => "oracle_paper",
             Self::Oracle => "oracle",
             Self::Corridor => "corridor",
+            Self::PredictedEndToEnd => "predicted_end_to_end",
+            Self::PredictedPaperEndToEnd => "predicted_paper_end_to_end",
+            Self::PredictedConcurrent => "predicted_concurrent",
+            Self::Exact => "exact",
         }
     }
 
@@ -92,8 +113,12 @@ impl Method {
     /// The region it samples, `None` for the uniform planners.
     pub fn region(self) -> Option<RegionSource> {
         match self {
-            Self::Uniform | Self::Informed | Self::UniformPaper => None,
-            Self::PredictedPaper | Self::Predicted => Some(RegionSource::Predicted),
+            Self::Uniform | Self::Informed | Self::UniformPaper | Self::Exact => None,
+            Self::PredictedPaper
+            | Self::Predicted
+            | Self::PredictedEndToEnd
+            | Self::PredictedPaperEndToEnd
+            | Self::PredictedConcurrent => Some(RegionSource::Predicted),
             Self::OraclePaper | Self::Oracle => Some(RegionSource::Oracle),
             Self::Corridor => Some(RegionSource::Corridor),
         }
@@ -101,16 +126,50 @@ impl Method {
 
     /// The paper's setting (step 5, plain RRT*) rather than the range.
     pub fn paper(self) -> bool {
-        matches!(self, Self::UniformPaper | Self::PredictedPaper | Self::OraclePaper)
+        matches!(self, Self::UniformPaper | Self::PredictedPaper | Self::OraclePaper | Self::PredictedPaperEndToEnd)
     }
 
     pub fn informed(self) -> bool {
-        matches!(self, Self::Informed | Self::Predicted | Self::Oracle | Self::Corridor)
+        matches!(
+            self,
+            Self::Informed
+                | Self::Predicted
+                | Self::Oracle
+                | Self::Corridor
+                | Self::PredictedEndToEnd
+                | Self::PredictedConcurrent
+                | Self::Exact
+        )
+    }
+
+    /// lodestar's heuristic planners widen μ while the cost stalls; the paper's keep it fixed.
+    pub fn widens_on_stall(self) -> bool {
+        self.region().is_some() && !self.paper()
     }
 
     /// The baseline of the paper's own speedup figure, for the paper-setting heuristics.
     pub fn paper_baseline(self) -> Option<Method> {
-        matches!(self, Self::PredictedPaper | Self::OraclePaper).then_some(Self::UniformPaper)
+        matches!(self, Self::PredictedPaper | Self::OraclePaper | Self::PredictedPaperEndToEnd)
+            .then_some(Self::UniformPaper)
+    }
+
+    /// The planner-only method whose runs this one adds the prediction to (it runs nothing).
+    pub fn derived_from(self) -> Option<Method> {
+        match self {
+            Self::PredictedEndToEnd => Some(Self::Predicted),
+            Self::PredictedPaperEndToEnd => Some(Self::PredictedPaper),
+            _ => None,
+        }
+    }
+
+    /// Counts the prediction's time: the figures a user pays.
+    pub fn needs_latency(self) -> bool {
+        matches!(self, Self::PredictedEndToEnd | Self::PredictedPaperEndToEnd | Self::PredictedConcurrent)
+    }
+
+    /// Its nodes and iterations follow the clock (they vary between reruns).
+    pub fn clocked(self) -> bool {
+        self == Self::PredictedConcurrent
     }
 }
 
@@ -175,6 +234,28 @@ pub struct RunOutcome {
     pub spent: Reach,
     /// (seconds, cost / c*) at every improvement: the convergence curve.
     pub curve: Vec<(f64, f64)>,
+    /// The exact planner's run: whether its search finished within the budget (`false`: it fell
+    /// back to Informed RRT*). `None` for every other method.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exact_finished: Option<bool>,
+}
+
+impl RunOutcome {
+    /// The run as a user who first waits `seconds` (a prediction) sees it; with a wall-clock
+    /// cap, what lands after it is a miss.
+    fn delayed(&self, seconds: f64, cap: Option<f64>) -> RunOutcome {
+        let shift = |r: &Reach| {
+            let r = Reach { seconds: r.seconds + seconds, ..*r };
+            cap.is_none_or(|c| r.seconds <= c).then_some(r)
+        };
+        RunOutcome {
+            first: self.first.as_ref().and_then(shift),
+            near_optimal: self.near_optimal.iter().map(|r| r.as_ref().and_then(shift)).collect(),
+            spent: Reach { seconds: self.spent.seconds + seconds, ..self.spent },
+            curve: self.curve.iter().map(|&(t, c)| (t + seconds, c)).collect(),
+            exact_finished: self.exact_finished,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -202,7 +283,40 @@ fn outcome(r: &PlanResult, optimum: f64, epsilons: &[f64]) -> RunOutcome {
             iterations: r.iterations,
         },
         curve: r.history.iter().map(|i| (i.seconds, i.cost / optimum)).collect(),
+        exact_finished: None,
     }
+}
+
+/// One run of the exact planner as `lodestar plan` runs it: the visibility graph within
+/// [`QUERY_WORK`], else Informed RRT* (timed from the exact search's start).
+fn exact_run(
+    checker: &CollisionChecker,
+    task: &EvalTask,
+    opts: &RrtOptions,
+    star: &RrtStarOptions,
+    optimum: f64,
+    epsilons: &[f64],
+    rng: &mut lodestar_world::rng::StreamRng,
+) -> RunOutcome {
+    let query = PointQuery {
+        start: task.start,
+        goal: task.goal,
+        planner: PointPlanner::Exact,
+        opts: *opts,
+        star: *star,
+        sampler: Sampler::Uniform,
+        exact_work: QUERY_WORK,
+        keep_tree: false,
+    };
+    let plan = plan_point(checker, &query, rng);
+    let mut out = outcome(&plan.result, optimum, epsilons);
+    if plan.used == PointPlanner::Exact {
+        // No sampling: nothing to count but the time.
+        for r in out.first.iter_mut().chain(out.near_optimal.iter_mut().flatten()).chain([&mut out.spent]) {
+            (r.nodes, r.iterations) = (0, 0);
+        }
+    }
+    RunOutcome { exact_finished: Some(plan.used == PointPlanner::Exact), ..out }
 }
 
 /// One task of the RRT* comparison: c* and the runs of every method.
@@ -229,16 +343,20 @@ impl TaskRuns {
 pub const HARD_DETOUR: f64 = 1.05;
 
 /// Runs the comparison: for each task (with an optimum), `runs` RRT* runs per method, in
-/// parallel over (task, method, run), each seeded by (seed, task, method, run). `progress` is
-/// called once per finished run.
+/// parallel over (task, method, run), each seeded by (seed, task, method, run). `latency` is
+/// each task's prediction time (indexed like `tasks`; the end-to-end methods need it).
+/// `progress` is called once per finished run.
 pub fn rrt_star_comparison(
     tasks: &[EvalTask],
     chosen: &[usize],
     regions: &(dyn Fn(usize, RegionSource) -> Option<RegionMask> + Sync),
     methods: &[Method],
+    latency: Option<&[f64]>,
     c: &EvaluationConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Vec<TaskRuns> {
+    let methods: Vec<Method> = methods.iter().copied().filter(|m| latency.is_some() || !m.needs_latency()).collect();
+    let latency_of = |t: usize| latency.map_or(0.0, |l| l[t]);
     // One checker per task, shared by its optimum and every method's runs.
     let checkers: Vec<CollisionChecker> = chosen.par_iter().map(|&t| CollisionChecker::new(&tasks[t].grid)).collect();
     let optima: Vec<Option<f64>> = chosen
@@ -287,6 +405,8 @@ pub fn rrt_star_comparison(
             methods
                 .iter()
                 .copied()
+                // Derived methods run nothing: they reuse their planner-only method's runs.
+                .filter(|m| m.derived_from().is_none())
                 .filter(move |m| match m.region() {
                     None => true,
                     // A method whose region the set lacks (the oracle on imported maps) is left out.
@@ -305,6 +425,9 @@ pub fn rrt_star_comparison(
             let region = m.region().and_then(|src| cells[i].iter().find(|(s, _)| *s == src)).and_then(|r| r.1.as_ref());
             let sampler = match region {
                 // An empty region leaves heuristic RRT* uniform.
+                Some(region) if !region.is_empty() && m == Method::PredictedConcurrent => {
+                    Sampler::Late { arrival: Arrival::AtSeconds(latency_of(t), region), mu: c.mu }
+                }
                 Some(region) if !region.is_empty() => Sampler::Region { region, mu: c.mu },
                 _ => Sampler::Uniform,
             };
@@ -312,6 +435,7 @@ pub fn rrt_star_comparison(
                 stop_at_cost: Some((1.0 + c.tightest_epsilon()) * optimum),
                 time_limit: c.rrt_star_seconds,
                 informed: m.informed(),
+                widen_on_stall: m.widens_on_stall(),
                 ..Default::default()
             };
             let opts = method_options(c, m, &task.grid);
@@ -319,9 +443,14 @@ pub fn rrt_star_comparison(
                 .into_par_iter()
                 .map(|r| {
                     let mut rng = stream(c.seed, &[0x5252_5453, t as u64, m as u64, r as u64]);
-                    let res = rrt_star(checker, task.start, task.goal, &opts, &star, &sampler, false, &mut rng);
+                    let out = if m == Method::Exact {
+                        exact_run(checker, task, &opts, &star, optimum, &c.epsilons, &mut rng)
+                    } else {
+                        let res = rrt_star(checker, task.start, task.goal, &opts, &star, &sampler, false, &mut rng);
+                        outcome(&res, optimum, &c.epsilons)
+                    };
                     progress();
-                    outcome(&res, optimum, &c.epsilons)
+                    out
                 })
                 .collect()
         })
@@ -335,6 +464,19 @@ pub fn rrt_star_comparison(
             out.push(TaskRuns { task: chosen[i], optimum, detour, runs: Vec::new() });
         }
         out.last_mut().expect("pushed").runs.push((m, r));
+    }
+    // The end-to-end forms of the planner-only methods: each run after its task's prediction.
+    for tr in &mut out {
+        for &m in &methods {
+            if let Some(base) = m.derived_from() {
+                let shifted: Vec<RunOutcome> =
+                    tr.of(base).iter().map(|o| o.delayed(latency_of(tr.task), c.rrt_star_seconds)).collect();
+                if !shifted.is_empty() {
+                    tr.runs.push((m, shifted));
+                }
+            }
+        }
+        tr.runs.sort_by_key(|r| r.0);
     }
     out
 }

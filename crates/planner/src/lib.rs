@@ -15,6 +15,7 @@ pub mod ground_truth;
 pub mod near_optimal;
 pub mod nn;
 pub mod optimal;
+pub mod query;
 pub mod rrt;
 pub mod sampling;
 
@@ -24,8 +25,10 @@ pub use near_optimal::{
     NearOptimalBand, distance_field, near_optimal_band, near_optimal_band_within, near_optimal_bands,
 };
 pub use nn::BucketIndex;
-pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, optimal_path, optimal_path_within};
+pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, QUERY_WORK, optimal_path, optimal_path_within};
+pub use query::{PointPlan, PointPlanner, PointQuery, plan_point};
 pub use rrt::{
-    Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, Sampler, kf_gamma, rrt, rrt_in, rrt_star,
+    Arrival, Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, STALL_MIN_ITERATIONS, Sampler,
+    kf_gamma, rrt, rrt_in, rrt_star, stalled_uniform_share,
 };
 pub use sampling::{Ellipse, RegionCells, default_range};

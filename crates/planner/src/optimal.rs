@@ -68,10 +68,18 @@ impl Ord for Open {
     }
 }
 
-/// Node pairs the search may examine before it gives up ([`optimal_path`]'s budget): about a
-/// second here. A 201×201 map needs well under 1% of it; a large map with tens of thousands of
-/// convex corners could otherwise run for hours.
+/// Work units the search may spend before it gives up ([`optimal_path`]'s budget): about a
+/// second here. A unit is one node pair examined, a segment test [`SEGMENT_WORK_PER_CELL`] per
+/// cell it may cross. A 201×201 map needs well under 1% of it; a large map with tens of
+/// thousands of convex corners could otherwise run for hours.
 pub const OPTIMUM_WORK: u64 = 1_000_000_000;
+
+/// Work units per cell a segment test may cross (a cell step costs about this many node pairs).
+pub const SEGMENT_WORK_PER_CELL: u64 = 8;
+
+/// The work budget of a planning query (`lodestar plan --planner exact`, the evaluator's exact
+/// baseline): about 20 ms here. A query that needs more falls back to a sampling planner.
+pub const QUERY_WORK: u64 = 20_000_000;
 
 /// The search would take more than its budget.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -122,7 +130,6 @@ pub fn optimal_path_within(
             continue;
         }
         closed[u] = true;
-        work += n as u64;
         if work > max_work {
             return Err(OptimumTooCostly { corners: n - 2, limit: max_work });
         }
@@ -137,17 +144,24 @@ pub fn optimal_path_within(
             return Ok(Some(Optimum { cost: g[1], path }));
         }
         let (pu, cu) = nodes[u];
+        work += n as u64;
         for v in 1..n {
             if closed[v] {
                 continue;
             }
             let (pv, cv) = nodes[v];
+            let tentative = g[u] + pu.distance(pv);
+            // Through v costs at least this: no better than the goal's path so far, or v's own.
+            if tentative >= g[v] || tentative + pv.distance(goal) >= g[1] {
+                continue;
+            }
             let d = Point::new(pv.x - pu.x, pv.y - pu.y);
             if cu.is_some_and(|c| !c.tangent(d)) || cv.is_some_and(|c| !c.tangent(d)) {
                 continue;
             }
-            let tentative = g[u] + pu.distance(pv);
-            if tentative < g[v] && checker.segment_free(pu, pv) {
+            // A segment test walks the cells it crosses: count them, so the budget bounds time.
+            work += SEGMENT_WORK_PER_CELL * (d.x.abs() + d.y.abs() + 1.0) as u64;
+            if checker.segment_free(pu, pv) {
                 g[v] = tentative;
                 parent[v] = u as u32;
                 open.push(Open { f: tentative + pv.distance(goal), node: v as u32 });

@@ -6,6 +6,8 @@ use crate::sampling::{Ellipse, RegionCells, draw_informed, draw_region_informed}
 use lodestar_world::Point;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+use std::cell::OnceCell;
+use std::sync::OnceLock;
 use std::time::Instant;
 
 /// Settings shared by every planner.
@@ -52,6 +54,11 @@ pub struct RrtStarOptions {
     /// `{x : |x − s| + |x − g| ≤ c}` (with a region: its cells inside the ellipse).
     #[serde(default)]
     pub informed: bool,
+    /// With a region: move samples from the region to uniform (or the ellipse) while the best
+    /// cost stalls, so a region around the wrong corridor cannot trap the run (see
+    /// [`stalled_uniform_share`]). Off, μ stays fixed (the paper's planner).
+    #[serde(default)]
+    pub widen_on_stall: bool,
 }
 
 /// Where samples come from.
@@ -62,6 +69,44 @@ pub enum Sampler<'a> {
     /// With probability `mu` uniform (or, informed, from the ellipse), otherwise a uniform point
     /// inside a random cell of the region (informed: a region cell inside the ellipse).
     Region { region: &'a RegionCells, mu: f64 },
+    /// Uniform until the region arrives, then as [`Sampler::Region`]: planning while the network
+    /// predicts.
+    Late { arrival: Arrival<'a>, mu: f64 },
+}
+
+/// When a [`Sampler::Late`] region reaches the run.
+#[derive(Debug, Clone, Copy)]
+pub enum Arrival<'a> {
+    /// Before this iteration: a deterministic stand-in for a prediction, for reproducible runs.
+    AtIteration(u32, &'a RegionCells),
+    /// Once the run's clock passes this many seconds: a prediction of known latency running on
+    /// another core (the evaluator's end-to-end method).
+    AtSeconds(f64, &'a RegionCells),
+    /// Once another thread fills the cell (`lodestar plan --checkpoint`).
+    Signal(&'a OnceLock<RegionCells>),
+}
+
+impl<'a> Arrival<'a> {
+    fn ready(&self, iteration: u32, clock: &Instant) -> Option<&'a RegionCells> {
+        match *self {
+            Self::AtIteration(at, region) => (iteration >= at).then_some(region),
+            Self::AtSeconds(at, region) => (clock.elapsed().as_secs_f64() >= at).then_some(region),
+            Self::Signal(cell) => cell.get(),
+        }
+    }
+}
+
+/// Iterations a run must stall before [`RrtStarOptions::widen_on_stall`] first widens.
+pub const STALL_MIN_ITERATIONS: u32 = 1000;
+
+/// The share of uniform samples after `since` iterations without progress (a cost 1% below the
+/// last progress), when progress was last made at iteration `at`: μ at first, then half of the
+/// region's share moves to uniform for every stretch as long as the run before the progress
+/// (at least [`STALL_MIN_ITERATIONS`]). The schedule doubles, so a trapped run is uniform within
+/// a constant factor of its iterations, and a run that keeps improving keeps its region.
+pub fn stalled_uniform_share(mu: f64, at: u32, since: u32) -> f64 {
+    let stretches = since / at.max(STALL_MIN_ITERATIONS);
+    1.0 - (1.0 - mu) * 0.5f64.powi(stretches.min(60) as i32)
 }
 
 /// The best cost improved at this point of a run.
@@ -87,6 +132,9 @@ pub struct PlanResult {
     /// Tree edges (parent, child), kept only when asked for (for pictures).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tree: Option<Vec<(Point, Point)>>,
+    /// A [`Sampler::Late`] run: the iteration and second its region arrived (`None`: never).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region_arrived: Option<(u32, f64)>,
 }
 
 impl PlanResult {
@@ -288,6 +336,7 @@ pub fn rrt_in(
             nodes,
             seconds,
             tree: keep_tree.then(|| tree.edges()),
+            region_arrived: None,
         }
     };
     if start.distance(goal) <= opts.goal_radius && checker.segment_free(start, goal) {
@@ -333,33 +382,37 @@ pub fn rrt_star(
     let mut tree = Tree::new(checker, start, true);
     let gamma = star.gamma.unwrap_or_else(|| kf_gamma(checker.free_cells() as f64));
     let cap = star.radius_cap.unwrap_or(opts.step);
-    // A region sorted for another query cannot bound the ellipse: sort a copy for this one.
-    let resorted;
-    let sampler = match *sampler {
-        Sampler::Region { region, mu } if star.informed && region.focus() != (start, goal) => {
-            resorted = RegionCells::new(region.cells().to_vec(), checker.width(), start, goal);
-            Sampler::Region { region: &resorted, mu }
-        }
-        other => other,
+    // A region sorted for another query cannot bound the ellipse: sort a copy for this one (a
+    // late region when it arrives; `OnceCell` lets the run borrow it from then on).
+    let resorted = OnceCell::new();
+    let focused = |region: &'_ RegionCells| -> bool { !star.informed || region.focus() == (start, goal) };
+    let (mut region, mu, mut pending): (Option<&RegionCells>, f64, Option<Arrival<'_>>) = match *sampler {
+        Sampler::Uniform => (None, 0.0, None),
+        Sampler::Region { region, mu } => (Some(region), mu, None),
+        Sampler::Late { arrival, mu } => (None, mu, Some(arrival)),
     };
-    let informed_by = |cost: f64| Informed {
+    if let Some(r) = region.filter(|r| !focused(r)) {
+        region = Some(resorted.get_or_init(|| RegionCells::new(r.cells().to_vec(), checker.width(), start, goal)));
+    }
+    let informed_by = |cost: f64, region: Option<&RegionCells>| Informed {
         ellipse: Ellipse::new(start, goal, cost),
-        prefix: match sampler {
-            Sampler::Region { region, .. } => region.prefix_within(cost),
-            Sampler::Uniform => 0,
-        },
+        prefix: region.map_or(0, |r| r.prefix_within(cost)),
     };
     let mut informed: Option<Informed> = None;
     let mut goal_links: Vec<u32> = Vec::new();
     let mut best: Option<(f64, u32)> = None;
     let mut history = Vec::new();
     let mut near = Vec::new();
+    let mut region_arrived = None;
+    // The last progress (a cost 1% below the one before) for `widen_on_stall`.
+    let (mut progress_cost, mut progress_at) = (f64::INFINITY, 0u32);
     if start.distance(goal) <= opts.goal_radius && checker.segment_free(start, goal) {
         goal_links.push(0);
         best = Some((start.distance(goal), 0));
+        progress_cost = start.distance(goal);
         history.push(Improvement { iteration: 0, nodes: 1, seconds: 0.0, cost: start.distance(goal) });
         if star.informed {
-            informed = Some(informed_by(start.distance(goal)));
+            informed = Some(informed_by(start.distance(goal), region));
         }
     }
     let mut iterations = 0;
@@ -376,7 +429,29 @@ pub fn rrt_star(
             iterations = it - 1;
             break;
         }
-        let sample = draw(checker, &sampler, informed.as_ref(), goal, opts.goal_bias, rng);
+        if let Some(r) = pending.and_then(|p| p.ready(it, &clock)) {
+            pending = None;
+            region_arrived = Some((it, clock.elapsed().as_secs_f64()));
+            let r = if focused(r) {
+                r
+            } else {
+                resorted.get_or_init(|| RegionCells::new(r.cells().to_vec(), checker.width(), start, goal))
+            };
+            region = Some(r);
+            if let (Some((c, _)), true) = (best, star.informed) {
+                informed = Some(informed_by(c, region));
+            }
+        }
+        let now = match region {
+            // (`draw` treats an empty region as uniform.)
+            Some(region) => {
+                let mu =
+                    if star.widen_on_stall { stalled_uniform_share(mu, progress_at, it - progress_at) } else { mu };
+                Sampler::Region { region, mu }
+            }
+            _ => Sampler::Uniform,
+        };
+        let sample = draw(checker, &now, informed.as_ref(), goal, opts.goal_bias, rng);
         let nearest = tree.index.nearest(sample).expect("tree has its root");
         let from = tree.index.point(nearest);
         let new = steer(from, sample, opts.step);
@@ -434,7 +509,10 @@ pub fn rrt_star(
                     cost: cand.0,
                 });
                 if star.informed {
-                    informed = Some(informed_by(cand.0));
+                    informed = Some(informed_by(cand.0, region));
+                }
+                if cand.0 < 0.99 * progress_cost {
+                    (progress_cost, progress_at) = (cand.0, it);
                 }
             }
             best = Some(cand);
@@ -449,5 +527,6 @@ pub fn rrt_star(
         seconds: clock.elapsed().as_secs_f64(),
         history,
         tree: keep_tree.then(|| tree.edges()),
+        region_arrived,
     }
 }

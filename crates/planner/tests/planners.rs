@@ -283,3 +283,96 @@ fn a_time_limit_stops_the_run_and_an_unsolved_run_gets_longer() {
     assert!(r.solved(), "the unsolved limit ran on to a first path");
     assert_eq!(r.history.len(), 1, "and stopped at it");
 }
+
+#[test]
+fn a_late_region_leaves_the_run_uniform_until_it_arrives() {
+    let (grid, tasks) = tasks_of(MapFamily::Rooms, 5);
+    let c = CollisionChecker::new(&grid);
+    let (s, g) = tasks[0];
+    let free: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
+    let region = RegionCells::new(free, grid.width(), s, g);
+    let star = RrtStarOptions { informed: true, ..RrtStarOptions::default() };
+    let run =
+        |sampler: Sampler<'_>| rrt_star(&c, s, g, &planning(&c, 4000), &star, &sampler, false, &mut stream(3, &[]));
+    let uniform = run(Sampler::Uniform);
+    let at = 600;
+    let late = run(Sampler::Late { arrival: Arrival::AtIteration(at, &region), mu: 0.1 });
+    assert_eq!(late.region_arrived.map(|a| a.0), Some(at));
+    assert_eq!(uniform.region_arrived, None);
+    // Identical draws before the switch: every improvement before it is the uniform run's.
+    let before = |r: &PlanResult| -> Vec<(u32, u32, f64)> {
+        r.history.iter().filter(|i| i.iteration < at).map(|i| (i.iteration, i.nodes, i.cost)).collect()
+    };
+    assert!(!before(&uniform).is_empty(), "the uniform run has a path before iteration {at}");
+    assert_eq!(before(&late), before(&uniform));
+    assert_ne!(late.history, uniform.history, "the region changes the run after it arrives");
+    // Arriving at the first iteration is the region from the start.
+    let from_start = run(Sampler::Region { region: &region, mu: 0.1 });
+    let at_first = run(Sampler::Late { arrival: Arrival::AtIteration(1, &region), mu: 0.1 });
+    assert_eq!((at_first.path, at_first.history), (from_start.path, from_start.history));
+}
+
+/// A wall with a gap on the straight line and another near the map's edge; the region covers
+/// only the detour through the far gap, and no sample is uniform (μ = 0, no goal bias).
+#[test]
+fn a_region_around_the_wrong_corridor_cannot_trap_a_widening_run() {
+    let mut grid = Grid::new(200, 100);
+    grid.fill_rect(100, 0, 102, 45, true);
+    grid.fill_rect(100, 55, 102, 90, true);
+    let c = CollisionChecker::new(&grid);
+    let (s, g) = (Point::new(20.5, 50.5), Point::new(180.5, 50.5));
+    let band = lodestar_world::RegionMask::from_polylines(&[vec![s, Point::new(101.0, 95.0), g]], 200, 100, 200, 8);
+    let region = RegionCells::new(band.free_cells(&grid), grid.width(), s, g);
+    let opts = RrtOptions { goal_bias: 0.0, ..planning(&c, 20_000) };
+    let run = |widen: bool| {
+        let star = RrtStarOptions { informed: true, widen_on_stall: widen, ..RrtStarOptions::default() };
+        let r =
+            rrt_star(&c, s, g, &opts, &star, &Sampler::Region { region: &region, mu: 0.0 }, false, &mut stream(4, &[]));
+        r.cost.expect("the detour has a path")
+    };
+    let optimum = optimal_path(&c, s, g).unwrap().unwrap().cost;
+    let (fixed, widening) = (run(false), run(true));
+    assert!(fixed > 1.1 * optimum, "the fixed region stays in its corridor: {fixed} vs c* {optimum}");
+    assert!(widening < 1.02 * optimum, "widening finds the short gap: {widening} vs c* {optimum}");
+}
+
+#[test]
+fn the_uniform_share_widens_by_halves_while_the_cost_stalls() {
+    assert_eq!(stalled_uniform_share(0.1, 0, 0), 0.1);
+    assert_eq!(stalled_uniform_share(0.1, 0, STALL_MIN_ITERATIONS - 1), 0.1);
+    assert!((stalled_uniform_share(0.1, 0, STALL_MIN_ITERATIONS) - 0.55).abs() < 1e-12);
+    // The stretch is as long as the run before its last progress.
+    assert!((stalled_uniform_share(0.1, 5000, 5000) - 0.55).abs() < 1e-12);
+    assert!((stalled_uniform_share(0.1, 5000, 10_000) - 0.775).abs() < 1e-12);
+    assert_eq!(stalled_uniform_share(0.1, 5000, 4999), 0.1);
+    assert!(stalled_uniform_share(0.0, 1, u32::MAX) <= 1.0);
+}
+
+#[test]
+fn the_exact_query_falls_back_to_informed_rrt_star_beyond_its_budget() {
+    let (grid, tasks) = tasks_of(MapFamily::Clutter, 6);
+    let c = CollisionChecker::new(&grid);
+    let (s, g) = tasks[0];
+    let optimum = optimal_path(&c, s, g).unwrap().unwrap().cost;
+    let query = |work| PointQuery {
+        start: s,
+        goal: g,
+        planner: PointPlanner::Exact,
+        opts: planning(&c, 3000),
+        star: RrtStarOptions::default(),
+        sampler: Sampler::Uniform,
+        exact_work: work,
+        keep_tree: false,
+    };
+    let exact = plan_point(&c, &query(QUERY_WORK), &mut stream(1, &[]));
+    assert_eq!((exact.used, exact.fell_back.as_deref()), (PointPlanner::Exact, None));
+    assert!((exact.result.cost.unwrap() - optimum).abs() < 1e-9);
+    let fallback = plan_point(&c, &query(10), &mut stream(1, &[]));
+    assert_eq!(fallback.used, PointPlanner::InformedRrtStar);
+    assert!(fallback.fell_back.as_deref().unwrap().contains("visibility tests"), "{:?}", fallback.fell_back);
+    let cost = fallback.result.cost.expect("informed RRT* finds a path in 3000 iterations");
+    assert!(cost >= optimum - 1e-9);
+    // Its times count the exact search before it.
+    assert!(fallback.result.seconds >= fallback.exact_seconds.unwrap());
+    assert_valid_path(&c, fallback.result.path.as_ref().unwrap(), s, g);
+}

@@ -145,15 +145,24 @@ pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
     for s in &r.sets {
         let c = s.connectivity.get("predicted");
         let eps = r.config.tightest_epsilon();
-        let speed = s.speedup("predicted", eps);
+        let speed = |m: &str| s.speedup(m, eps).map_or("-".into(), |(v, base)| format!("{v:.2} vs {base}"));
         println!(
-            "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  to (1+{eps})·c* ×{}",
+            "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  to (1+{eps})·c* ×{} end to end (×{} planner only)",
             s.name,
             s.tasks,
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.strict)),
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.paper)),
             s.iou.map_or("-".into(), |v| format!("{v:.3}")),
-            speed.map_or("-".into(), |(v, base)| format!("{v:.2} vs {base}")),
+            speed("predicted_concurrent"),
+            speed("predicted"),
+        );
+    }
+    if let Some(p) = &r.prediction {
+        println!(
+            "  prediction p50 {:.2} ms, p99 {:.2} ms per query (one thread; load {:.0} ms apart)",
+            p.p50_seconds * 1e3,
+            p.p99_seconds * 1e3,
+            p.load_seconds * 1e3
         );
     }
     println!("  report {}", out.join("report.md").display());

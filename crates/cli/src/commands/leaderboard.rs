@@ -31,7 +31,7 @@ pub fn run(a: LeaderboardArgs) -> anyhow::Result<()> {
     let f = |v: Option<f64>, pct: bool| {
         v.map_or("-".to_owned(), |x| if pct { format!("{:.1}%", 100.0 * x) } else { format!("{x:.3}") })
     };
-    println!("| rank | checkpoint | preset | strict | paper | IoU | speedup | unseen strict | eval set |");
+    println!("| rank | checkpoint | preset | strict | paper | IoU | speedup (end to end) | unseen strict | eval set |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for (i, e) in entries.iter().take(a.top).enumerate() {
         println!(

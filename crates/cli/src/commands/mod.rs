@@ -10,6 +10,7 @@ mod model;
 mod plan;
 mod retrain;
 mod run;
+mod serve;
 mod shards;
 pub(crate) mod train;
 
@@ -117,6 +118,8 @@ enum Command {
     Generate(generate::GenerateArgs),
     /// Plan a path on a map from a start to a goal.
     Plan(plan::PlanArgs),
+    /// Serve plan queries over HTTP (JSON), with maps and models loaded once.
+    Serve(serve::ServeArgs),
     /// Random maps: sample and draw them.
     #[command(subcommand)]
     Maps(maps::MapsCommand),
@@ -144,6 +147,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Generate(args) => generate::run(args),
         Command::Plan(args) => plan::run(args),
+        Command::Serve(args) => serve::run(args),
         Command::Maps(cmd) => maps::run(cmd),
         Command::Model(cmd) => model::run(cmd),
         Command::Shards(cmd) => shards::run(cmd),

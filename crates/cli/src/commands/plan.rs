@@ -7,16 +7,20 @@ use crate::exit::bad_input;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use lodestar_planner::{
-    CollisionChecker, PlanResult, RegionCells, RrtOptions, RrtStarOptions, Sampler, default_range, optimal_path, rrt,
-    rrt_star,
+    Arrival, CollisionChecker, PlanResult, PointPlan, PointPlanner, PointQuery, QUERY_WORK, RegionCells, RrtOptions,
+    RrtStarOptions, Sampler, default_range, optimal_path, plan_point,
 };
 use lodestar_world::picture::{Canvas, GREEN, GREY, ORANGE};
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, PngImport, Point, RegionMask, load_map, load_region_png};
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PlannerKind {
+    /// Point robot, its default: the exact shortest path (visibility graph + A*); falls back to
+    /// informed-rrt-star, and says so, when a map needs more than its work budget.
+    Exact,
     /// RRT: the first path found.
     Rrt,
     /// RRT*, uniform samples.
@@ -67,6 +71,11 @@ impl PlannerKind {
     pub(super) fn heuristic(self) -> bool {
         matches!(self, Self::HeuristicRrtStar | Self::HeuristicInformedRrtStar)
     }
+
+    /// The point planner of this name (`None` for the car-only ones).
+    fn point(self) -> Option<PointPlanner> {
+        PointPlanner::from_name(&self.name())
+    }
 }
 
 /// A query's start or goal: X,Y, or X,Y,θ for a car.
@@ -88,8 +97,8 @@ pub struct PlanArgs {
     /// Goal as X,Y in cells (a car: X,Y,θ).
     #[arg(long, value_parser = super::parse_query_pose, allow_hyphen_values = true)]
     goal: QueryPose,
-    /// Default: heuristic-informed-rrt-star with --checkpoint or --region, informed-rrt-star
-    /// otherwise; for a car, hybrid-informed.
+    /// Default: heuristic-informed-rrt-star with --checkpoint or --region, exact otherwise; for
+    /// a car, hybrid-informed.
     #[arg(long, value_enum)]
     planner: Option<PlannerKind>,
     /// The robot: a point, or a car with a rectangular footprint and a turning radius.
@@ -114,9 +123,15 @@ pub struct PlanArgs {
     /// its generator predicts the region, and the planner defaults to heuristic RRT*.
     #[arg(long)]
     checkpoint: Option<String>,
-    /// Share of uniform samples in heuristic RRT*.
+    /// Share of uniform samples in heuristic RRT* (heuristic-informed-rrt-star widens it while
+    /// the cost stalls, so a region around the wrong corridor cannot trap it).
     #[arg(long, default_value_t = 0.1)]
     mu: f64,
+    /// With --checkpoint: predict first, then switch the sampler to the region at this iteration
+    /// (reproducible to the byte). Without it the planner starts at once and switches when the
+    /// prediction, running beside it, arrives.
+    #[arg(long, requires = "checkpoint")]
+    region_at_iteration: Option<u32>,
     /// PNG map threshold: pixels darker than this are obstacles.
     #[arg(long, default_value_t = 128)]
     threshold: u8,
@@ -195,8 +210,13 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     let planner = a.planner.unwrap_or(if a.checkpoint.is_some() || a.region.is_some() {
         PlannerKind::HeuristicInformedRrtStar
     } else {
-        PlannerKind::InformedRrtStar
+        PlannerKind::Exact
     });
+    if planner == PlannerKind::Exact && (a.checkpoint.is_some() || a.region.is_some()) {
+        return Err(bad_input(
+            "--planner exact takes no --region or --checkpoint: drop them, or pick heuristic-informed-rrt-star",
+        ));
+    }
     let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
     let checker = CollisionChecker::new(&grid);
     check_point(&grid, &checker, start, "start", &a.map)?;
@@ -238,60 +258,69 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         stop_at_cost: a.target_cost,
         time_limit: Some(a.time),
         unsolved_time_limit: Some(a.give_up.max(a.time)),
-        informed: matches!(planner, PlannerKind::InformedRrtStar | PlannerKind::HeuristicInformedRrtStar),
+        informed: matches!(
+            planner,
+            PlannerKind::InformedRrtStar | PlannerKind::HeuristicInformedRrtStar | PlannerKind::Exact
+        ),
+        widen_on_stall: planner == PlannerKind::HeuristicInformedRrtStar,
         ..RrtStarOptions::default()
     };
-    let region = match (&a.region, &a.checkpoint, planner) {
-        (Some(path), _, _) => Some(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
-        (None, Some(location), _) => {
-            let source = super::open_checkpoint(location)?;
-            // The checkpoint's meta.json sets the threshold, point radius and repair.
-            let predictor = lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
-            let predicted = predictor.predict(&grid, start, goal, a.seed)?;
-            let shown = source.url.clone().unwrap_or_else(|| source.dir.display().to_string());
-            println!("region: {} of 64×64 pixels predicted by {shown}", predicted.mask.count());
-            Some(predicted.mask)
-        }
-        (None, None, p) if p.heuristic() => {
-            return Err(bad_input(format!("--planner {} needs --region FILE or --checkpoint DIR", p.name())));
-        }
-        (None, None, _) => None,
-    };
-    let region_cells = region.as_ref().map(|r| r.free_cells(&grid)).unwrap_or_default();
-    let region_cells = RegionCells::new(region_cells, grid.width(), start, goal);
-    let mut rng = stream(a.seed, &[]);
     let keep_tree = a.png.is_some();
-    let result = match planner {
-        PlannerKind::Rrt => rrt(&checker, start, goal, &opts, keep_tree, &mut rng),
-        PlannerKind::RrtStar | PlannerKind::InformedRrtStar => {
-            rrt_star(&checker, start, goal, &opts, &star, &Sampler::Uniform, keep_tree, &mut rng)
-        }
-        PlannerKind::HybridAStar | PlannerKind::HybridInformed => unreachable!("refused above"),
-        PlannerKind::HeuristicRrtStar | PlannerKind::HeuristicInformedRrtStar => {
-            if region_cells.is_empty() {
-                tracing::warn!("the region holds no free cell of the map; sampling uniformly");
+    let mut rng = stream(a.seed, &[]);
+    let query = PointQuery {
+        start,
+        goal,
+        planner: planner.point().expect("car planners are refused above"),
+        opts,
+        star,
+        sampler: Sampler::Uniform,
+        exact_work: QUERY_WORK,
+        keep_tree,
+    };
+    let (planned, region) = if planner == PlannerKind::Exact {
+        (plan_point(&checker, &query, &mut rng), None)
+    } else {
+        let region = match (&a.region, &a.checkpoint) {
+            (Some(path), _) => Guide::Given(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
+            (None, Some(location)) => Guide::Predicted(super::open_checkpoint(location)?),
+            (None, None) if planner.heuristic() => {
+                return Err(bad_input(format!("--planner {} needs --region FILE or --checkpoint DIR", planner.name())));
             }
-            let sampler = Sampler::Region { region: &region_cells, mu: a.mu };
-            rrt_star(&checker, start, goal, &opts, &star, &sampler, keep_tree, &mut rng)
-        }
+            (None, None) => Guide::None,
+        };
+        guided(&a, &grid, &checker, region, &query, &mut rng)?
     };
-    let optimum = match a.optimum.then(|| optimal_path(&checker, start, goal)) {
-        Some(Ok(o)) => o.map(|o| o.cost),
-        Some(Err(e)) => {
-            tracing::warn!("no exact optimum to compare with: {e}");
-            None
-        }
-        None => None,
+    let PointPlan { result, used, fell_back, exact_seconds } = planned;
+    let used = PlannerKind::from_str(used.name(), false).expect("every point planner is a CLI planner");
+    let optimum = match (used, a.optimum) {
+        (PlannerKind::Exact, _) => result.cost,
+        (_, true) => match optimal_path(&checker, start, goal) {
+            Ok(o) => o.map(|o| o.cost),
+            Err(e) => {
+                tracing::warn!("no exact optimum to compare with: {e}");
+                None
+            }
+        },
+        (_, false) => None,
     };
-    report(planner, &result, optimum, &opts);
+    if let Some(why) = &fell_back {
+        println!("exact: {why}; fell back to informed-rrt-star");
+    }
+    report(used, &result, optimum, &opts);
     if let Some(path) = &a.png {
-        draw(&grid, region.as_ref(), &result, start, goal, path)?;
+        draw(&grid, region.as_ref().map(|r| &r.mask), &result, start, goal, path)?;
     }
     if let Some(path) = &a.json {
         let doc = serde_json::json!({
             "map": a.map, "start": start, "goal": goal,
-            "planner": planner.name(), "options": opts, "rrt_star": star, "seed": a.seed,
+            "planner": used.name(), "requested_planner": planner.name(), "fell_back": fell_back,
+            "exact_seconds": exact_seconds,
+            "options": opts, "rrt_star": star, "seed": a.seed,
             "optimum": optimum, "result": result,
+            "region": region.as_ref().map(|r| serde_json::json!({
+                "source": r.source, "pixels": r.mask.count(),
+                "predict_seconds": r.predict_seconds, "arrived": result.region_arrived,
+            })),
         });
         lodestar_world::atomic_write(path, serde_json::to_string_pretty(&doc)?.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
@@ -299,7 +328,122 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Where a sampling planner's region comes from.
+enum Guide {
+    None,
+    Given(RegionMask),
+    Predicted(super::CheckpointSource),
+}
+
+/// The region a run sampled, for the report.
+struct ShownRegion {
+    mask: RegionMask,
+    source: String,
+    predict_seconds: Option<f64>,
+}
+
+/// A sampling planner, with its region given, predicted before planning
+/// (`--region-at-iteration`), or predicted while it plans.
+fn guided(
+    a: &PlanArgs,
+    grid: &Grid,
+    checker: &CollisionChecker,
+    guide: Guide,
+    query: &PointQuery<'_>,
+    rng: &mut lodestar_world::rng::StreamRng,
+) -> anyhow::Result<(PointPlan, Option<ShownRegion>)> {
+    let (start, goal) = (a.start.point, a.goal.point);
+    let planner = query.planner;
+    let run = |sampler: Sampler<'_>, rng: &mut lodestar_world::rng::StreamRng| {
+        plan_point(checker, &PointQuery { sampler, ..*query }, rng)
+    };
+    let cells_of = |mask: &RegionMask| RegionCells::new(mask.free_cells(grid), grid.width(), start, goal);
+    let warn_empty = |cells: &RegionCells| {
+        if cells.is_empty() {
+            tracing::warn!("the region holds no free cell of the map; sampling uniformly");
+        }
+    };
+    let guide = match guide {
+        Guide::Given(_) | Guide::Predicted(_) if !planner.heuristic() => {
+            tracing::warn!("--planner {} samples uniformly: the region is not used", planner.name());
+            Guide::None
+        }
+        other => other,
+    };
+    match guide {
+        Guide::None => Ok((run(Sampler::Uniform, rng), None)),
+        Guide::Given(mask) => {
+            let cells = cells_of(&mask);
+            warn_empty(&cells);
+            let result = run(Sampler::Region { region: &cells, mu: a.mu }, rng);
+            let source = a.region.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+            Ok((result, Some(ShownRegion { mask, source, predict_seconds: None })))
+        }
+        Guide::Predicted(source) => {
+            let shown = source.url.clone().unwrap_or_else(|| source.dir.display().to_string());
+            let seed = a.seed;
+            if let Some(at) = a.region_at_iteration {
+                let clock = std::time::Instant::now();
+                let predictor =
+                    lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
+                let mask = predictor.predict(grid, start, goal, seed)?.mask;
+                let predict_seconds = clock.elapsed().as_secs_f64();
+                println!("region: {} of 64×64 pixels predicted by {shown}, used from iteration {at}", mask.count());
+                let cells = cells_of(&mask);
+                warn_empty(&cells);
+                let result = run(Sampler::Late { arrival: Arrival::AtIteration(at, &cells), mu: a.mu }, rng);
+                let region = ShownRegion { mask, source: shown, predict_seconds: Some(predict_seconds) };
+                return Ok((result, Some(region)));
+            }
+            // The prediction (model load included) runs beside the planner, which starts
+            // uniform at once and switches when the region lands in `cell`.
+            let cell: Arc<OnceLock<RegionCells>> = Arc::new(OnceLock::new());
+            let predicting = {
+                let (cell, grid, dir) = (cell.clone(), grid.clone(), source.dir.clone());
+                std::thread::spawn(move || -> anyhow::Result<(RegionMask, f64)> {
+                    let clock = std::time::Instant::now();
+                    let predictor = lodestar_gan::RegionPredictor::load(&dir).map_err(|e| bad_input(e.to_string()))?;
+                    let mask = predictor.predict(&grid, start, goal, seed)?.mask;
+                    let _ = cell.set(RegionCells::new(mask.free_cells(&grid), grid.width(), start, goal));
+                    Ok((mask, clock.elapsed().as_secs_f64()))
+                })
+            };
+            let planned = run(Sampler::Late { arrival: Arrival::Signal(&cell), mu: a.mu }, rng);
+            // A prediction still running when the planner is done is not waited for.
+            if !predicting.is_finished() {
+                println!("region: still being predicted by {shown} when planning ended; the run sampled uniformly");
+                return Ok((planned, None));
+            }
+            let (mask, predict_seconds) =
+                predicting.join().map_err(|_| anyhow::anyhow!("the prediction thread panicked"))??;
+            match planned.result.region_arrived {
+                Some((it, at)) => println!(
+                    "region: {} of 64×64 pixels predicted by {shown} in {:.1} ms, used from iteration {it} ({:.1} ms)",
+                    mask.count(),
+                    predict_seconds * 1e3,
+                    at * 1e3
+                ),
+                None => println!(
+                    "region: {} of 64×64 pixels predicted by {shown} in {:.1} ms, after the planner's last iteration",
+                    mask.count(),
+                    predict_seconds * 1e3
+                ),
+            }
+            warn_empty(cell.get().expect("set by the finished prediction"));
+            Ok((planned, Some(ShownRegion { mask, source: shown, predict_seconds: Some(predict_seconds) })))
+        }
+    }
+}
+
 fn report(planner: PlannerKind, r: &PlanResult, optimum: Option<f64>, opts: &RrtOptions) {
+    if let (PlannerKind::Exact, Some(cost), Some(path)) = (planner, r.cost, &r.path) {
+        println!(
+            "exact: path found, cost {cost:.3} (the optimum), {} vertices, {:.3} ms (visibility graph)",
+            path.len(),
+            r.seconds * 1e3
+        );
+        return;
+    }
     let planner = planner.name();
     match r.cost {
         Some(cost) => {

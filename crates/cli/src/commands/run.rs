@@ -36,7 +36,8 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
     let head = report.headline().expect("one set");
     let c = head.connectivity.get("predicted");
     let eps = config.evaluation.tightest_epsilon();
-    let speedup = head.speedup("predicted", eps);
+    let speedup = head.speedup("predicted_concurrent", eps);
+    let planner_only = head.speedup("predicted", eps);
     let oracle = head.speedup("oracle", eps);
     let reached = |m: &str| head.near(m, eps).map(|n| n.reached_share);
     let pct = |v: Option<f64>| v.map_or("-".to_owned(), |x| format!("{:.1}%", 100.0 * x));
@@ -78,12 +79,23 @@ pub fn run(a: RunArgs) -> anyhow::Result<()> {
         head.dice.map_or("-".into(), |v| format!("{v:.3}"))
     );
     println!(
-        "| heuristic Informed RRT* to (1+{eps})·c*: time speedup vs {} (oracle), reached | {} ({}), {} |",
+        "| guided planning to (1+{eps})·c*, end to end: time speedup vs {}, reached | {}, {} |",
         speedup.map_or("-", |s| s.1),
         times(speedup.map(|s| s.0)),
-        times(oracle.map(|s| s.0)),
-        pct(reached("predicted"))
+        pct(reached("predicted_concurrent"))
     );
+    println!(
+        "| the planner alone (prediction left out), and the oracle region | {}, {} |",
+        times(planner_only.map(|s| s.0)),
+        times(oracle.map(|s| s.0)),
+    );
+    if let Some(p) = &report.prediction {
+        println!(
+            "| prediction per query (p50 / p99, one thread) | {:.2} / {:.2} ms |",
+            p.p50_seconds * 1e3,
+            p.p99_seconds * 1e3
+        );
+    }
     println!("| report | {} |", out.join("report.md").display());
     println!("| plots | {} |", out.join("plots").display());
     println!("| total time | {:.0} s |", started.elapsed().as_secs_f64());

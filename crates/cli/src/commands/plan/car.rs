@@ -30,10 +30,11 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         Some(PlannerKind::HybridAStar) => CarPlanner::HybridAStar,
         Some(PlannerKind::RrtStar | PlannerKind::HeuristicRrtStar) => CarPlanner::RrtStar,
         Some(PlannerKind::InformedRrtStar | PlannerKind::HeuristicInformedRrtStar) => CarPlanner::InformedRrtStar,
-        Some(PlannerKind::Rrt) => {
-            return Err(bad_input(
-                "--planner rrt plans for a point robot; a car takes hybrid-informed (the default), hybrid-a-star, rrt-star or informed-rrt-star",
-            ));
+        Some(p @ (PlannerKind::Rrt | PlannerKind::Exact)) => {
+            return Err(bad_input(format!(
+                "--planner {} plans for a point robot; a car takes hybrid-informed (the default), hybrid-a-star, rrt-star or informed-rrt-star",
+                p.name()
+            )));
         }
     };
     let heuristic = a.planner.is_some_and(PlannerKind::heuristic);
