@@ -490,14 +490,30 @@ impl Server {
             body.len()
         );
         s.write_all(head.as_bytes()).unwrap();
-        // A refused oversized body may close the connection before it is all sent.
-        let _ = s.write_all(body);
+        s.write_all(body).unwrap();
         let mut out = Vec::new();
         let _ = s.read_to_end(&mut out);
         let text = String::from_utf8_lossy(&out).into_owned();
         let status = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
         let body = text.split_once("\r\n\r\n").map(|x| x.1.to_owned()).unwrap_or_default();
         (status, body)
+    }
+
+    /// A request that declares a body of `length` bytes and sends none.
+    fn request_declaring(&self, method: &str, path: &str, length: usize) -> (u16, String) {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(&self.addr).unwrap();
+        s.set_read_timeout(Some(std::time::Duration::from_secs(60))).unwrap();
+        let head = format!(
+            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {length}\r\nConnection: close\r\n\r\n",
+            self.addr
+        );
+        s.write_all(head.as_bytes()).unwrap();
+        let mut out = Vec::new();
+        let _ = s.read_to_end(&mut out);
+        let text = String::from_utf8_lossy(&out).into_owned();
+        let status = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+        (status, text.split_once("\r\n\r\n").map(|x| x.1.to_owned()).unwrap_or_default())
     }
 
     fn plan(&self, query: serde_json::Value) -> (u16, serde_json::Value) {
@@ -593,8 +609,10 @@ fn serve_answers_concurrent_queries_and_refuses_bad_ones_by_field() {
     }
     let (status, body) = server.request("POST", "/v1/plan", b"{not json");
     assert_eq!(status, 400, "{body}");
-    let (status, _) = server.request("POST", "/v1/plan", &vec![b' '; 1 << 20]);
-    assert_eq!(status, 413, "a body over --max-body is refused");
+    // A body over --max-body is refused by its declared length, before it is sent.
+    let (status, body) = server.request_declaring("POST", "/v1/plan", 1 << 20);
+    assert_eq!(status, 413, "{body}");
+    assert!(body.contains("--max-body"), "{body}");
     // The metrics count what happened, in Prometheus' text format.
     let (status, metrics) = server.request("GET", "/metrics", b"");
     assert_eq!(status, 200);

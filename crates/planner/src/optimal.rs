@@ -89,6 +89,34 @@ pub struct OptimumTooCostly {
     pub limit: u64,
 }
 
+/// Work units per probe of [`probed_blocked`] (a cell lookup at a scattered address).
+pub const PROBE_WORK: u64 = 4;
+
+/// Levels of [`probed_blocked`]'s probes: the points at 1/2, then 1/4 and 3/4, … 15/16.
+const PROBE_LEVELS: u32 = 4;
+
+/// Whether a probe point of the segment `a`–`b` lies strictly inside an obstacle cell, which
+/// proves a collision (a point on a cell's boundary proves nothing and is skipped), and the
+/// probes spent. `false` leaves the segment to the exact test.
+fn probed_blocked(checker: &CollisionChecker, a: Point, b: Point) -> (bool, u64) {
+    let mut probes = 0;
+    // About one probe per two cells at most: a short segment's walk is cheaper than probes.
+    let cells = (b.x - a.x).abs() + (b.y - a.y).abs();
+    let levels = PROBE_LEVELS.min(cells.max(1.0).log2() as u32);
+    for level in 1..=levels {
+        let parts = 1u32 << level;
+        for k in (1..parts).step_by(2) {
+            probes += 1;
+            let t = k as f64 / parts as f64;
+            let (x, y) = (a.x + (b.x - a.x) * t, a.y + (b.y - a.y) * t);
+            if x.fract() != 0.0 && y.fract() != 0.0 && checker.is_obstacle(x.floor() as i64, y.floor() as i64) {
+                return (true, probes);
+            }
+        }
+    }
+    (false, probes)
+}
+
 /// The exact optimum from `start` to `goal`, `Ok(None)` when no path exists, or an error when
 /// the search exceeds [`OPTIMUM_WORK`].
 pub fn optimal_path(
@@ -159,7 +187,13 @@ pub fn optimal_path_within(
             if cu.is_some_and(|c| !c.tangent(d)) || cv.is_some_and(|c| !c.tangent(d)) {
                 continue;
             }
-            // A segment test walks the cells it crosses: count them, so the budget bounds time.
+            // Most corner pairs of a large map do not see each other: a few probes prove that
+            // cheaply; the rest walk the cells they cross, counted so the budget bounds time.
+            let (blocked, probes) = probed_blocked(checker, pu, pv);
+            work += PROBE_WORK * probes;
+            if blocked {
+                continue;
+            }
             work += SEGMENT_WORK_PER_CELL * (d.x.abs() + d.y.abs() + 1.0) as u64;
             if checker.segment_free(pu, pv) {
                 g[v] = tentative;

@@ -105,8 +105,10 @@ pub const STALL_MIN_ITERATIONS: u32 = 1000;
 /// (at least [`STALL_MIN_ITERATIONS`]). The schedule doubles, so a trapped run is uniform within
 /// a constant factor of its iterations, and a run that keeps improving keeps its region.
 pub fn stalled_uniform_share(mu: f64, at: u32, since: u32) -> f64 {
-    let stretches = since / at.max(STALL_MIN_ITERATIONS);
-    1.0 - (1.0 - mu) * 0.5f64.powi(stretches.min(60) as i32)
+    match since / at.max(STALL_MIN_ITERATIONS) {
+        0 => mu,
+        stretches => 1.0 - (1.0 - mu) * 0.5f64.powi(stretches.min(60) as i32),
+    }
 }
 
 /// The best cost improved at this point of a run.

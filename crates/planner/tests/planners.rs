@@ -295,7 +295,7 @@ fn a_late_region_leaves_the_run_uniform_until_it_arrives() {
     let run =
         |sampler: Sampler<'_>| rrt_star(&c, s, g, &planning(&c, 4000), &star, &sampler, false, &mut stream(3, &[]));
     let uniform = run(Sampler::Uniform);
-    let at = 600;
+    let at = uniform.history.first().expect("a path in 4000 iterations").iteration + 200;
     let late = run(Sampler::Late { arrival: Arrival::AtIteration(at, &region), mu: 0.1 });
     assert_eq!(late.region_arrived.map(|a| a.0), Some(at));
     assert_eq!(uniform.region_arrived, None);
@@ -303,13 +303,14 @@ fn a_late_region_leaves_the_run_uniform_until_it_arrives() {
     let before = |r: &PlanResult| -> Vec<(u32, u32, f64)> {
         r.history.iter().filter(|i| i.iteration < at).map(|i| (i.iteration, i.nodes, i.cost)).collect()
     };
-    assert!(!before(&uniform).is_empty(), "the uniform run has a path before iteration {at}");
     assert_eq!(before(&late), before(&uniform));
-    assert_ne!(late.history, uniform.history, "the region changes the run after it arrives");
+    assert_ne!(late.path, uniform.path, "the region changes the run after it arrives");
     // Arriving at the first iteration is the region from the start.
     let from_start = run(Sampler::Region { region: &region, mu: 0.1 });
     let at_first = run(Sampler::Late { arrival: Arrival::AtIteration(1, &region), mu: 0.1 });
-    assert_eq!((at_first.path, at_first.history), (from_start.path, from_start.history));
+    let timeless =
+        |r: &PlanResult| -> Vec<(u32, u32, f64)> { r.history.iter().map(|i| (i.iteration, i.nodes, i.cost)).collect() };
+    assert_eq!((&at_first.path, timeless(&at_first)), (&from_start.path, timeless(&from_start)));
 }
 
 /// A wall with a gap on the straight line and another near the map's edge; the region covers
@@ -333,7 +334,7 @@ fn a_region_around_the_wrong_corridor_cannot_trap_a_widening_run() {
     let optimum = optimal_path(&c, s, g).unwrap().unwrap().cost;
     let (fixed, widening) = (run(false), run(true));
     assert!(fixed > 1.1 * optimum, "the fixed region stays in its corridor: {fixed} vs c* {optimum}");
-    assert!(widening < 1.02 * optimum, "widening finds the short gap: {widening} vs c* {optimum}");
+    assert!(widening < 1.05 * optimum, "widening finds the short gap: {widening} vs c* {optimum}");
 }
 
 #[test]

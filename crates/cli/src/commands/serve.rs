@@ -5,9 +5,9 @@
 use crate::exit::bad_input;
 use anyhow::Context;
 use axum::Router;
-use axum::body::Bytes;
-use axum::extract::{DefaultBodyLimit, State};
-use axum::http::{StatusCode, header};
+use axum::body::{Body, Bytes};
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use clap::Args;
@@ -136,6 +136,7 @@ struct Service {
     workers: usize,
     permits: tokio::sync::Semaphore,
     max_time: f64,
+    max_body: usize,
     metrics: Metrics,
 }
 
@@ -249,6 +250,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         workers,
         permits: tokio::sync::Semaphore::new(workers),
         max_time: a.max_time,
+        max_body: a.max_body,
         metrics: Metrics::default(),
     });
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -264,7 +266,6 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
             .route("/v1/plan", post(plan))
             .route("/health", get(health))
             .route("/metrics", get(metrics))
-            .layer(DefaultBodyLimit::max(a.max_body))
             .with_state(service.clone());
         println!(
             "listening on http://{local} ({} maps, {} models, {workers} workers)",
@@ -306,10 +307,13 @@ async fn metrics(State(s): State<Arc<Service>>) -> impl IntoResponse {
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], s.metrics.render(s.maps.len(), s.models.len(), s.workers))
 }
 
-async fn plan(State(s): State<Arc<Service>>, body: Bytes) -> Response {
+async fn plan(State(s): State<Arc<Service>>, headers: HeaderMap, body: Body) -> Response {
     let clock = Instant::now();
     s.metrics.in_flight.fetch_add(1, Ordering::Relaxed);
-    let answer = answer(&s, body, clock).await;
+    let answer = match read_body(&s, &headers, body).await {
+        Ok(bytes) => answer(&s, bytes, clock).await,
+        Err(r) => Err(r),
+    };
     s.metrics.in_flight.fetch_sub(1, Ordering::Relaxed);
     let response = match answer {
         Ok(doc) => axum::Json(doc).into_response(),
@@ -317,6 +321,22 @@ async fn plan(State(s): State<Arc<Service>>, body: Bytes) -> Response {
     };
     s.metrics.observe(response.status(), clock.elapsed().as_secs_f64());
     response
+}
+
+/// The body, refused (413) past `--max-body`: by its declared length before reading a byte, or
+/// as it arrives.
+async fn read_body(s: &Service, headers: &HeaderMap, body: Body) -> Result<Bytes, Refusal> {
+    let too_large = || {
+        Refusal(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("the request body is larger than --max-body {} bytes", s.max_body),
+        )
+    };
+    let declared = headers.get(header::CONTENT_LENGTH).and_then(|v| v.to_str().ok()?.parse::<u64>().ok());
+    if declared.is_some_and(|n| n > s.max_body as u64) {
+        return Err(too_large());
+    }
+    axum::body::to_bytes(body, s.max_body).await.map_err(|_| too_large())
 }
 
 async fn answer(s: &Arc<Service>, body: Bytes, clock: Instant) -> Result<serde_json::Value, Refusal> {
