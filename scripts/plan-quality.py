@@ -73,7 +73,8 @@ def plan(lodestar, path, s, g, work, extra):
 
 def summarise(name, results):
     found = [r for r in results if r["cost"] is not None]
-    ratios = sorted(r["cost"] / r["optimum"] for r in found)
+    # A query whose optimum exceeds even --optimum's budget has no ratio.
+    ratios = sorted(r["cost"] / r["optimum"] for r in found if r["optimum"] is not None)
     secs = [r["seconds"] for r in results]
     p90 = ratios[min(len(ratios) - 1, int(0.9 * len(ratios)))] if ratios else float("nan")
     fell_back = sum(r["fell_back"] for r in results)

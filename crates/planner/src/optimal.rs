@@ -68,18 +68,18 @@ impl Ord for Open {
     }
 }
 
-/// Work units the search may spend before it gives up ([`optimal_path`]'s budget): about a
-/// second here. A unit is one node pair examined, a segment test [`SEGMENT_WORK_PER_CELL`] per
+/// Work units the search may spend before it gives up ([`optimal_path`]'s budget): a few
+/// seconds here (the hardest MovingAI queries need about one). A unit is one node pair examined, a segment test [`SEGMENT_WORK_PER_CELL`] per
 /// cell it may cross. A 201×201 map needs well under 1% of it; a large map with tens of
 /// thousands of convex corners could otherwise run for hours.
-pub const OPTIMUM_WORK: u64 = 1_000_000_000;
+pub const OPTIMUM_WORK: u64 = 4_000_000_000;
 
 /// Work units per cell a segment test may cross (a cell step costs about this many node pairs).
 pub const SEGMENT_WORK_PER_CELL: u64 = 8;
 
 /// The work budget of a planning query (`lodestar plan --planner exact`, the evaluator's exact
 /// baseline): about 20 ms here. A query that needs more falls back to a sampling planner.
-pub const QUERY_WORK: u64 = 20_000_000;
+pub const QUERY_WORK: u64 = 6_000_000;
 
 /// The search would take more than its budget.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

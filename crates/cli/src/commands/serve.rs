@@ -427,7 +427,7 @@ impl Checked {
         let (grid, checker) = (&map.grid, &map.checker);
         let point = |field: &str, [x, y]: [f64; 2]| -> Result<Point, Refusal> {
             let p = Point::new(x, y);
-            if !(x.is_finite() && y.is_finite()) || !grid.contains(p) {
+            if !(x.is_finite() && y.is_finite() && grid.contains(p)) {
                 return Err(bad(format!(
                     "`{field}`: [{x}, {y}] is off the map {:?} ({}×{} cells)",
                     r.map,
