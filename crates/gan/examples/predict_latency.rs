@@ -1,0 +1,60 @@
+//! Prediction latency as a user pays it per query: a checkpoint loaded once, then one query at
+//! a time (batch 1) on a one-thread pool, on the first task of seeded maps of the five families
+//! (201×201). Prints the load time and p50 / p99 of the whole `predict` (rasterising, the
+//! network, threshold and repair, the region's map cells).
+//!
+//! `cargo run --release -p lodestar-gan --example predict_latency -- [CHECKPOINT_DIR]
+//! [--queries N]` (default `models/near-optimal-tight-small`, 100 queries).
+
+use lodestar_gan::RegionPredictor;
+use lodestar_world::rng::stream;
+use lodestar_world::{MapFamily, TaskOptions, sample_tasks};
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let dir = args
+        .iter()
+        .find(|a| !a.starts_with("--") && a.parse::<usize>().is_err())
+        .map_or_else(|| PathBuf::from("models/near-optimal-tight-small"), PathBuf::from);
+    let queries: usize = args.windows(2).find(|w| w[0] == "--queries").map_or(100, |w| w[1].parse().expect("a count"));
+    let clock = Instant::now();
+    let predictor = RegionPredictor::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    let load = clock.elapsed().as_secs_f64();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
+    let mut cases = Vec::new();
+    for i in 0..queries as u64 {
+        let family = MapFamily::ALL[i as usize % MapFamily::ALL.len()];
+        let grid = family.generate(201, 201, &mut stream(77, &[i]));
+        let opts = TaskOptions { min_tasks: 1, max_tasks: 1, ..TaskOptions::default() };
+        if let Some(t) = sample_tasks(&grid, &opts, &mut stream(77, &[i, 1])).ok().and_then(|t| t.into_iter().next()) {
+            cases.push((grid, t.start, t.goal));
+        }
+    }
+    // One untimed query first: first-touch page faults.
+    let (g, s, t) = &cases[0];
+    pool.install(|| predictor.predict(g, *s, *t, 0)).expect("a prediction");
+    let mut whole = Vec::new();
+    for (k, (grid, start, goal)) in cases.iter().enumerate() {
+        let clock = Instant::now();
+        let region = pool.install(|| predictor.predict(grid, *start, *goal, k as u64)).expect("a prediction");
+        whole.push(clock.elapsed().as_secs_f64());
+        std::hint::black_box(region);
+    }
+    let ms = |v: f64| v * 1e3;
+    println!(
+        "{} ({}): load {:.1} ms; batch 1, one thread, {} queries on 201×201 maps: p50 {:.2} ms, p99 {:.2} ms",
+        dir.display(),
+        predictor.preset().name(),
+        ms(load),
+        whole.len(),
+        ms(percentile(&mut whole.clone(), 0.5)),
+        ms(percentile(&mut whole, 0.99)),
+    );
+}
