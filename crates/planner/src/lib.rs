@@ -1,8 +1,9 @@
 //! Planning on occupancy grids: exact segment collision checking, a nearest-neighbour index,
 //! RRT, RRT*, Informed RRT* and their heuristic forms (sampling a region with probability
-//! 1 − μ), per-run statistics,
-//! the exact optimal cost of a task (visibility graph), and the ground truth of a task (the union
-//! of many RRT paths).
+//! 1 − μ, widened while the cost stalls; a region may arrive mid-run), per-run statistics,
+//! the exact optimum of a task (visibility graph, its work counted and capped), one point query
+//! whichever planner answers it ([`plan_point`]), and the ground truth of a task (the union of
+//! many RRT paths).
 //!
 //! For a car-like robot ([`car`]): Dubins and Reeds–Shepp steering, footprint checking along
 //! curves, Hybrid A* and RRT* / Informed RRT* in SE(2).
