@@ -47,14 +47,29 @@ fn main() {
         whole.push(clock.elapsed().as_secs_f64());
         std::hint::black_box(region);
     }
+    // The same queries without the repair: what the network and the read-out cost alone.
+    let mut bare = predictor;
+    bare.repair = lodestar_world::Repair::None;
+    let mut unrepaired = Vec::new();
+    for (k, (grid, start, goal)) in cases.iter().enumerate() {
+        let clock = Instant::now();
+        let region = pool.install(|| bare.predict(grid, *start, *goal, k as u64)).expect("a prediction");
+        unrepaired.push(clock.elapsed().as_secs_f64());
+        std::hint::black_box(region);
+    }
     let ms = |v: f64| v * 1e3;
     println!(
         "{} ({}): load {:.1} ms; batch 1, one thread, {} queries on 201×201 maps: p50 {:.2} ms, p99 {:.2} ms",
         dir.display(),
-        predictor.preset().name(),
+        bare.preset().name(),
         ms(load),
         whole.len(),
         ms(percentile(&mut whole.clone(), 0.5)),
         ms(percentile(&mut whole, 0.99)),
+    );
+    println!(
+        "the same without the checkpoint's repair: p50 {:.2} ms, p99 {:.2} ms",
+        ms(percentile(&mut unrepaired.clone(), 0.5)),
+        ms(percentile(&mut unrepaired, 0.99)),
     );
 }
