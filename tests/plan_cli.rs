@@ -37,6 +37,17 @@ fn first_task(dir: &Path) -> (String, String) {
     (p(&t["start"]), p(&t["goal"]))
 }
 
+/// `lodestar plan --map MAP --start S --goal G` with `extra` flags and `--json` into `dir`:
+/// the output and the JSON (null when the command wrote none).
+fn plan_json(dir: &Path, map: &str, s: &str, g: &str, extra: &[&str]) -> (std::process::Output, serde_json::Value) {
+    let json = dir.join("plan.json");
+    let _ = std::fs::remove_file(&json);
+    let query = ["plan", "--map", map, "--start", s, "--goal", g, "--json", json.to_str().unwrap()];
+    let o = lodestar(&[&query[..], extra].concat());
+    let doc = std::fs::read(&json).map_or(serde_json::Value::Null, |b| serde_json::from_slice(&b).unwrap());
+    (o, doc)
+}
+
 #[test]
 fn plan_on_a_sampled_map_with_every_planner() {
     let dir = tempfile::tempdir().unwrap();
@@ -85,14 +96,11 @@ fn the_default_planner_is_the_exact_optimum() {
     let dir = tempfile::tempdir().unwrap();
     let map = sample_map(dir.path());
     let (s, g) = first_task(dir.path());
-    let json = dir.path().join("plan.json");
-    let o =
-        lodestar(&["plan", "--map", &map, "--start", &s, "--goal", &g, "--optimum", "--json", json.to_str().unwrap()]);
+    let (o, doc) = plan_json(dir.path(), &map, &s, &g, &["--optimum"]);
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
     assert!(out.starts_with("exact: path found"), "{out}");
     assert!(out.contains("(the optimum)"), "{out}");
-    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(doc["planner"], "exact");
     assert_eq!(doc["fell_back"], serde_json::Value::Null);
     let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
@@ -123,25 +131,11 @@ fn the_exact_planner_falls_back_on_a_map_beyond_its_budget() {
         }
     }
     img.save(&path).unwrap();
-    let json = dir.path().join("plan.json");
-    let o = lodestar(&[
-        "plan",
-        "--map",
-        path.to_str().unwrap(),
-        "--start",
-        "0.5,0.5",
-        "--goal",
-        "448.5,447.5",
-        "--time",
-        "0.05",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let (o, doc) = plan_json(dir.path(), path.to_str().unwrap(), "0.5,0.5", "448.5,447.5", &["--time", "0.05"]);
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
     assert!(out.contains("fell back to informed-rrt-star"), "{out}");
     assert!(out.contains("informed-rrt-star: path found"), "{out}");
-    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(doc["planner"], "informed-rrt-star");
     assert_eq!(doc["requested_planner"], "exact");
     assert!(doc["fell_back"].as_str().unwrap().contains("visibility tests"), "{}", doc["fell_back"]);
@@ -152,26 +146,11 @@ fn informed_rrt_star_gives_a_near_optimal_path_and_times_its_improvements() {
     let dir = tempfile::tempdir().unwrap();
     let map = sample_map(dir.path());
     let (s, g) = first_task(dir.path());
-    let json = dir.path().join("plan.json");
-    let o = lodestar(&[
-        "plan",
-        "--map",
-        &map,
-        "--start",
-        &s,
-        "--goal",
-        &g,
-        "--planner",
-        "informed-rrt-star",
-        "--optimum",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let (o, doc) = plan_json(dir.path(), &map, &s, &g, &["--planner", "informed-rrt-star", "--optimum"]);
     assert!(o.status.success(), "{}", text(&o));
     let out = text(&o);
     assert!(out.starts_with("informed-rrt-star: path found"), "{out}");
     assert!(out.contains("first path:") && out.contains("last improvement:"), "{out}");
-    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(doc["planner"], "informed-rrt-star");
     assert!((doc["options"]["step"].as_f64().unwrap() - 0.2 * 201f64.hypot(201.0)).abs() < 1e-9, "OMPL's range");
     assert_eq!(doc["rrt_star"]["time_limit"], 0.25);
@@ -282,8 +261,7 @@ fn every_shipped_model_answers_a_query() {
     shipped.sort();
     assert!(!shipped.is_empty(), "no model under {}", models.display());
     for model in shipped {
-        let json = dir.path().join("guided.json");
-        let (model_arg, json_arg) = (model.to_str().unwrap(), json.to_str().unwrap());
+        let model_arg = model.to_str().unwrap();
         let guided: [&str; 7] = [
             "--planner",
             "heuristic-informed-rrt-star",
@@ -293,8 +271,7 @@ fn every_shipped_model_answers_a_query() {
             "--region-at-iteration",
             "1",
         ];
-        let query: [&str; 9] = ["plan", "--map", &map, "--start", &s, "--goal", &g, "--json", json_arg];
-        let o = lodestar(&[&query[..], &guided[..]].concat());
+        let (o, doc) = plan_json(dir.path(), &map, &s, &g, &guided);
         let out = text(&o);
         assert!(o.status.success(), "{}: {out}", model.display());
         let pixels: u32 = out
@@ -303,18 +280,16 @@ fn every_shipped_model_answers_a_query() {
             .unwrap_or_else(|| panic!("{}: no region line in {out}", model.display()));
         assert!(pixels > 0, "{}: an empty region", model.display());
         assert!(out.contains("path found"), "{}: {out}", model.display());
-        let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
         let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
         assert!(cost >= optimum - 1e-9 && cost <= 1.1 * optimum, "{}: cost {cost}, optimum {optimum}", model.display());
         assert_eq!(doc["result"]["region_arrived"][0], 1, "the region is used from iteration 1");
         // The same query with an iteration cap gives the same path twice: the switch is
         // deterministic.
-        let o = lodestar(&[&query[..], &guided[..], &["--max-iterations", "3000"][..]].concat());
+        let capped = [&guided[..], &["--max-iterations", "3000"][..]].concat();
+        let (o, a) = plan_json(dir.path(), &map, &s, &g, &capped);
         assert!(o.status.success(), "{}", text(&o));
-        let a: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-        let o = lodestar(&[&query[..], &guided[..], &["--max-iterations", "3000"][..]].concat());
+        let (o, b) = plan_json(dir.path(), &map, &s, &g, &capped);
         assert!(o.status.success(), "{}", text(&o));
-        let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
         assert_eq!(a["result"]["path"], b["result"]["path"], "{}", model.display());
     }
 }
@@ -327,27 +302,11 @@ fn a_checkpoint_guides_the_planner_from_when_its_prediction_arrives() {
     let dir = tempfile::tempdir().unwrap();
     let map = sample_map(dir.path());
     let (s, g) = first_task(dir.path());
-    let json = dir.path().join("plan.json");
     // Three seconds: far more than a prediction takes, even on a loaded machine.
-    let o = lodestar(&[
-        "plan",
-        "--map",
-        &map,
-        "--start",
-        &s,
-        "--goal",
-        &g,
-        "--checkpoint",
-        model,
-        "--time",
-        "3",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
+    let (o, doc) = plan_json(dir.path(), &map, &s, &g, &["--checkpoint", model, "--time", "3"]);
     let out = text(&o);
     assert!(o.status.success(), "{out}");
     assert!(out.contains("used from iteration"), "{out}");
-    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(doc["planner"], "heuristic-informed-rrt-star");
     let (it, seconds) =
         (doc["result"]["region_arrived"][0].as_u64().unwrap(), doc["result"]["region_arrived"][1].as_f64().unwrap());
@@ -481,26 +440,16 @@ impl Server {
 
     /// One HTTP/1.1 request on its own connection: (status, body).
     fn request(&self, method: &str, path: &str, body: &[u8]) -> (u16, String) {
-        use std::io::{Read, Write};
-        let mut s = std::net::TcpStream::connect(&self.addr).unwrap();
-        s.set_read_timeout(Some(std::time::Duration::from_secs(60))).unwrap();
-        let head = format!(
-            "{method} {path} HTTP/1.1\r\nHost: {}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
-            self.addr,
-            body.len()
-        );
-        s.write_all(head.as_bytes()).unwrap();
-        s.write_all(body).unwrap();
-        let mut out = Vec::new();
-        let _ = s.read_to_end(&mut out);
-        let text = String::from_utf8_lossy(&out).into_owned();
-        let status = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-        let body = text.split_once("\r\n\r\n").map(|x| x.1.to_owned()).unwrap_or_default();
-        (status, body)
+        self.exchange(method, path, body.len(), body)
     }
 
     /// A request that declares a body of `length` bytes and sends none.
     fn request_declaring(&self, method: &str, path: &str, length: usize) -> (u16, String) {
+        self.exchange(method, path, length, b"")
+    }
+
+    /// Sends a request declaring `length` body bytes and then `body`: (status, response body).
+    fn exchange(&self, method: &str, path: &str, length: usize, body: &[u8]) -> (u16, String) {
         use std::io::{Read, Write};
         let mut s = std::net::TcpStream::connect(&self.addr).unwrap();
         s.set_read_timeout(Some(std::time::Duration::from_secs(60))).unwrap();
@@ -509,6 +458,7 @@ impl Server {
             self.addr
         );
         s.write_all(head.as_bytes()).unwrap();
+        s.write_all(body).unwrap();
         let mut out = Vec::new();
         let _ = s.read_to_end(&mut out);
         let text = String::from_utf8_lossy(&out).into_owned();
@@ -545,19 +495,8 @@ fn serve_answers_concurrent_queries_and_refuses_bad_ones_by_field() {
     let (status, doc) = server.plan(serde_json::json!({ "map": "corridors", "start": start, "goal": goal }));
     assert_eq!(status, 200, "{doc}");
     assert_eq!(doc["planner"], "exact");
-    let o = lodestar(&[
-        "plan",
-        "--map",
-        &map,
-        "--start",
-        &s,
-        "--goal",
-        &g,
-        "--json",
-        dir.path().join("p.json").to_str().unwrap(),
-    ]);
+    let (o, cli) = plan_json(dir.path(), &map, &s, &g, &[]);
     assert!(o.status.success(), "{}", text(&o));
-    let cli: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("p.json")).unwrap()).unwrap();
     assert_eq!(doc["cost"], cli["result"]["cost"], "the service and the CLI share one entry point");
     // Guided: the prediction's and the planner's times are both reported.
     let guided = serde_json::json!({ "map": "corridors", "start": start, "goal": goal, "model": "tight", "time": 0.3 });

@@ -40,23 +40,24 @@ fn main() {
     // One untimed query first: first-touch page faults.
     let (g, s, t) = &cases[0];
     pool.install(|| predictor.predict(g, *s, *t, 0)).expect("a prediction");
-    let mut whole = Vec::new();
-    for (k, (grid, start, goal)) in cases.iter().enumerate() {
-        let clock = Instant::now();
-        let region = pool.install(|| predictor.predict(grid, *start, *goal, k as u64)).expect("a prediction");
-        whole.push(clock.elapsed().as_secs_f64());
-        std::hint::black_box(region);
-    }
+    // Each query's time, one at a time on the one-thread pool.
+    let time_all = |p: &RegionPredictor| -> Vec<f64> {
+        cases
+            .iter()
+            .enumerate()
+            .map(|(k, (grid, start, goal))| {
+                let clock = Instant::now();
+                let region = pool.install(|| p.predict(grid, *start, *goal, k as u64)).expect("a prediction");
+                std::hint::black_box(region);
+                clock.elapsed().as_secs_f64()
+            })
+            .collect()
+    };
+    let mut whole = time_all(&predictor);
     // The same queries without the repair: what the network and the read-out cost alone.
     let mut bare = predictor;
     bare.repair = lodestar_world::Repair::None;
-    let mut unrepaired = Vec::new();
-    for (k, (grid, start, goal)) in cases.iter().enumerate() {
-        let clock = Instant::now();
-        let region = pool.install(|| bare.predict(grid, *start, *goal, k as u64)).expect("a prediction");
-        unrepaired.push(clock.elapsed().as_secs_f64());
-        std::hint::black_box(region);
-    }
+    let mut unrepaired = time_all(&bare);
     let ms = |v: f64| v * 1e3;
     println!(
         "{} ({}): load {:.1} ms; batch 1, one thread, {} queries on 201×201 maps: p50 {:.2} ms, p99 {:.2} ms",

@@ -342,6 +342,21 @@ struct ShownRegion {
     predict_seconds: Option<f64>,
 }
 
+/// Loads a checkpoint and predicts a query's region: its mask, its free map cells, and the
+/// seconds both took.
+fn predict_region(
+    dir: &Path,
+    grid: &Grid,
+    start: Point,
+    goal: Point,
+    seed: u64,
+) -> anyhow::Result<(RegionMask, Vec<u32>, f64)> {
+    let clock = std::time::Instant::now();
+    let predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
+    let region = predictor.predict(grid, start, goal, seed)?;
+    Ok((region.mask, region.cells, clock.elapsed().as_secs_f64()))
+}
+
 /// A sampling planner, with its region given, predicted before planning
 /// (`--region-at-iteration`), or predicted while it plans.
 fn guided(
@@ -383,13 +398,9 @@ fn guided(
             let shown = source.url.clone().unwrap_or_else(|| source.dir.display().to_string());
             let seed = a.seed;
             if let Some(at) = a.region_at_iteration {
-                let clock = std::time::Instant::now();
-                let predictor =
-                    lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
-                let mask = predictor.predict(grid, start, goal, seed)?.mask;
-                let predict_seconds = clock.elapsed().as_secs_f64();
+                let (mask, cells, predict_seconds) = predict_region(&source.dir, grid, start, goal, seed)?;
                 println!("region: {} of 64×64 pixels predicted by {shown}, used from iteration {at}", mask.count());
-                let cells = cells_of(&mask);
+                let cells = RegionCells::new(cells, grid.width(), start, goal);
                 warn_empty(&cells);
                 let result = run(Sampler::Late { arrival: Arrival::AtIteration(at, &cells), mu: a.mu }, rng);
                 let region = ShownRegion { mask, source: shown, predict_seconds: Some(predict_seconds) };
@@ -401,11 +412,9 @@ fn guided(
             let predicting = {
                 let (cell, grid, dir) = (cell.clone(), grid.clone(), source.dir.clone());
                 std::thread::spawn(move || -> anyhow::Result<(RegionMask, f64)> {
-                    let clock = std::time::Instant::now();
-                    let predictor = lodestar_gan::RegionPredictor::load(&dir).map_err(|e| bad_input(e.to_string()))?;
-                    let mask = predictor.predict(&grid, start, goal, seed)?.mask;
-                    let _ = cell.set(RegionCells::new(mask.free_cells(&grid), grid.width(), start, goal));
-                    Ok((mask, clock.elapsed().as_secs_f64()))
+                    let (mask, cells, seconds) = predict_region(&dir, &grid, start, goal, seed)?;
+                    let _ = cell.set(RegionCells::new(cells, grid.width(), start, goal));
+                    Ok((mask, seconds))
                 })
             };
             let planned = run(Sampler::Late { arrival: Arrival::Signal(&cell), mu: a.mu }, rng);

@@ -61,7 +61,7 @@ pub struct ServeArgs {
 
 /// A map loaded once: its grid, collision checker and connected components.
 struct ServedMap {
-    grid: Arc<Grid>,
+    grid: Grid,
     checker: CollisionChecker,
     components: Components,
 }
@@ -228,7 +228,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
         }
         let checker = CollisionChecker::new(&grid);
         let components = grid.components();
-        if maps.insert(name.clone(), ServedMap { grid: Arc::new(grid), checker, components }).is_some() {
+        if maps.insert(name.clone(), ServedMap { grid, checker, components }).is_some() {
             return Err(bad_input(format!("two maps are named {name:?}")));
         }
     }
@@ -384,31 +384,17 @@ struct Checked {
 
 impl Checked {
     fn of(s: &Service, r: PlanRequest) -> Result<Self, Refusal> {
-        let map = s.maps.get(&r.map).ok_or_else(|| {
-            Refusal(
-                StatusCode::NOT_FOUND,
-                format!(
-                    "`map`: {:?} is not served (served: {})",
-                    r.map,
-                    s.maps.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            )
-        })?;
+        let not_served = |field: &str, name: &str, served: Vec<&String>| {
+            let served: Vec<&str> = served.into_iter().map(String::as_str).collect();
+            let served = if served.is_empty() { "none".to_owned() } else { served.join(", ") };
+            Refusal(StatusCode::NOT_FOUND, format!("`{field}`: {name:?} is not served (served: {served})"))
+        };
+        let map = s.maps.get(&r.map).ok_or_else(|| not_served("map", &r.map, s.maps.keys().collect()))?;
         let model = match &r.model {
             None => None,
-            Some(name) => Some(s.models.get(name).cloned().ok_or_else(|| {
-                Refusal(
-                    StatusCode::NOT_FOUND,
-                    format!(
-                        "`model`: {name:?} is not served (served: {})",
-                        if s.models.is_empty() {
-                            "none".to_owned()
-                        } else {
-                            s.models.keys().cloned().collect::<Vec<_>>().join(", ")
-                        }
-                    ),
-                )
-            })?),
+            Some(name) => {
+                Some(s.models.get(name).cloned().ok_or_else(|| not_served("model", name, s.models.keys().collect()))?)
+            }
         };
         let planner = match &r.planner {
             None if model.is_some() => PointPlanner::HeuristicInformedRrtStar,
