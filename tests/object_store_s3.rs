@@ -26,24 +26,49 @@ impl Drop for Moto {
     }
 }
 
+/// A moto server on a free port with the test bucket made. A port can be taken between the probe
+/// and moto's bind, and moto can answer its first requests with an error while it loads its
+/// backends, so this retries the bucket's creation and starts over on a new port when the server
+/// exits (CI once saw "creating the bucket failed" on a server that was not ready).
 fn moto() -> Moto {
-    let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let child = Command::new("python3")
-        .args(["-m", "moto.server", "-H", "127.0.0.1", "-p", &port.to_string()])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("python3 -m moto.server (CI installs it: pip install 'moto[server]')");
-    let endpoint = format!("http://127.0.0.1:{port}");
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(start.elapsed() < Duration::from_secs(30), "moto did not start (pip install 'moto[server]')");
-        std::thread::sleep(Duration::from_millis(100));
+    let mut last = String::new();
+    for _attempt in 0..3 {
+        let port = TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let log = tempfile::NamedTempFile::new().unwrap();
+        let mut child = Command::new("python3")
+            .args(["-m", "moto.server", "-H", "127.0.0.1", "-p", &port.to_string()])
+            .stdout(Stdio::null())
+            .stderr(log.reopen().unwrap())
+            .spawn()
+            .expect("python3 -m moto.server (CI installs it: pip install 'moto[server]')");
+        let endpoint = format!("http://127.0.0.1:{port}");
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(60) {
+            if let Some(status) = child.try_wait().unwrap() {
+                last = format!("moto exited ({status}): {}", std::fs::read_to_string(log.path()).unwrap_or_default());
+                break;
+            }
+            // CreateBucket is a plain PUT on the bucket; moto answers 200 again for one it has.
+            let created = Command::new("curl")
+                .args(["-sf", "--max-time", "10", "-X", "PUT", &format!("{endpoint}/lodestar-test")])
+                .stdout(Stdio::null())
+                .status()
+                .unwrap();
+            if created.success() {
+                return Moto { child, endpoint };
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        if child.try_wait().unwrap().is_none() {
+            last = format!(
+                "moto did not create the bucket in 60 s: {}",
+                std::fs::read_to_string(log.path()).unwrap_or_default()
+            );
+            let _ = child.kill();
+            let _ = child.wait();
+        }
     }
-    // CreateBucket is a plain PUT on the bucket.
-    let ok = Command::new("curl").args(["-sf", "-X", "PUT", &format!("{endpoint}/lodestar-test")]).status().unwrap();
-    assert!(ok.success(), "creating the bucket failed");
-    Moto { child, endpoint }
+    panic!("could not start moto with the test bucket (pip install 'moto[server]'): {last}");
 }
 
 /// The store at `url`, as the test (not the binary) sees it.
@@ -234,7 +259,8 @@ fn a_run_in_the_store_survives_a_kill_mid_publish_and_resumes_to_the_same_bytes(
     assert!(text(&o).contains(&format!("{runs}/mid/step-000003 (step 3)")), "{}", text(&o));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     assert_eq!(report["checkpoint"], format!("{runs}/mid/step-000003"));
-    assert!(t.path().join("leaderboard.jsonl").is_file(), "the leaderboard goes here for a stored checkpoint");
+    assert!(out.join("leaderboard.jsonl").is_file(), "the leaderboard goes beside the report for a stored checkpoint");
+    assert!(!t.path().join("leaderboard.jsonl").exists(), "nothing is written into the working directory");
 
     // Shards on URLs: a dataset folder and one shard; a missing object is named.
     let url = "s3://lodestar-test/datasets/inspect";
