@@ -199,6 +199,17 @@ fn bad_checkpoints_and_maps_are_named_and_nothing_is_appended() {
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("model.point_radius"), "{}", text(&o));
     assert!(!board.exists(), "a failed evaluation must not touch the leaderboard");
+    // A checkpoint that is not a run's step (a shipped model) writes its leaderboard line beside
+    // its report, not into the working directory.
+    let shipped = copy_checkpoint(&ck, &t.path().join("models/shipped"));
+    ok(lodestar()
+        .current_dir(t.path())
+        .args(["eval", "--config", cfg.to_str().unwrap(), "--checkpoint", "models/shipped"])
+        .args(["--data", data.to_str().unwrap(), "--max-tasks", "2", "--rrt-star-tasks", "1", "--runs", "1"])
+        .output()
+        .unwrap());
+    assert!(shipped.join("eval/leaderboard.jsonl").is_file(), "the line goes beside the report");
+    assert!(!t.path().join("leaderboard.jsonl").exists(), "nothing is written into the working directory");
 }
 
 /// A copy of a checkpoint folder, to spoil.

@@ -341,4 +341,14 @@ fn fine_tuning_takes_the_weights_keeps_its_own_read_out_and_refuses_another_netw
     let o = train_with(cfg.to_str().unwrap(), &data, &ck, "other", &["--steps", "1"]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("model.preset"), "{}", text(&o));
+    assert!(text(&o).contains("remove `training.init_from`"), "the refusal names the fix: {}", text(&o));
+    // `--preset` on the command line asks for that network: a preset other than the fine-tuned
+    // model's trains from scratch with a notice (a newcomer's `train --preset tiny` on the
+    // embedded default, which fine-tunes a `small` model).
+    let o = train_with(cfg.to_str().unwrap(), &data, &ck, "fresh", &["--steps", "1", "--preset", "small"]);
+    let o = ok(o);
+    assert!(text(&o).contains("training from scratch"), "{}", text(&o));
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.join("fresh/step-000001/meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["model"]["preset"], "small", "{}", meta["model"]);
 }

@@ -38,6 +38,10 @@ pub enum TrainError {
         "{path}: `{field}` differs from this run's checkpoint (checkpoint {found}, now {expected}); resume with the same settings or start another --run"
     )]
     Mismatch { path: PathBuf, field: String, found: String, expected: String },
+    #[error(
+        "{path}: `{field}` differs from the model `training.init_from` names (it has {found}, this run asks for {expected}); set `{field}` = {found} to fine-tune it, or remove `training.init_from` to train from scratch"
+    )]
+    FineTuneMismatch { path: PathBuf, field: String, found: String, expected: String },
     #[error("{run}: already has checkpoints (latest {latest}); pass --resume to continue it, or choose another --run")]
     Exists { run: String, latest: String },
     #[error("step {step}: {what} is not finite ({value}); training stopped, the last good checkpoint is {last_good}")]
@@ -65,7 +69,7 @@ impl TrainError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             Self::Loader(l) => l.is_bad_input(),
-            Self::Mismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
+            Self::Mismatch { .. } | Self::FineTuneMismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
             Self::RunDir(r) => matches!(r, RunDirError::BadName(_) | RunDirError::BadPointer { .. }),
             Self::Remote(r) => r.is_bad_input(),
             _ => false,
@@ -390,9 +394,12 @@ impl<'a> Trainer<'a> {
             }
             v
         };
-        let same_model = |dir: &Path, meta: &CheckpointMeta| {
+        let same_model = |dir: &Path, meta: &CheckpointMeta, fine_tune: bool| {
             let (was, now) = (network(&meta.model), network(&opts.model));
             match diff("model", &was, &now) {
+                Some((field, found, expected)) if fine_tune => {
+                    Err(TrainError::FineTuneMismatch { path: dir.join("meta.json"), field, found, expected })
+                }
                 Some((field, found, expected)) => {
                     Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })
                 }
@@ -401,7 +408,7 @@ impl<'a> Trainer<'a> {
         };
         if let Some(dir) = &opts.init_from {
             let meta = CheckpointMeta::load(dir)?;
-            same_model(dir, &meta)?;
+            same_model(dir, &meta, false)?;
             gan.load(dir)?;
             optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
             step = meta.step;
@@ -410,7 +417,7 @@ impl<'a> Trainer<'a> {
             // Fine-tuning a new run: the weights only (a shipped model has no optimiser moments),
             // and the run counts its own steps from 0.
             let meta = CheckpointMeta::load(dir)?;
-            same_model(dir, &meta)?;
+            same_model(dir, &meta, true)?;
             gan.load(dir)?;
             tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
         }

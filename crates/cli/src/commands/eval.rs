@@ -7,7 +7,7 @@ use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, f
 use lodestar_generate::Dest;
 use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
-use lodestar_trainer::step_name;
+use lodestar_trainer::{parse_step_name, step_name};
 
 use super::{CheckpointSource, open_checkpoint};
 use std::path::{Path, PathBuf};
@@ -34,8 +34,8 @@ pub struct EvalArgs {
     /// eval/RUN-step-NNNNNN here).
     #[arg(long, conflicts_with = "checkpoints")]
     pub out: Option<PathBuf>,
-    /// The leaderboard to append to (default: leaderboard.jsonl two levels above the checkpoint,
-    /// i.e. checkpoints/leaderboard.jsonl; here for a checkpoint in an object store).
+    /// The leaderboard to append to (default: for a run's step RUNS/RUN/step-NNNNNN,
+    /// RUNS/leaderboard.jsonl; for any other checkpoint, leaderboard.jsonl beside the report).
     #[arg(long)]
     pub leaderboard: Option<PathBuf>,
     /// Override evaluation.runs.
@@ -74,8 +74,16 @@ pub fn eval_sets(
     Ok(sets)
 }
 
-fn default_leaderboard(checkpoint: &Path) -> PathBuf {
-    checkpoint.parent().and_then(Path::parent).unwrap_or(Path::new(".")).join("leaderboard.jsonl")
+/// Where a checkpoint's leaderboard line goes by default: a run's step (`RUNS/RUN/step-NNNNNN`)
+/// joins the leaderboard of its folder of runs (`RUNS/leaderboard.jsonl`); any other checkpoint
+/// (a shipped model, one fetched from a store) writes it beside its report, never into the
+/// working directory.
+fn default_leaderboard(checkpoint: &Path, out: &Path) -> PathBuf {
+    let is_step = checkpoint.file_name().and_then(|n| n.to_str()).is_some_and(|n| parse_step_name(n).is_some());
+    match checkpoint.parent().and_then(Path::parent) {
+        Some(runs) if is_step && !runs.as_os_str().is_empty() => runs.join("leaderboard.jsonl"),
+        _ => out.join("leaderboard.jsonl"),
+    }
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
@@ -112,15 +120,17 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let sets = eval_sets(&a.data, &a.data_unseen, &config)?;
     for source in checkpoints {
         let ck = &source.dir;
-        let (out, board) = match &source.url {
-            None => (ck.join("eval"), default_leaderboard(ck)),
+        let out = match &source.url {
+            None => ck.join("eval"),
             Some(_) => {
                 let meta = lodestar_gan::ModelMeta::load(ck).map_err(|e| bad_input(e.to_string()))?;
                 let name = meta.map_or_else(|| "checkpoint".to_owned(), |m| format!("{}-{}", m.run, step_name(m.step)));
-                (PathBuf::from("eval").join(name), PathBuf::from("leaderboard.jsonl"))
+                PathBuf::from("eval").join(name)
             }
         };
         let out = a.out.clone().unwrap_or(out);
+        // A fetched checkpoint lives in a temporary folder: its line goes beside the report.
+        let board = if source.url.is_some() { out.join("leaderboard.jsonl") } else { default_leaderboard(ck, &out) };
         let opts = EvalOptions {
             checkpoint: ck.clone(),
             out: out.clone(),

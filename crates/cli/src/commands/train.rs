@@ -60,6 +60,19 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
     let t = &mut config.training;
     if let Some(p) = args.preset {
         config.model.preset = p;
+        // The embedded default fine-tunes a shipped model; a preset other than its network
+        // cannot load those weights, so `--preset` asks for a fresh network instead.
+        if let Some(dir) = t.init_from.clone() {
+            let meta = lodestar_gan::ModelMeta::load(&dir).map_err(|e| bad_input(e.to_string()))?;
+            if let Some(from) = meta.filter(|m| m.model.preset != p) {
+                eprintln!(
+                    "note: --preset {p} differs from `training.init_from` ({}, a {} model): training from scratch",
+                    dir.display(),
+                    from.model.preset
+                );
+                t.init_from = None;
+            }
+        }
     }
     t.steps = args.steps.unwrap_or(t.steps);
     t.batch_size = args.batch_size.unwrap_or(t.batch_size);
