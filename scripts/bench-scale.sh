@@ -49,6 +49,10 @@ echo "$shards shards of pipeline/default.toml, one host (2 cores), moto on loopb
 stage generate workers
 stage index "$binary" shards index "$url"
 stage verify "$binary" shards verify "$url"
+# The same two on one thread: what the single-core manifest job did before it checked shards in
+# parallel (its requests still overlap).
+stage index-1t env RAYON_NUM_THREADS=1 "$binary" shards index "$url"
+stage verify-1t env RAYON_NUM_THREADS=1 "$binary" shards verify "$url"
 samples=$(sed -n 's/.*: \([0-9]*\) shards, \([0-9]*\) samples.*/\2/p' "$work/index.out")
 stage train "$binary" train --config pipeline/tiny.toml --data "$url" --checkpoints "$work/ck" --batch-size 16 --steps 10 --checkpoint-every 10
 if [ -n "${LATENCY_MS:-}" ]; then
@@ -60,6 +64,8 @@ if [ -n "${LATENCY_MS:-}" ]; then
     echo "through a proxy adding ${LATENCY_MS} ms to every request:"
     stage index+${LATENCY_MS}ms "$binary" shards index "$url"
     stage verify+${LATENCY_MS}ms "$binary" shards verify "$url"
+    stage index-1t+${LATENCY_MS}ms env RAYON_NUM_THREADS=1 "$binary" shards index "$url"
+    stage verify-1t+${LATENCY_MS}ms env RAYON_NUM_THREADS=1 "$binary" shards verify "$url"
 fi
 echo "samples: $samples ($(echo "scale=1; $samples / $shards" | bc) per shard)"
 awk -v s="$samples" '$1 != "train" {printf "  %-9s %9.0f samples/s\n", $1, s / $2}' "$work/times"

@@ -85,38 +85,66 @@ pub fn shard_names(store: &dyn DatasetStore) -> Result<BTreeMap<u32, String>, Ma
     Ok(names.into_iter().filter_map(|n| parse_shard_file_name(&n).map(|i| (i, n))).collect())
 }
 
-/// The shards of a dataset, read in order a batch ahead (`DatasetStore::read_many`), so an object
-/// store's round trips overlap.
-struct ShardsAhead<'a> {
-    store: &'a dyn DatasetStore,
-    names: std::vec::IntoIter<String>,
-    ready: std::collections::VecDeque<(String, std::io::Result<Option<Vec<u8>>>)>,
+/// Shards fetched per batch: at least as many as an object store keeps in flight, and two per
+/// thread so every core has work; at most 32, so the two batches held at once stay small.
+fn batch_size() -> usize {
+    (2 * rayon::current_num_threads()).clamp(8, 32)
 }
 
-/// Shards fetched per batch: as many as an object store keeps in flight.
-const BATCH: usize = 8;
-
-impl<'a> ShardsAhead<'a> {
-    fn new(store: &'a dyn DatasetStore, names: Vec<String>) -> Self {
-        Self { store, names: names.into_iter(), ready: Default::default() }
+/// Opens a fetched shard (its footer and metadata).
+fn open_fetched(
+    store: &dyn DatasetStore,
+    name: &str,
+    got: std::io::Result<Option<Vec<u8>>>,
+) -> Result<Option<ShardReader>, ManifestError> {
+    let location = store.locate(name);
+    match got {
+        Ok(Some(bytes)) => Ok(Some(ShardReader::from_bytes(location, bytes)?)),
+        Ok(None) => Ok(None),
+        Err(source) => Err(ManifestError::Io { location, source }),
     }
+}
 
-    /// The next shard of the list, which must be `name`.
-    fn open(&mut self, name: &str) -> Result<Option<ShardReader>, ManifestError> {
-        if self.ready.is_empty() {
-            let batch: Vec<String> = self.names.by_ref().take(BATCH).collect();
-            let got = self.store.read_many(&batch);
-            self.ready.extend(batch.into_iter().zip(got));
-        }
-        let (next, got) = self.ready.pop_front().expect("open follows the list it was given");
-        debug_assert_eq!(next, name);
-        let location = self.store.locate(name);
-        match got {
-            Ok(Some(bytes)) => Ok(Some(ShardReader::from_bytes(location, bytes)?)),
-            Ok(None) => Ok(None),
-            Err(source) => Err(ManifestError::Io { location, source }),
+/// Runs `work` on every shard of `names` and hands the results to `consume` in list order.
+///
+/// The shards are fetched a batch at a time ([`DatasetStore::read_many`]: an object store keeps
+/// several requests in flight), the next batch's requests overlap this batch's work, and the
+/// work (hashing, decoding) runs on the rayon pool: a manifest job is bound by neither one
+/// request at a time nor one core. `consume` stops the walk with its first error.
+fn for_each_shard<T: Send, E>(
+    store: &dyn DatasetStore,
+    names: &[String],
+    work: impl Fn(&str, Result<Option<ShardReader>, ManifestError>) -> T + Sync,
+    mut consume: impl FnMut(&str, T) -> Result<(), E>,
+) -> Result<(), E> {
+    use rayon::prelude::*;
+    let batches: Vec<&[String]> = names.chunks(batch_size()).collect();
+    let mut fetched = batches.first().map(|b| store.read_many(b));
+    for (i, batch) in batches.iter().enumerate() {
+        let got = fetched.take().expect("each batch is fetched before its turn");
+        let (next, results) = rayon::join(
+            || batches.get(i + 1).map(|b| store.read_many(b)),
+            || {
+                batch
+                    .par_iter()
+                    .zip(got)
+                    .map(|(name, got)| work(name, open_fetched(store, name, got)))
+                    .collect::<Vec<T>>()
+            },
+        );
+        fetched = next;
+        for (name, result) in batch.iter().zip(results) {
+            consume(name, result)?;
         }
     }
+    Ok(())
+}
+
+/// What the manifest records of one shard, computed on the pool.
+struct Summary {
+    meta: crate::reader::ShardMeta,
+    bytes: u64,
+    sha256: String,
 }
 
 impl Manifest {
@@ -132,11 +160,22 @@ impl Manifest {
         let files = shard_names(store)?;
         let mut shards = Vec::with_capacity(files.len());
         let mut first: Option<crate::reader::ShardMeta> = None;
-        let mut ahead = ShardsAhead::new(store, files.values().cloned().collect());
-        for (&index, file) in &files {
+        let index_of: BTreeMap<&str, u32> = files.iter().map(|(&i, f)| (f.as_str(), i)).collect();
+        let names: Vec<String> = files.values().cloned().collect();
+        let summarise = |_: &str, opened: Result<Option<ShardReader>, ManifestError>| {
+            opened.map(|reader| {
+                reader.map(|r| Summary {
+                    meta: r.meta().clone(),
+                    bytes: r.bytes().len() as u64,
+                    sha256: sha256_hex(r.bytes()),
+                })
+            })
+        };
+        for_each_shard(store, &names, summarise, |file, summary| {
+            let index = index_of[file];
             let name = store.locate(file);
-            let Some(reader) = ahead.open(file)? else { continue };
-            let meta = reader.meta().clone();
+            let Some(summary) = summary? else { return Ok(()) };
+            let meta = summary.meta;
             if meta.shard_index != index {
                 return Err(ManifestError::Inconsistent {
                     shard: name,
@@ -162,11 +201,12 @@ impl Manifest {
                 file: shard_file_name(index),
                 index,
                 samples: meta.sample_count,
-                bytes: reader.bytes().len() as u64,
-                sha256: sha256_hex(reader.bytes()),
+                bytes: summary.bytes,
+                sha256: summary.sha256,
             });
             first.get_or_insert(meta);
-        }
+            Ok(())
+        })?;
         let first = first.ok_or_else(|| ManifestError::Empty { dir: store.locate("") })?;
         let missing: Vec<u32> = (0..first.num_shards).filter(|i| !files.contains_key(i)).collect();
         let extra: Vec<u32> = files.keys().copied().filter(|&i| i >= first.num_shards).collect();
@@ -332,60 +372,65 @@ pub fn verify_store(store: &dyn DatasetStore) -> DatasetReport {
     let listed: BTreeMap<u32, &ManifestShard> =
         manifest.iter().flat_map(|m| m.shards.iter().map(|s| (s.index, s))).collect();
     let indices: std::collections::BTreeSet<u32> = files.keys().chain(listed.keys()).copied().collect();
-    let mut ahead = ShardsAhead::new(store, indices.iter().filter_map(|i| files.get(i).cloned()).collect());
-    for index in indices {
+    // Shards listed in the manifest but missing from the store need no fetch.
+    for &index in indices.iter().filter(|i| !files.contains_key(i)) {
         let file = shard_file_name(index);
+        let problems = vec![format!("{file}: listed in the manifest but missing")];
+        report.shards.push(ShardReport { file, problems, stats: None });
+    }
+    let index_of: BTreeMap<&str, u32> = files.iter().map(|(&i, f)| (f.as_str(), i)).collect();
+    let names: Vec<String> = files.values().cloned().collect();
+    let check = |name: &str, opened: Result<Option<ShardReader>, ManifestError>| {
+        let index = index_of[name];
+        let file = shard_file_name(index);
+        let entry = listed.get(&index);
         let mut problems = Vec::new();
         let mut stats = None;
-        match (files.get(&index), listed.get(&index)) {
-            (None, Some(_)) => problems.push(format!("{file}: listed in the manifest but missing")),
-            (Some(name), entry) => {
-                if entry.is_none() && manifest.is_some() {
-                    problems.push(format!("{file}: present but not listed in the manifest"));
-                }
-                match ahead.open(name) {
-                    Err(e) => problems.push(e.to_string()),
-                    Ok(None) => problems.push(format!("{file}: listed by the store but not readable")),
-                    Ok(Some(reader)) => {
-                        if let Some(entry) = entry {
-                            let bytes = reader.bytes().len() as u64;
-                            if bytes != entry.bytes {
-                                problems.push(format!("{file}: {bytes} bytes, manifest says {}", entry.bytes));
-                            }
-                            let hash = sha256_hex(reader.bytes());
-                            if hash != entry.sha256 {
-                                problems.push(format!(
-                                    "{file}: SHA-256 {hash} does not match the manifest's {}",
-                                    entry.sha256
-                                ));
-                            }
-                            if reader.meta().sample_count != entry.samples {
-                                problems.push(format!(
-                                    "{file}: {} samples, manifest says {}",
-                                    reader.meta().sample_count,
-                                    entry.samples
-                                ));
-                            }
-                        }
-                        if let Some(m) = &manifest
-                            && reader.meta().config_hash != m.config_hash
-                        {
-                            problems.push(format!(
-                                "{file}: made by another config (hash {}, the dataset's is {})",
-                                reader.meta().config_hash,
-                                m.config_hash
-                            ));
-                        }
-                        match reader.verify() {
-                            Ok(s) => stats = Some(s),
-                            Err(e) => problems.push(e.to_string()),
-                        }
+        if entry.is_none() && manifest.is_some() {
+            problems.push(format!("{file}: present but not listed in the manifest"));
+        }
+        match opened {
+            Err(e) => problems.push(e.to_string()),
+            Ok(None) => problems.push(format!("{file}: listed by the store but not readable")),
+            Ok(Some(reader)) => {
+                if let Some(entry) = entry {
+                    let bytes = reader.bytes().len() as u64;
+                    if bytes != entry.bytes {
+                        problems.push(format!("{file}: {bytes} bytes, manifest says {}", entry.bytes));
+                    }
+                    let hash = sha256_hex(reader.bytes());
+                    if hash != entry.sha256 {
+                        problems.push(format!("{file}: SHA-256 {hash} does not match the manifest's {}", entry.sha256));
+                    }
+                    if reader.meta().sample_count != entry.samples {
+                        problems.push(format!(
+                            "{file}: {} samples, manifest says {}",
+                            reader.meta().sample_count,
+                            entry.samples
+                        ));
                     }
                 }
+                if let Some(m) = &manifest
+                    && reader.meta().config_hash != m.config_hash
+                {
+                    problems.push(format!(
+                        "{file}: made by another config (hash {}, the dataset's is {})",
+                        reader.meta().config_hash,
+                        m.config_hash
+                    ));
+                }
+                match reader.verify() {
+                    Ok(s) => stats = Some(s),
+                    Err(e) => problems.push(e.to_string()),
+                }
             }
-            (None, None) => unreachable!("index came from one of the two"),
         }
-        report.shards.push(ShardReport { file, problems, stats });
-    }
+        ShardReport { file, problems, stats }
+    };
+    let _ = for_each_shard(store, &names, check, |_, shard| {
+        report.shards.push(shard);
+        Ok::<(), std::convert::Infallible>(())
+    });
+    report.shards.sort_by_key(|s| parse_shard_file_name(&s.file));
     report
 }

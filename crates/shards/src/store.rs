@@ -14,8 +14,9 @@ pub enum Created {
     AlreadyExists,
 }
 
-/// A folder of files: a dataset's shards and `manifest.json`, or a run's checkpoints.
-pub trait DatasetStore {
+/// A folder of files: a dataset's shards and `manifest.json`, or a run's checkpoints. Shared by
+/// the threads that fetch and check shards, so `Send + Sync`.
+pub trait DatasetStore: Send + Sync {
     /// Where `name` lives, for messages: a path or a URL (never with credentials).
     fn locate(&self, name: &str) -> String;
     /// Names of the files directly in the root folder.

@@ -102,6 +102,14 @@ fn hostile_bytes_never_panic() {
     }
 }
 
+/// Flips one bit in the middle of a shard's first chunk: its hash and the chunk's CRC break.
+fn flip_a_chunk_byte(path: &Path) {
+    let mut b = std::fs::read(path).unwrap();
+    let c = mcap::Summary::read(&b).unwrap().unwrap().chunk_indexes[0].clone();
+    b[(c.chunk_start_offset + c.chunk_length / 2) as usize] ^= 0x01;
+    std::fs::write(path, b).unwrap();
+}
+
 #[test]
 fn dataset_verification_reports_every_bad_shard() {
     let dir = tempfile::tempdir().unwrap();
@@ -119,11 +127,7 @@ fn dataset_verification_reports_every_bad_shard() {
 
     // Shard 1: flipped byte (hash mismatch, CRC). Shard 2: rewritten by another config.
     // Shard 3: deleted. Shard 7: present but not listed.
-    let p1 = d.join(shard_file_name(1));
-    let mut b = std::fs::read(&p1).unwrap();
-    let c = mcap::Summary::read(&b).unwrap().unwrap().chunk_indexes[0].clone();
-    b[(c.chunk_start_offset + c.chunk_length / 2) as usize] ^= 0x01;
-    std::fs::write(&p1, b).unwrap();
+    flip_a_chunk_byte(&d.join(shard_file_name(1)));
     std::fs::remove_file(d.join(shard_file_name(2))).unwrap();
     write_shard(d, 2, 4, "other-config", &common::samples(2, 1, 2));
     std::fs::remove_file(d.join(shard_file_name(3))).unwrap();
@@ -140,6 +144,33 @@ fn dataset_verification_reports_every_bad_shard() {
     assert!(text("shard-00003.mcap").contains("missing"), "{}", text("shard-00003.mcap"));
     assert!(text("shard-00007.mcap").contains("not listed"), "{}", text("shard-00007.mcap"));
     assert!(report.shards.iter().find(|s| s.file == "shard-00000.mcap").unwrap().problems.is_empty());
+}
+
+#[test]
+fn manifest_and_verification_are_the_same_on_any_thread_count_across_batches() {
+    // 40 shards: more than one fetch batch (8 to 32 shards), so the overlapped fetch and the
+    // parallel checks cross batch boundaries.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for i in 0..40 {
+        write_shard(d, i, 40, "many", &common::samples(i, 1, 1));
+    }
+    let pool = |threads: usize| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let one = pool(1).install(|| Manifest::build(d).unwrap());
+    let many = pool(8).install(|| Manifest::build(d).unwrap());
+    assert_eq!(one, many, "the manifest depends on the thread count");
+    assert_eq!(one.shards.iter().map(|s| s.index).collect::<Vec<_>>(), (0..40).collect::<Vec<_>>());
+    one.write(d).unwrap();
+    // A bad shard in a late batch and a missing one in an early batch, reported in index order.
+    flip_a_chunk_byte(&d.join(shard_file_name(37)));
+    std::fs::remove_file(d.join(shard_file_name(5))).unwrap();
+    for threads in [1, 8] {
+        let report = pool(threads).install(|| verify_dataset(d));
+        let files: Vec<String> = report.shards.iter().map(|s| s.file.clone()).collect();
+        assert_eq!(files, (0..40).map(shard_file_name).collect::<Vec<_>>(), "{threads} threads");
+        let bad: Vec<&str> = report.bad_shards().map(|s| s.file.as_str()).collect();
+        assert_eq!(bad, ["shard-00005.mcap", "shard-00037.mcap"], "{threads} threads");
+    }
 }
 
 #[test]
