@@ -194,6 +194,20 @@ fn bad_inputs_are_named_and_lose_nothing() {
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("training.lr_generator"), "{}", text(&o));
     assert_eq!(latest(&ck.join("r")), "step-000001");
+    // A shuffle window over the loader's memory bound: refused at the start, naming both keys.
+    let cfg = t.path().join("small-memory.toml");
+    let tiny = std::fs::read_to_string(TINY).unwrap();
+    let small = tiny.replace("shuffle_window = 2\n", "shuffle_window = 64\nloader_memory = 1048576\n");
+    assert_ne!(small, tiny, "tiny.toml sets training.shuffle_window");
+    std::fs::write(&cfg, small).unwrap();
+    let o = train_with(cfg.to_str().unwrap(), &data, &ck, "small-memory", &["--steps", "1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(
+        text(&o).contains("training.shuffle_window") && text(&o).contains("training.loader_memory"),
+        "{}",
+        text(&o)
+    );
+    assert!(!ck.join("small-memory/latest").exists());
     // A flipped byte in a shard: verification names the shard, exit 4.
     let shard = data.join("shard-00001.mcap");
     let mut bytes = std::fs::read(&shard).unwrap();

@@ -204,6 +204,19 @@ impl Dataset {
 
     /// Every sample of a shard, in ordinal order, chunks decoded in parallel (CRC-checked).
     pub fn read_samples(&self, i: usize) -> Result<Vec<Sample>, DatasetError> {
+        self.map_chunks(i, Ok::<_, DatasetError>)
+    }
+
+    /// What `keep` makes of each chunk's samples, in ordinal order: chunks are decoded in
+    /// parallel (CRC-checked) and each is handed to `keep` whole, so only what `keep` returns
+    /// outlives its chunk. A reader that needs a little of each sample (the trainer's loader)
+    /// holds that, not the decoded maps and paths. The shard is checked as [`Self::read_samples`]
+    /// checks it: its count, ordinals 0..n in order and model-sized regions.
+    pub fn map_chunks<T: Send, E: From<DatasetError> + Send>(
+        &self,
+        i: usize,
+        keep: impl Fn(Vec<Sample>) -> Result<Vec<T>, E> + Sync,
+    ) -> Result<Vec<T>, E> {
         let reader = self.read_shard(i)?;
         // What decoding the whole shard can cost, before any of it: samples × the largest map
         // its metadata allows (a million tiny-on-disk copies of one map would be 40 GB).
@@ -217,27 +230,45 @@ impl Dataset {
                     "{} samples of maps up to {side}² decode to {cells} cells; a shard may hold at most {MAX_SHARD_DECODED_CELLS}",
                     self.shards[i].entry.samples
                 ),
-            });
+            }
+            .into());
         }
-        let chunks: Vec<Vec<Sample>> =
-            (0..reader.chunk_count()).into_par_iter().map(|i| reader.chunk_samples(i)).collect::<Result<_, _>>()?;
-        let samples: Vec<Sample> = chunks.into_iter().flatten().collect();
+        let corrupt = |message: String| DatasetError::Corrupt { location: reader.name().to_owned(), message };
+        let chunks: Vec<(u64, usize, Vec<T>)> = (0..reader.chunk_count())
+            .into_par_iter()
+            .map(|c| {
+                let samples = reader.chunk_samples(c).map_err(DatasetError::from)?;
+                let (first, len) = (samples.first().map_or(0, |s| s.ordinal), samples.len());
+                for (k, s) in samples.iter().enumerate() {
+                    if s.ordinal != first + k as u64 || s.region.size() != MODEL_SIZE {
+                        return Err(corrupt(format!(
+                            "sample {}: ordinal {} / region side {}",
+                            first + k as u64,
+                            s.ordinal,
+                            s.region.size()
+                        ))
+                        .into());
+                    }
+                }
+                Ok((first, len, keep(samples)?))
+            })
+            .collect::<Result<_, E>>()?;
         // Callers index by the manifest's count: a shard holding fewer is corrupt, not a panic.
         let declared = self.shards[i].entry.samples;
-        if samples.len() as u64 != declared {
-            return Err(DatasetError::Corrupt {
-                location: reader.name().to_owned(),
-                message: format!("holds {} samples, the manifest says {declared}", samples.len()),
-            });
+        let total: usize = chunks.iter().map(|c| c.1).sum();
+        if total as u64 != declared {
+            return Err(corrupt(format!("holds {total} samples, the manifest says {declared}")).into());
         }
-        for (i, s) in samples.iter().enumerate() {
-            if s.ordinal != i as u64 || s.region.size() != MODEL_SIZE {
-                return Err(DatasetError::Corrupt {
-                    location: reader.name().to_owned(),
-                    message: format!("sample {i}: ordinal {} / region side {}", s.ordinal, s.region.size()),
-                });
+        let mut next = 0u64;
+        let mut out = Vec::with_capacity(total);
+        for (first, len, kept) in chunks {
+            // A chunk may hold only preview messages.
+            if len > 0 && first != next {
+                return Err(corrupt(format!("sample {next}: ordinal {first} / region side {MODEL_SIZE}")).into());
             }
+            next += len as u64;
+            out.extend(kept);
         }
-        Ok(samples)
+        Ok(out)
     }
 }

@@ -38,6 +38,10 @@ pub struct TrainingConfig {
     pub pixel_weight: f64,
     /// Shards mixed together by the shuffle (more mixes better, costs memory).
     pub shuffle_window: u32,
+    /// The most bytes the loader may hold for a shuffle window (its kept samples and one
+    /// shard's bytes; see `loader::window_memory`). A window that needs more is refused at the
+    /// start. Never changes the batches.
+    pub loader_memory: u64,
     /// Batches prepared ahead of the trainer.
     pub prefetch: usize,
     /// Threads decoding and rasterising (0: one per core). Never changes the batches.
@@ -87,6 +91,9 @@ impl Default for TrainingConfig {
             pixel_loss: None,
             pixel_weight: 0.0,
             shuffle_window: 4,
+            // 2 GiB: a 24 GiB, 2-core machine keeps most of its memory for the model, and a
+            // default shard's window of 4 needs about 40 MB.
+            loader_memory: 2 << 30,
             prefetch: 4,
             loader_threads: 0,
             validation_fraction: 0.1,
@@ -141,6 +148,9 @@ impl TrainingConfig {
         if !(1..=1024).contains(&self.shuffle_window) {
             return Err(("training.shuffle_window", self.shuffle_window.to_string(), "1..=1024 shards"));
         }
+        if self.loader_memory < 1 << 20 {
+            return Err(("training.loader_memory", self.loader_memory.to_string(), "at least 1048576 bytes (1 MiB)"));
+        }
         if !(1..=256).contains(&self.prefetch) {
             return Err(("training.prefetch", self.prefetch.to_string(), "1..=256 batches"));
         }
@@ -192,6 +202,7 @@ impl TrainingConfig {
             "checkpoint_every",
             "keep_checkpoints",
             "prefetch",
+            "loader_memory",
             "loader_threads",
             "validation_samples",
             "device",

@@ -203,7 +203,6 @@ pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -
     b
 }
 
-/// Map images of a set of samples, one per distinct map, computed in parallel.
 /// A map's identity in a dataset: (part, shard index, map index).
 type MapKey = (usize, u32, u32);
 
@@ -211,6 +210,7 @@ fn key(part: usize, s: &Sample) -> MapKey {
     (part, s.shard_index, s.map_index)
 }
 
+/// Map images of a set of samples, one per distinct map, computed in parallel.
 fn map_images<'a>(samples: impl Iterator<Item = (usize, &'a Sample)>) -> HashMap<MapKey, Arc<ModelImage>> {
     let mut firsts: Vec<(usize, &Sample)> = Vec::new();
     let mut seen = std::collections::HashSet::new();
@@ -225,6 +225,103 @@ fn map_images<'a>(samples: impl Iterator<Item = (usize, &'a Sample)>) -> HashMap
         .collect::<Vec<_>>()
         .into_iter()
         .collect()
+}
+
+/// What the loader keeps of a training sample between decoding its shard and its batch: the map
+/// reduced to its model image (shared by the samples of a map), the task and the target. A
+/// decoded sample also holds its full map and 50 paths: tens of KB, megabytes for large maps.
+#[derive(Debug)]
+struct Kept {
+    map_image: Arc<ModelImage>,
+    start: Point,
+    goal: Point,
+    map_size: (u32, u32),
+    region: RegionMask,
+    family: String,
+}
+
+/// The most a [`Kept`] sample takes: its target (one byte per model pixel), a map image of its
+/// own (RGB f32; the samples of a map share one), the family name and the struct.
+pub const KEPT_SAMPLE_BYTES: u64 = (MODEL_SIZE * MODEL_SIZE) as u64 * (1 + 3 * 4) + 256;
+
+/// The training samples of a window's shards by shard position, indexed by ordinal (`None`:
+/// held out). Shards are read one at a time and their chunks decoded in parallel, each chunk
+/// reduced to [`Kept`] samples as it is decoded, so a window holds its kept samples, one shard's
+/// bytes and one decoded chunk per thread ([`window_memory`]).
+fn keep_window(
+    dataset: &Dataset,
+    split: &Split,
+    options: &LoaderOptions,
+    shards: &[usize],
+) -> Result<HashMap<usize, Vec<Option<Kept>>>, LoaderError> {
+    let mut out = HashMap::with_capacity(shards.len());
+    for &s in shards {
+        let part = dataset.shards()[s].part;
+        let keep = |samples: Vec<Sample>| -> Result<Vec<Option<Kept>>, LoaderError> {
+            // A map's samples are consecutive: one image per map (per chunk it spans).
+            let mut last: Option<(MapKey, Arc<ModelImage>)> = None;
+            samples
+                .into_iter()
+                .map(|sample| {
+                    if split.is_validation(part, sample.shard_index, sample.map_index) {
+                        return Ok(None);
+                    }
+                    let k = key(part, &sample);
+                    let image = match &last {
+                        Some((at, image)) if *at == k => image.clone(),
+                        _ => {
+                            let image = Arc::new(map_image(&sample.grid, MODEL_SIZE));
+                            last = Some((k, image.clone()));
+                            image
+                        }
+                    };
+                    let region = target_of(&sample, options.target, || dataset.shard_location(s))?;
+                    Ok(Some(Kept {
+                        map_image: image,
+                        start: sample.start,
+                        goal: sample.goal,
+                        map_size: (sample.grid.width(), sample.grid.height()),
+                        region,
+                        family: sample.map_family,
+                    }))
+                })
+                .collect()
+        };
+        out.insert(s, dataset.map_chunks(s, keep)?);
+    }
+    Ok(out)
+}
+
+/// An upper bound of what the loader holds for its largest window of `window` shards: the kept
+/// samples ([`KEPT_SAMPLE_BYTES`] each) and the bytes of the largest shard, which is read whole.
+/// Decoding adds one chunk per loader thread (the writer's chunks are 256 KB uncompressed).
+pub fn window_memory(dataset: &Dataset, window: u32) -> u64 {
+    let mut samples: Vec<u64> = dataset.shards().iter().map(|s| s.entry.samples).collect();
+    samples.sort_unstable_by(|a, b| b.cmp(a));
+    let kept: u64 = samples.iter().take(window.max(1) as usize).sum::<u64>().saturating_mul(KEPT_SAMPLE_BYTES);
+    let largest = dataset.shards().iter().map(|s| s.entry.bytes).max().unwrap_or(0);
+    kept.saturating_add(largest)
+}
+
+/// Refuses a window the memory bound cannot hold, naming both keys and the widest window that
+/// fits.
+pub fn check_window_memory(dataset: &Dataset, window: u32, bound: u64) -> Result<(), LoaderError> {
+    let need = window_memory(dataset, window);
+    if need <= bound {
+        return Ok(());
+    }
+    let fits = (1..window).rev().find(|&w| window_memory(dataset, w) <= bound);
+    Err(LoaderError::Invalid {
+        location: dataset.location(),
+        field: "training.shuffle_window",
+        message: format!(
+            "a window of {window} shards holds up to {need} bytes, over training.loader_memory = {bound}; {}",
+            match fits {
+                Some(w) => format!("set training.shuffle_window = {w} or raise training.loader_memory"),
+                None => "raise training.loader_memory (one shard does not fit)".to_owned(),
+            }
+        ),
+    })
 }
 
 /// Options of [`Loader::start`].
@@ -338,29 +435,20 @@ fn produce(
                 offset += len;
                 continue;
             }
-            let decoded: Vec<(usize, Vec<Sample>)> =
-                window.shards.par_iter().map(|&s| dataset.read_samples(s).map(|v| (s, v))).collect::<Result<_, _>>()?;
-            let part_of = |s: usize| dataset.shards()[s].part;
-            let held = |s: usize, x: &Sample| split.is_validation(part_of(s), x.shard_index, x.map_index);
-            let images = map_images(
-                decoded.iter().flat_map(|(s, v)| v.iter().filter(|x| !held(*s, x)).map(|x| (part_of(*s), x))),
-            );
-            let by_shard: HashMap<usize, Vec<Sample>> = decoded.into_iter().collect();
+            let mut kept = keep_window(dataset, split, options, &window.shards)?;
             for k in (pos.cursor - offset)..len {
                 let (s, o) = window.items[k as usize];
-                let sample = &by_shard[&s][o as usize];
-                if held(s, sample) {
-                    continue;
-                }
+                // Each item of a window comes once: take its sample out.
+                let Some(sample) = kept.get_mut(&s).and_then(|v| v[o as usize].take()) else { continue };
                 trained_any = true;
                 let cursor = offset + k;
                 pending.push(Item {
-                    map_image: images[&key(part_of(s), sample)].clone(),
+                    map_image: sample.map_image,
                     start: sample.start,
                     goal: sample.goal,
-                    map_size: (sample.grid.width(), sample.grid.height()),
-                    region: target_of(sample, options.target, || dataset.shard_location(s))?,
-                    family: sample.map_family.clone(),
+                    map_size: sample.map_size,
+                    region: sample.region,
+                    family: sample.family,
                     noise: training_noise(options.seed, pos.epoch, cursor),
                     symmetry: if options.augment { training_symmetry(options.seed, pos.epoch, cursor) } else { 0 },
                 });

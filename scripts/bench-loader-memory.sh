@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# The training loader's memory with a wide shuffle window: peak RSS of `lodestar train` over a
+# dataset of large maps (401², 32 shards) with every shard in one window, beside the loader's
+# bound (`training.loader_memory`) and its own estimate of the window (logged at the start).
+#   bash scripts/bench-loader-memory.sh        (LODESTAR: the binary, default target/release/lodestar;
+#                                               LODESTAR_BEFORE: another binary to compare, same run)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+binary=${LODESTAR:-target/release/lodestar}
+[ -x "$binary" ] || { echo "$binary is missing: cargo build --release -p lodestar-cli"; exit 1; }
+work=$(mktemp -d /tmp/lodestar-loader-memory.XXXXXX)
+trap 'rm -rf "$work"' EXIT
+cat >"$work/wide.toml" <<'TOML'
+[dataset]
+name = "wide"
+seed = 5
+num_shards = 32
+maps_per_shard = 8
+map_size = 401
+
+[generation]
+min_tasks = 3
+max_tasks = 5
+runs = 20
+
+[model]
+preset = "tiny"
+
+[training]
+steps = 24
+batch_size = 8
+shuffle_window = 32
+validation_samples = 8
+log_every = 8
+checkpoint_every = 24
+TOML
+"$binary" generate --config "$work/wide.toml" --out "$work/data" >/dev/null 2>&1
+echo "dataset: $(du -sh "$work/data" | cut -f1) in $(ls "$work/data"/*.mcap | wc -l) shards of 401² maps; training.shuffle_window = 32 (every shard)"
+measure() { # NAME BINARY
+    local name=$1 bin=$2
+    /usr/bin/time -f '%M' -o "$work/$name.rss" env LODESTAR_LOG=info "$bin" train --config "$work/wide.toml" \
+        --data "$work/data" --checkpoints "$work/ck-$name" >"$work/$name.out" 2>"$work/$name.err"
+    local rss window
+    rss=$(tail -n1 "$work/$name.rss")
+    window=$(grep -o '"window_bytes":[0-9]*' "$work/$name.err" | head -n1 | cut -d: -f2 || true)
+    printf '%-8s peak RSS %6.0f MB%s\n' "$name" "$(echo "$rss / 1024" | bc -l)" \
+        "${window:+ (loader's window estimate $(echo "$window / 1048576" | bc) MB, bound $(echo "2147483648 / 1048576" | bc) MB)}"
+}
+[ -n "${LODESTAR_BEFORE:-}" ] && measure before "$LODESTAR_BEFORE"
+measure now "$binary"
+# The same batches either way: the checkpoints' generator weights are identical.
+if [ -n "${LODESTAR_BEFORE:-}" ]; then
+    cmp -s "$work/ck-before/default/step-000024/generator.safetensors" "$work/ck-now/default/step-000024/generator.safetensors" \
+        && echo "same generator bytes after 24 steps" || echo "generator bytes DIFFER"
+fi
