@@ -40,16 +40,24 @@ measure() { # NAME BINARY
     local name=$1 bin=$2
     /usr/bin/time -f '%M' -o "$work/$name.rss" env LODESTAR_LOG=info "$bin" train --config "$work/wide.toml" \
         --data "$work/data" --checkpoints "$work/ck-$name" >"$work/$name.out" 2>"$work/$name.err"
-    local rss window
+    local rss window note=""
     rss=$(tail -n1 "$work/$name.rss")
     window=$(grep -o '"window_bytes":[0-9]*' "$work/$name.err" | head -n1 | cut -d: -f2 || true)
-    printf '%-8s peak RSS %6.0f MB%s\n' "$name" "$(echo "$rss / 1024" | bc -l)" \
-        "${window:+ (loader's window estimate $(echo "$window / 1048576" | bc) MB, bound $(echo "2147483648 / 1048576" | bc) MB)}"
+    [ -n "$window" ] && note=" (the loader's window estimate $((window / 1048576)) MB; bound training.loader_memory $((2147483648 / 1048576)) MB)"
+    echo "$name: peak RSS $((rss / 1024)) MB$note"
 }
 [ -n "${LODESTAR_BEFORE:-}" ] && measure before "$LODESTAR_BEFORE"
 measure now "$binary"
-# The same batches either way: the checkpoints' generator weights are identical.
+# The same batches either way: the networks' tensors are identical after 24 steps (the headers'
+# config_hash differs when the binaries' configs have different keys).
 if [ -n "${LODESTAR_BEFORE:-}" ]; then
-    cmp -s "$work/ck-before/default/step-000024/generator.safetensors" "$work/ck-now/default/step-000024/generator.safetensors" \
-        && echo "same generator bytes after 24 steps" || echo "generator bytes DIFFER"
+    python3 - "$work/ck-before/default/step-000024" "$work/ck-now/default/step-000024" <<'PY'
+import struct, sys
+def tensors(path):
+    b = open(path, "rb").read()
+    return b[8 + struct.unpack("<Q", b[:8])[0]:]
+same = all(tensors(f"{sys.argv[1]}/{n}.safetensors") == tensors(f"{sys.argv[2]}/{n}.safetensors")
+           for n in ("generator", "d_map", "d_point"))
+print("the same network tensors after 24 steps" if same else "network tensors DIFFER")
+PY
 fi

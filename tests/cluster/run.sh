@@ -103,6 +103,16 @@ running_on_node1() {
 }
 node1_down() { on ctl sinfo -h -n node1 -o '%T' | grep -Eq 'down|fail|unk'; }
 queue_empty() { [ -z "$(on ctl squeue -h -j "$array,$manifest")" ]; }
+# Slurm holds a requeued job back for about two minutes (its BeginTime is set ahead, the reason
+# squeue shows); the test lets the lost task start at once so both losses fit CI's time.
+start_requeued_now() {
+    requeued() { [ "$(on ctl squeue -h -j "$lost" -o '%T')" = PENDING ]; }
+    wait_until 60 "task $lost requeued" requeued
+    local reason
+    reason=$(on ctl squeue -h -j "$lost" -o '%r')
+    on ctl scontrol update JobId="$lost" StartTime=now >/dev/null 2>&1 || true
+    log "$prefix: task $lost requeued (pending: $reason); released to start now"
+}
 
 # A watcher opens every shard object of the phase the moment it is listed: none may be partial.
 start_watcher() {
@@ -195,6 +205,7 @@ docker kill "$node1" >/dev/null
 log "$prefix: killed node1 while it ran task $lost"
 wait_until 90 "node1 marked down" node1_down
 log "$prefix: node1 is $(on ctl sinfo -h -n node1 -o '%T')"
+start_requeued_now
 wait_until 600 "the array and the manifest job to finish" queue_empty
 log "$prefix: queue empty"
 check_array
@@ -219,6 +230,7 @@ log "$prefix: S3 server paused; queue: $(on ctl squeue -h -j "$array" -o '%i %T 
 sleep 8
 docker unpause "$s3_container" >/dev/null
 log "$prefix: S3 server back"
+start_requeued_now
 wait_until 600 "the array and the manifest job to finish" queue_empty
 log "$prefix: queue empty"
 check_array
