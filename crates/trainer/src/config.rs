@@ -39,7 +39,7 @@ pub struct TrainingConfig {
     /// Shards mixed together by the shuffle (more mixes better, costs memory).
     pub shuffle_window: u32,
     /// The most bytes the loader may hold for a shuffle window (its kept samples and one
-    /// shard's bytes; see `loader::window_memory`). A window that needs more is refused at the
+    /// shard's bytes; see `loader::check_window_memory`). A window that needs more is refused at the
     /// start. Never changes the batches.
     pub loader_memory: u64,
     /// Batches prepared ahead of the trainer.

@@ -247,7 +247,7 @@ pub const KEPT_SAMPLE_BYTES: u64 = (MODEL_SIZE * MODEL_SIZE) as u64 * (1 + 3 * 4
 /// The training samples of a window's shards by shard position, indexed by ordinal (`None`:
 /// held out). Shards are read one at a time and their chunks decoded in parallel, each chunk
 /// reduced to [`Kept`] samples as it is decoded, so a window holds its kept samples, one shard's
-/// bytes and one decoded chunk per thread ([`window_memory`]).
+/// bytes and one decoded chunk per thread ([`window_memories`]).
 fn keep_window(
     dataset: &Dataset,
     split: &Split,
@@ -292,25 +292,33 @@ fn keep_window(
     Ok(out)
 }
 
-/// An upper bound of what the loader holds for its largest window of `window` shards: the kept
-/// samples ([`KEPT_SAMPLE_BYTES`] each) and the bytes of the largest shard, which is read whole.
-/// Decoding adds one chunk per loader thread (the writer's chunks are 256 KB uncompressed).
-pub fn window_memory(dataset: &Dataset, window: u32) -> u64 {
+/// Upper bounds of what the loader holds for its largest window of 1, 2, … `window` shards: the
+/// kept samples ([`KEPT_SAMPLE_BYTES`] each) of the shards with the most samples, plus the bytes
+/// of the largest shard, which is read whole. Decoding adds one chunk per loader thread (the
+/// writer's chunks are 256 KB uncompressed).
+fn window_memories(dataset: &Dataset, window: u32) -> Vec<u64> {
     let mut samples: Vec<u64> = dataset.shards().iter().map(|s| s.entry.samples).collect();
     samples.sort_unstable_by(|a, b| b.cmp(a));
-    let kept: u64 = samples.iter().take(window.max(1) as usize).sum::<u64>().saturating_mul(KEPT_SAMPLE_BYTES);
     let largest = dataset.shards().iter().map(|s| s.entry.bytes).max().unwrap_or(0);
-    kept.saturating_add(largest)
+    samples
+        .iter()
+        .take(window.max(1) as usize)
+        .scan(0u64, |kept, &n| {
+            *kept = kept.saturating_add(n.saturating_mul(KEPT_SAMPLE_BYTES));
+            Some(kept.saturating_add(largest))
+        })
+        .collect()
 }
 
-/// Refuses a window the memory bound cannot hold, naming both keys and the widest window that
-/// fits.
-pub fn check_window_memory(dataset: &Dataset, window: u32, bound: u64) -> Result<(), LoaderError> {
-    let need = window_memory(dataset, window);
+/// The bound of a window of `window` shards ([`window_memories`]), or a refusal when it is over
+/// `bound`, naming both keys and the widest window that fits.
+pub fn check_window_memory(dataset: &Dataset, window: u32, bound: u64) -> Result<u64, LoaderError> {
+    let bounds = window_memories(dataset, window);
+    let need = bounds.last().copied().unwrap_or(0);
     if need <= bound {
-        return Ok(());
+        return Ok(need);
     }
-    let fits = (1..window).rev().find(|&w| window_memory(dataset, w) <= bound);
+    let fits = bounds.iter().rposition(|&b| b <= bound).map(|i| i + 1);
     Err(LoaderError::Invalid {
         location: dataset.location(),
         field: "training.shuffle_window",

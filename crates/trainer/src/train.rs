@@ -440,13 +440,8 @@ impl<'a> Trainer<'a> {
             }
             (None, _) => {}
         }
-        crate::loader::check_window_memory(&dataset, t.shuffle_window, t.loader_memory)?;
-        tracing::info!(
-            window_bytes = crate::loader::window_memory(&dataset, t.shuffle_window),
-            bound = t.loader_memory,
-            "loader window of {} shards",
-            t.shuffle_window
-        );
+        let window_bytes = crate::loader::check_window_memory(&dataset, t.shuffle_window, t.loader_memory)?;
+        tracing::info!(window_bytes, bound = t.loader_memory, "loader window of {} shards", t.shuffle_window);
         let mut log = MetricsLog::open(run.metrics_path(), step)?;
         let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
         let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;

@@ -76,12 +76,13 @@ pub fn eval_sets(
 
 /// Where a checkpoint's leaderboard line goes by default: a run's step (`RUNS/RUN/step-NNNNNN`)
 /// joins the leaderboard of its folder of runs (`RUNS/leaderboard.jsonl`); any other checkpoint
-/// (a shipped model, one fetched from a store) writes it beside its report, never into the
-/// working directory.
-fn default_leaderboard(checkpoint: &Path, out: &Path) -> PathBuf {
-    let is_step = checkpoint.file_name().and_then(|n| n.to_str()).is_some_and(|n| parse_step_name(n).is_some());
-    match checkpoint.parent().and_then(Path::parent) {
-        Some(runs) if is_step && !runs.as_os_str().is_empty() => runs.join("leaderboard.jsonl"),
+/// (a shipped model, or one fetched from a store into a temporary folder) writes it beside its
+/// report, never into the working directory.
+fn default_leaderboard(source: &CheckpointSource, out: &Path) -> PathBuf {
+    let ck = &source.dir;
+    let is_step = ck.file_name().and_then(|n| n.to_str()).is_some_and(|n| parse_step_name(n).is_some());
+    match ck.parent().and_then(Path::parent) {
+        Some(runs) if source.url.is_none() && is_step && !runs.as_os_str().is_empty() => runs.join("leaderboard.jsonl"),
         _ => out.join("leaderboard.jsonl"),
     }
 }
@@ -129,8 +130,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             }
         };
         let out = a.out.clone().unwrap_or(out);
-        // A fetched checkpoint lives in a temporary folder: its line goes beside the report.
-        let board = if source.url.is_some() { out.join("leaderboard.jsonl") } else { default_leaderboard(ck, &out) };
+        let board = default_leaderboard(&source, &out);
         let opts = EvalOptions {
             checkpoint: ck.clone(),
             out: out.clone(),

@@ -65,9 +65,9 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
         if let Some(dir) = t.init_from.clone() {
             let meta = lodestar_gan::ModelMeta::load(&dir).map_err(|e| bad_input(e.to_string()))?;
             if let Some(from) = meta.filter(|m| m.model.preset != p) {
-                eprintln!(
-                    "note: --preset {p} differs from `training.init_from` ({}, a {} model): training from scratch",
-                    dir.display(),
+                tracing::warn!(
+                    init_from = %dir.display(),
+                    "--preset {p} differs from `training.init_from` (a {} model): training from scratch",
                     from.model.preset
                 );
                 t.init_from = None;
