@@ -187,3 +187,68 @@ fn files_follow_the_umask_so_other_users_of_a_cluster_folder_can_read_them() {
         }
     }
 }
+
+/// A car dataset small enough for a test: 2 shards of one 64² map, 2 tasks each.
+fn car_config(dir: &Path) -> PathBuf {
+    let text = "[dataset]\nname = \"car-test\"\nseed = 5\nnum_shards = 2\nmaps_per_shard = 1\nmap_size = 64\n\
+                families = [\"rectangles\", \"rooms\"]\n\
+                [generation]\nrobot = \"car\"\nmin_tasks = 2\nmax_tasks = 2\nmin_distance = 20.0\nruns = 4\n\
+                step = 16.0\nmax_iterations = 3000\nnear_optimal = true\nnear_optimal_delta = 0.1\n\
+                [generation.car]\nturning_radius = 6.0\n";
+    let p = dir.join("car.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worker_count() {
+    let root = tempfile::tempdir().unwrap();
+    let config = car_config(root.path());
+    let config = config.to_str().unwrap();
+    let (a, b) = (root.path().join("a"), root.path().join("b"));
+    let o = run(&["generate", "--config", config, "--out", a.to_str().unwrap(), "--jobs", "1"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = common::lodestar()
+        .env("RAYON_NUM_THREADS", "1")
+        .args(["generate", "--config", config, "--out", b.to_str().unwrap(), "--jobs", "2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(files(&a), files(&b), "a car dataset depends on the worker or thread count");
+    let o = run(&["shards", "verify", a.to_str().unwrap()]);
+    assert!(o.status.success() && text(&o).contains("2 of 2 shards good"), "{}", text(&o));
+
+    let ds = common::open(&a);
+    let mut samples = ds.read_samples(0).unwrap();
+    samples.extend(ds.read_samples(1).unwrap());
+    assert!(!samples.is_empty());
+    // The map is 64², as the regions are: a pixel is a cell.
+    let px = |p: lodestar_world::Point| (p.x as u32, p.y as u32);
+    for s in &samples {
+        let car = s.car.as_ref().expect("a car sample says so");
+        assert_eq!((car.robot.length, car.robot.width, car.robot.turning_radius), (4.0, 2.0, 6.0));
+        assert_eq!((car.robot.reference.as_str(), car.robot.motion.as_str()), ("centre", "reeds-shepp"));
+        for h in [car.start_heading, car.goal_heading] {
+            assert!(h.abs() <= std::f64::consts::PI, "heading {h}");
+        }
+        assert!(s.start.distance(s.goal) >= 20.0);
+        let band = s.near_optimal.as_ref().expect("the band is stored");
+        assert!(band.cost >= s.start.distance(s.goal) - 1e-9, "the band's cost is a path length");
+        for p in [s.start, s.goal] {
+            let (x, y) = px(p);
+            assert!(band.region.get(x, y), "sample {}: the band misses an end", s.ordinal);
+        }
+        if s.runs_failed < s.runs_attempted {
+            // The swept region holds each end (the footprint covers its own reference point).
+            for p in [s.start, s.goal] {
+                let (x, y) = px(p);
+                assert!(s.region.get(x, y), "sample {}: the swept region misses an end", s.ordinal);
+            }
+            assert_eq!(s.paths.len() as u32, s.runs_attempted - s.runs_failed);
+        }
+    }
+    // The pipeline refuses to train a point model on it, and says what to do instead.
+    let o = run(&["run", "--config", config, "--workdir", root.path().join("w").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("generation.robot = ") && text(&o).contains("lodestar generate"), "{}", text(&o));
+}

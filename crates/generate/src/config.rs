@@ -1,8 +1,21 @@
 //! The `[dataset]` and `[generation]` sections: what a generation worker needs, and all it gets
 //! (the pool hands workers exactly these two sections, never a path to a file it could re-read).
 
+use lodestar_planner::car::Car;
 use lodestar_world::MapFamily;
 use serde::{Deserialize, Serialize};
+
+/// The robot a dataset's tasks are planned for.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Robot {
+    /// A point (the paper's): RRT paths and the fast-marching band.
+    #[default]
+    Point,
+    /// A car-like robot (`generation.car`): SE(2) RRT paths with the footprint's swept cells, and
+    /// the band over (x, y, θ).
+    Car,
+}
 
 /// `[dataset]`: what to generate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +62,11 @@ pub struct GenerationConfig {
     pub near_optimal: bool,
     /// δ of the band: the cells some start–goal path of cost ≤ (1 + δ)·c* crosses.
     pub near_optimal_delta: f64,
+    /// The robot the tasks are for. A car's ground truth takes `runs`, `goal_bias` and
+    /// `max_iterations` as a point's does, and `step` as its RRT's steering range.
+    pub robot: Robot,
+    /// The car (`robot = "car"`): footprint, reference point, turning radius and motion model.
+    pub car: Car,
 }
 
 impl Default for DatasetConfig {
@@ -84,6 +102,8 @@ impl Default for GenerationConfig {
             near_optimal: false,
             // TransPath's path-probability cut: paths within 5% of the optimum.
             near_optimal_delta: 0.05,
+            robot: Robot::Point,
+            car: Car::default(),
         }
     }
 }
@@ -163,6 +183,11 @@ impl GenerationSpec {
         if !(g.near_optimal_delta > 0.0 && g.near_optimal_delta <= 1.0) {
             return Err(("generation.near_optimal_delta", g.near_optimal_delta.to_string(), "a share in (0, 1]"));
         }
+        if g.robot == Robot::Car
+            && let Err(e) = g.car.validate_for(d.map_size, d.map_size)
+        {
+            return Err(("generation.car", e.to_string(), "a footprint and turning radius in cells that fit the map"));
+        }
         Ok(())
     }
 
@@ -173,11 +198,16 @@ impl GenerationSpec {
     /// The sections that decide a dataset's bytes, as canonical JSON.
     pub fn json_of(d: &DatasetConfig, g: &GenerationConfig) -> String {
         let mut generation = serde_json::to_value(g).expect("config serialises");
+        let keys = generation.as_object_mut().expect("a struct serialises to an object");
         if !g.near_optimal {
             // Datasets without the band keep the hash they had before the band existed.
-            let keys = generation.as_object_mut().expect("a struct serialises to an object");
             keys.remove("near_optimal");
             keys.remove("near_optimal_delta");
+        }
+        if g.robot == Robot::Point {
+            // Point datasets keep the hash they had before cars existed.
+            keys.remove("robot");
+            keys.remove("car");
         }
         serde_json::to_string(&serde_json::json!({ "dataset": d, "generation": generation }))
             .expect("config serialises")
@@ -191,5 +221,46 @@ impl GenerationSpec {
     /// another config is recognised.
     pub fn generation_hash(&self) -> String {
         lodestar_shards::sha256_hex(self.generation_json().as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_dataset_keeps_its_hash_and_a_car_dataset_has_its_own() {
+        let point = GenerationSpec::default();
+        let json = point.generation_json();
+        assert!(!json.contains("\"robot\"") && !json.contains("\"car\""), "{json}");
+        // The default point config's hash, as it was before cars existed.
+        assert_eq!(point.generation_hash(), "574ad5da0d514dacf52f21ba094859703b22910fd06cff77cc4aa026c4cdbcc8");
+        let mut car = point.clone();
+        car.generation.robot = Robot::Car;
+        assert!(car.generation_json().contains("\"turning_radius\":8.0"));
+        let mut wider = car.clone();
+        wider.generation.car.width = 3.0;
+        assert_ne!(car.generation_hash(), point.generation_hash());
+        assert_ne!(car.generation_hash(), wider.generation_hash());
+        // The car is checked only when it is used.
+        let mut huge = point.clone();
+        huge.generation.car.length = 500.0;
+        assert!(huge.check().is_ok());
+        huge.generation.robot = Robot::Car;
+        let (key, value, _) = huge.check().unwrap_err();
+        assert_eq!(key, "generation.car");
+        assert!(value.contains("does not fit"), "{value}");
+    }
+
+    #[test]
+    fn a_car_table_may_give_only_what_differs() {
+        let spec: GenerationSpec = toml::from_str(
+            "[generation]\nrobot = \"car\"\n[generation.car]\nturning_radius = 5.0\nmotion = \"dubins\"\n",
+        )
+        .unwrap();
+        assert_eq!(spec.generation.car.turning_radius, 5.0);
+        assert_eq!(spec.generation.car.length, 4.0);
+        let bad = toml::from_str::<GenerationSpec>("[generation.car]\nradius = 5.0\n").unwrap_err();
+        assert!(bad.to_string().contains("radius"), "{bad}");
     }
 }

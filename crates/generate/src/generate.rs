@@ -1,15 +1,20 @@
 //! One worker, one shard: a pure function of (spec, shard index) that commits atomically.
 
-use crate::config::GenerationSpec;
+use crate::config::{GenerationSpec, Robot};
 use crate::store::Dest;
+use lodestar_planner::car::{
+    CarBandOptions, CarGroundTruthOptions, FootprintChecker, MOTION_RESOLUTION, car_ground_truth_tasks,
+    car_near_optimal_bands, sample_car_tasks,
+};
 use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks, near_optimal_bands};
-use lodestar_shards::{Created, DatasetStore};
+use lodestar_shards::{CarRecord, CarTask, Created, DatasetStore};
 use lodestar_shards::{
     GenerationParams, NearOptimalRegion, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter,
     shard_file_name,
 };
 use lodestar_world::rng::stream;
-use lodestar_world::{FamilyMix, Grid, MapFamily, Task, TaskOptions, sample_tasks};
+use lodestar_world::{FamilyMix, Grid, MapFamily, Pose, Task, TaskOptions, sample_tasks};
+use rand::Rng;
 use std::path::Path;
 
 /// Fresh maps drawn for one map slot before giving up: a map whose free space cannot hold its
@@ -21,6 +26,7 @@ const FAMILY: u64 = 0;
 const MAP: u64 = 1;
 const TASKS: u64 = 2;
 const RUNS: u64 = 3;
+const SHORTCUT: u64 = 4;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GenerateError {
@@ -96,6 +102,47 @@ pub fn shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<ShardMap, 
             Ok(tasks) => return Ok(ShardMap { family, grid, tasks }),
             Err(e) => reason = e.to_string(),
         }
+    }
+    Err(GenerateError::Tasks { index: shard, map: m, family, reason })
+}
+
+/// One map of a car dataset with its checker and its start and goal poses.
+#[derive(Debug, Clone)]
+pub struct CarShardMap {
+    pub family: MapFamily,
+    pub grid: Grid,
+    pub checker: FootprintChecker,
+    pub tasks: Vec<(Pose, Pose)>,
+}
+
+/// Draws map `m` of shard `shard` of a car dataset and its tasks: the same maps as a point
+/// dataset of the seed, with poses where the car's grown footprint is free.
+pub fn car_shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<CarShardMap, GenerateError> {
+    let (d, g) = (&spec.dataset, &spec.generation);
+    let mix = FamilyMix(d.families.clone());
+    let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
+    let mut reason = String::new();
+    for attempt in 0..MAP_ATTEMPTS {
+        let grid =
+            family.generate(d.map_size, d.map_size, &mut stream(d.seed, &[shard as u64, m as u64, MAP, attempt]));
+        // The config check made sure the car fits the map.
+        let checker = FootprintChecker::new(&grid, g.car, MOTION_RESOLUTION).map_err(|e| GenerateError::Tasks {
+            index: shard,
+            map: m,
+            family,
+            reason: e.to_string(),
+        })?;
+        let mut rng = stream(d.seed, &[shard as u64, m as u64, TASKS, attempt]);
+        let wanted = rng.random_range(g.min_tasks..=g.max_tasks);
+        let tasks = sample_car_tasks(&grid, &checker, wanted as usize, g.min_distance, &mut rng);
+        if tasks.len() == wanted as usize {
+            return Ok(CarShardMap { family, grid, checker, tasks });
+        }
+        reason = format!(
+            "{} of {wanted} car tasks at least {} cells apart, with the grown footprint free at both ends",
+            tasks.len(),
+            g.min_distance
+        );
     }
     Err(GenerateError::Tasks { index: shard, map: m, family, reason })
 }
@@ -222,6 +269,11 @@ fn write_shard(
         line_width: g.line_width,
     };
     let mut ordinal = 0u64;
+    if g.robot == Robot::Car {
+        write_car_maps(spec, index, &params, &mut writer, &mut progress)?;
+        let done = writer.finish()?;
+        return Ok((done.samples, done.bytes));
+    }
     for m in 0..d.maps_per_shard {
         let map = shard_map(spec, index, m)?;
         let checker = CollisionChecker::new(&map.grid);
@@ -256,6 +308,7 @@ fn write_shard(
                     delta: g.near_optimal_delta,
                     cost: band.cost,
                 }),
+                car: None,
             };
             writer.write(&sample)?;
             ordinal += 1;
@@ -264,4 +317,78 @@ fn write_shard(
     }
     let done = writer.finish()?;
     Ok((done.samples, done.bytes))
+}
+
+/// The car branch of [`write_shard`]: every map's tasks with the swept RRT union and, with
+/// `generation.near_optimal`, the band over (x, y, θ).
+fn write_car_maps(
+    spec: &GenerationSpec,
+    index: u32,
+    params: &GenerationParams,
+    writer: &mut ShardWriter,
+    progress: &mut impl FnMut(u64),
+) -> Result<(), GenerateError> {
+    let (d, g) = (&spec.dataset, &spec.generation);
+    let gt =
+        CarGroundTruthOptions { runs: g.runs, range: g.step, goal_bias: g.goal_bias, max_iterations: g.max_iterations };
+    let robot = CarRecord {
+        length: g.car.length,
+        width: g.car.width,
+        reference: g.car.reference.name().to_owned(),
+        turning_radius: g.car.turning_radius,
+        motion: g.car.motion.name().to_owned(),
+    };
+    let mut ordinal = 0u64;
+    for m in 0..d.maps_per_shard {
+        let map = car_shard_map(spec, index, m)?;
+        let truths = car_ground_truth_tasks(&map.checker, &map.tasks, &gt, d.seed, &[index as u64, m as u64, RUNS]);
+        let mut bands = if g.near_optimal {
+            let upper: Vec<Option<f64>> = truths
+                .iter()
+                .enumerate()
+                .map(|(t, truth)| {
+                    truth.upper_bound(&map.checker, d.seed, &[index as u64, m as u64, SHORTCUT, t as u64])
+                })
+                .collect();
+            car_near_optimal_bands(&map.checker, &map.tasks, &upper, g.near_optimal_delta, &CarBandOptions::default())
+        } else {
+            Vec::new()
+        }
+        .into_iter();
+        for (t, (&(start, goal), truth)) in map.tasks.iter().zip(truths).enumerate() {
+            let band = bands.next();
+            if band.as_ref().is_some_and(|b| !b.cost.is_finite()) {
+                // Start and goal are joined for a point but no drivable path is known: the task
+                // has no band to learn, so it is left out (its index is not reused).
+                tracing::debug!(shard = index, map = m, task = t, "no drivable path known; task left out");
+                continue;
+            }
+            let sample = Sample {
+                dataset_id: d.name.clone(),
+                shard_index: index,
+                map_index: m,
+                task_index: t as u32,
+                ordinal,
+                map_family: map.family.name().to_owned(),
+                region: truth.region(&map.checker, g.region_size),
+                grid: map.grid.clone(),
+                start: start.point(),
+                goal: goal.point(),
+                runs_attempted: truth.runs,
+                runs_failed: truth.failures,
+                paths: truth.polylines(),
+                params: *params,
+                near_optimal: band.map(|band| NearOptimalRegion {
+                    region: band.region(&map.checker, g.region_size),
+                    delta: g.near_optimal_delta,
+                    cost: band.cost,
+                }),
+                car: Some(CarTask { robot: robot.clone(), start_heading: start.theta, goal_heading: goal.theta }),
+            };
+            writer.write(&sample)?;
+            ordinal += 1;
+        }
+        progress(ordinal);
+    }
+    Ok(())
 }

@@ -13,7 +13,7 @@ pub mod generate;
 pub mod pool;
 pub mod store;
 
-pub use config::{DatasetConfig, GenerationConfig, GenerationSpec};
+pub use config::{DatasetConfig, GenerationConfig, GenerationSpec, Robot};
 pub use generate::{GenerateError, Outcome, generate_shard};
 pub use pool::{Generated, PERMANENT_FAILURE_CODE, PoolError, PoolOptions, PoolReport, generate_dataset, run_local};
 pub use store::{Dest, redact};

@@ -12,6 +12,11 @@ pub enum PipelineError {
     State { path: PathBuf, message: String },
     #[error("training.device: {message}")]
     Device { message: String },
+    #[error(
+        "generation.robot = \"car\": `{command}` trains and evaluates point-robot models only, until the \
+         pose-conditioned generator lands; make the car dataset with `lodestar generate --config FILE`"
+    )]
+    CarNotTrainable { command: &'static str },
     #[error("generation: {0}")]
     Generate(Box<lodestar_generate::PoolError>),
     #[error("generation: {0}")]
@@ -59,7 +64,7 @@ impl PipelineError {
     /// A stage's input can never work; the same errors the stage's own command exits 3 for.
     pub fn is_bad_input(&self) -> bool {
         match self {
-            Self::State { .. } | Self::Device { .. } => true,
+            Self::State { .. } | Self::Device { .. } | Self::CarNotTrainable { .. } => true,
             Self::Generate(e) => e.is_bad_input(),
             Self::Train(e) => e.is_bad_input(),
             Self::Dataset(e) => e.is_bad_input(),

@@ -169,6 +169,9 @@ fn save_state(path: &Path, state: &RetrainState) -> Result<(), PipelineError> {
 /// Runs one cycle.
 pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, PipelineError> {
     let c = &opts.config;
+    if c.generation.robot == lodestar_generate::Robot::Car {
+        return Err(PipelineError::CarNotTrainable { command: "lodestar retrain" });
+    }
     let r = &c.retrain;
     let checkpoints = opts.workdir.join("checkpoints");
     let run_root = checkpoints.join(&r.run);

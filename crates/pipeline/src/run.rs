@@ -43,6 +43,9 @@ pub struct RunOutcome {
 /// Runs the pipeline; `stage(i, what)` is called as each of the four stages starts.
 pub fn run(opts: &RunOptions, mut stage: impl FnMut(usize, &str)) -> Result<RunOutcome, PipelineError> {
     let config = &opts.config;
+    if config.generation.robot == lodestar_generate::Robot::Car {
+        return Err(PipelineError::CarNotTrainable { command: "lodestar run" });
+    }
     let name = &config.dataset.name;
     let shards = opts.workdir.join("shards");
     let (data, eval_data) = (shards.join(name), shards.join(format!("{name}-eval")));

@@ -96,13 +96,23 @@ pub fn ground_truth_tasks(
     seed: u64,
     stream_path: &[u64],
 ) -> Vec<GroundTruth> {
+    per_task(tasks, stream_path, |&(s, g), path| ground_truth(checker, s, g, opts, seed, path))
+}
+
+/// `work(task i, stream_path + [i])` for every task on the rayon pool, in task order whatever
+/// the thread count.
+pub(crate) fn per_task<T: Sync, R: Send>(
+    tasks: &[T],
+    stream_path: &[u64],
+    work: impl Fn(&T, &[u64]) -> R + Sync,
+) -> Vec<R> {
     tasks
         .par_iter()
         .enumerate()
-        .map(|(i, &(s, g))| {
+        .map(|(i, task)| {
             let mut p = stream_path.to_vec();
             p.push(i as u64);
-            ground_truth(checker, s, g, opts, seed, &p)
+            work(task, &p)
         })
         .collect()
 }

@@ -27,7 +27,7 @@ pub use manifest::{
     parse_shard_file_name, sha256_hex, shard_file_name, shard_names, verify_dataset, verify_store,
 };
 pub use reader::{ShardMeta, ShardReader, ShardStats};
-pub use sample::{GenerationParams, NearOptimalRegion, PATH_SCALE, RegionKind, Sample};
+pub use sample::{CarRecord, CarTask, GenerationParams, NearOptimalRegion, PATH_SCALE, RegionKind, Sample};
 pub use store::{Created, DatasetStore, LocalDir};
 pub use writer::{FinishedShard, ShardInfo, ShardOptions, ShardWriter, remove_stale_temps};
 

@@ -62,6 +62,32 @@ pub struct NearOptimalRegion {
     pub cost: f64,
 }
 
+/// The car a sample's task was planned for (the planner's `Car`, recorded by name so that this
+/// crate, which must not plan, can hold it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CarRecord {
+    pub length: f64,
+    pub width: f64,
+    /// `centre` or `rear-axle`.
+    pub reference: String,
+    pub turning_radius: f64,
+    /// `dubins` or `reeds-shepp`.
+    pub motion: String,
+}
+
+/// The reference-point names a [`CarRecord`] may carry.
+pub const CAR_REFERENCES: [&str; 2] = ["centre", "rear-axle"];
+/// The motion-model names a [`CarRecord`] may carry.
+pub const CAR_MOTIONS: [&str; 2] = ["dubins", "reeds-shepp"];
+
+/// What a car's sample adds to a point's: the robot and the two headings (radians).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CarTask {
+    pub robot: CarRecord,
+    pub start_heading: f64,
+    pub goal_heading: f64,
+}
+
 /// One ground-truth sample: a task on a map, its successful RRT paths and the region.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sample {
@@ -83,6 +109,9 @@ pub struct Sample {
     pub params: GenerationParams,
     /// The near-optimal band, when the dataset makes it (same side as `region`).
     pub near_optimal: Option<NearOptimalRegion>,
+    /// Set for a car's task: then `start` and `goal` are the reference point's, `paths` its
+    /// polylines, and `region` the cells the footprint sweeps.
+    pub car: Option<CarTask>,
 }
 
 fn pack_bits(bits: impl ExactSizeIterator<Item = bool>) -> Vec<u8> {
@@ -201,6 +230,15 @@ impl Sample {
                 .map_or_else(Vec::new, |n| pack_bits(n.region.bits().iter().copied())),
             near_optimal_delta: self.near_optimal.as_ref().map_or(0.0, |n| n.delta),
             near_optimal_cost: self.near_optimal.as_ref().map_or(0.0, |n| n.cost),
+            car: self.car.as_ref().map(|c| proto::CarRobot {
+                length: c.robot.length,
+                width: c.robot.width,
+                reference: c.robot.reference.clone(),
+                turning_radius: c.robot.turning_radius,
+                motion: c.robot.motion.clone(),
+            }),
+            start_heading: self.car.as_ref().map_or(0.0, |c| c.start_heading),
+            goal_heading: self.car.as_ref().map_or(0.0, |c| c.goal_heading),
         }
         .encode_to_vec()
     }
@@ -259,6 +297,45 @@ impl Sample {
                 cost: m.near_optimal_cost,
             })
         };
+        let car = match m.car {
+            None => None,
+            Some(robot) => {
+                for (name, value) in [
+                    ("car.length", robot.length),
+                    ("car.width", robot.width),
+                    ("car.turning_radius", robot.turning_radius),
+                ] {
+                    if !(value.is_finite() && value > 0.0 && value <= MAX_MAP_SIDE as f64) {
+                        return Err(field(name, format!("{value} is not a positive number of cells")));
+                    }
+                }
+                if !CAR_REFERENCES.contains(&robot.reference.as_str()) {
+                    return Err(field(
+                        "car.reference",
+                        format!("{:?}, expected one of {CAR_REFERENCES:?}", robot.reference),
+                    ));
+                }
+                if !CAR_MOTIONS.contains(&robot.motion.as_str()) {
+                    return Err(field("car.motion", format!("{:?}, expected one of {CAR_MOTIONS:?}", robot.motion)));
+                }
+                for (name, value) in [("start_heading", m.start_heading), ("goal_heading", m.goal_heading)] {
+                    if !(value.is_finite() && value.abs() <= std::f64::consts::PI + 1e-9) {
+                        return Err(field(name, format!("{value} is not a heading in radians")));
+                    }
+                }
+                Some(CarTask {
+                    robot: CarRecord {
+                        length: robot.length,
+                        width: robot.width,
+                        reference: robot.reference,
+                        turning_radius: robot.turning_radius,
+                        motion: robot.motion,
+                    },
+                    start_heading: m.start_heading,
+                    goal_heading: m.goal_heading,
+                })
+            }
+        };
         Ok(Self {
             dataset_id: m.dataset_id,
             shard_index: m.shard_index,
@@ -282,6 +359,92 @@ impl Sample {
                 line_width: params.line_width,
             },
             near_optimal,
+            car,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point_sample() -> Sample {
+        let mut region = RegionMask::empty(8);
+        region.set(1, 2);
+        Sample {
+            dataset_id: "d".into(),
+            shard_index: 0,
+            map_index: 1,
+            task_index: 2,
+            ordinal: 3,
+            map_family: "rooms".into(),
+            grid: Grid::new(40, 40),
+            start: Point::new(2.5, 3.5),
+            goal: Point::new(30.25, 20.0),
+            paths: vec![vec![Point::new(2.5, 3.5), Point::new(30.25, 20.0)]],
+            runs_attempted: 1,
+            runs_failed: 0,
+            region,
+            params: GenerationParams {
+                step: 5.0,
+                goal_bias: 0.05,
+                goal_radius: 5.0,
+                runs: 1,
+                max_iterations: 10,
+                line_width: 1,
+            },
+            near_optimal: None,
+            car: None,
+        }
+    }
+
+    fn car_task() -> CarTask {
+        CarTask {
+            robot: CarRecord {
+                length: 4.0,
+                width: 2.0,
+                reference: "centre".into(),
+                turning_radius: 8.0,
+                motion: "reeds-shepp".into(),
+            },
+            start_heading: 0.5,
+            goal_heading: -3.0,
+        }
+    }
+
+    #[test]
+    fn a_car_sample_round_trips_and_a_point_sample_keeps_its_bytes() {
+        let point = point_sample();
+        let car = Sample { car: Some(car_task()), ..point.clone() };
+        assert_eq!(Sample::decode(&car.encode()).unwrap(), car);
+        let decoded = Sample::decode(&point.encode()).unwrap();
+        assert_eq!(decoded.car, None);
+        // The car fields are new field numbers: a point sample encodes exactly as before them.
+        let bytes = point.encode();
+        let old = proto::Sample::decode(&bytes[..]).unwrap();
+        assert!(old.car.is_none() && old.start_heading == 0.0 && old.goal_heading == 0.0);
+        assert!(car.encode().len() > bytes.len());
+    }
+
+    #[test]
+    fn a_bad_car_field_is_named() {
+        let point = point_sample();
+        type Spoil = fn(&mut CarTask);
+        let cases: [(&str, Spoil); 5] = [
+            ("car.length", |c| c.robot.length = -1.0),
+            ("car.turning_radius", |c| c.robot.turning_radius = f64::NAN),
+            ("car.reference", |c| c.robot.reference = "front".into()),
+            ("car.motion", |c| c.robot.motion = "tank".into()),
+            ("goal_heading", |c| c.goal_heading = f64::INFINITY),
+        ];
+        for (name, spoil) in cases {
+            let mut task = car_task();
+            spoil(&mut task);
+            let bad = Sample { car: Some(task), ..point.clone() };
+            match Sample::decode(&bad.encode()) {
+                Err(SampleError::Field { field, .. }) => assert_eq!(field, name),
+                other => panic!("{name}: {other:?}"),
+            }
+        }
     }
 }

@@ -136,22 +136,39 @@ impl FootprintChecker {
         if corners.iter().any(|c| c.x < 0.0 || c.y < 0.0 || c.x > w || c.y > h) {
             return false;
         }
+        let stride = self.width as usize + 1;
+        self.rows(&corners).all(|(row, c0, c1)| {
+            let base = row * stride;
+            self.row_prefix[base + c1] == self.row_prefix[base + c0]
+        })
+    }
+
+    /// Calls `cell(x, y)` for every map cell the footprint at `pose` overlaps (the cells
+    /// [`FootprintChecker::pose_free`] checks), clipped to the map.
+    pub fn for_each_cell(&self, pose: Pose, mut cell: impl FnMut(u32, u32)) {
+        let corners = self.car.corners(pose, 0.0);
+        for (row, c0, c1) in self.rows(&corners) {
+            for x in c0..c1.min(self.width as usize) {
+                cell(x as u32, row as u32);
+            }
+        }
+    }
+
+    /// The rows of cells a convex quadrilateral overlaps, each as `(row, first column, end
+    /// column)`, the rows clipped to the map (the columns are where the quadrilateral is on it).
+    fn rows(&self, corners: &[Point; 4]) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
         let ymin = corners.iter().map(|c| c.y).fold(f64::INFINITY, f64::min);
         let ymax = corners.iter().map(|c| c.y).fold(f64::NEG_INFINITY, f64::max);
         let (row0, row1) = (ymin.floor() as i64, (ymax.ceil() as i64 - 1).min(self.height as i64 - 1));
-        let stride = self.width as usize + 1;
-        for row in row0.max(0)..=row1 {
+        let corners = *corners;
+        (row0.max(0)..=row1).filter_map(move |row| {
             let (y0, y1) = (row as f64, row as f64 + 1.0);
-            let Some((xlo, xhi)) = strip_extent(&corners, y0, y1) else { continue };
+            let (xlo, xhi) = strip_extent(&corners, y0, y1)?;
             let c0 = (xlo.floor() as i64).max(0) as usize;
             // A rectangle that ends exactly on a cell's left edge does not overlap that cell.
             let c1 = ((xhi.ceil() as i64).min(self.width as i64)).max(c0 as i64 + 1) as usize;
-            let base = row as usize * stride;
-            if self.row_prefix[base + c1] != self.row_prefix[base + c0] {
-                return false;
-            }
-        }
-        true
+            Some((row as usize, c0, c1))
+        })
     }
 }
 

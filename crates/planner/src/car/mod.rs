@@ -1,8 +1,10 @@
 //! Planning for a car-like robot in SE(2): the robot model, exact Dubins and Reeds–Shepp
 //! steering, footprint collision checking along curves, Hybrid A* and RRT* / Informed RRT*
-//! (uniform or drawing (x, y) from a region), and path shortcutting.
+//! (uniform or drawing (x, y) from a region), path shortcutting, and ground truth (the swept
+//! union of many RRT runs and the near-optimal band over (x, y, θ)).
 
 pub mod footprint;
+pub mod ground_truth;
 pub mod hybrid;
 pub mod query;
 pub mod robot;
@@ -10,6 +12,10 @@ pub mod rrt;
 pub mod steer;
 
 pub use footprint::{FootprintChecker, MOTION_RESOLUTION};
+pub use ground_truth::{
+    CarBand, CarBandOptions, CarGroundTruth, CarGroundTruthOptions, car_ground_truth, car_ground_truth_tasks,
+    car_near_optimal_band, car_near_optimal_bands,
+};
 pub use hybrid::{
     ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, anytime_hybrid_a_star, hybrid_a_star, hybrid_a_star_with,
 };

@@ -29,11 +29,10 @@ impl Reference {
 /// minimum turning radius (cells) and a motion model. Its path length is the length travelled
 /// by the reference point.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Car {
     pub length: f64,
     pub width: f64,
-    #[serde(default)]
     pub reference: Reference,
     pub turning_radius: f64,
     pub motion: Motion,

@@ -65,6 +65,7 @@ pub fn samples_with_runs(shard_index: u32, maps: u32, tasks: u32, runs: u32) -> 
                     let band = lodestar_planner::near_optimal_band(&grid, task.start, task.goal, 0.05);
                     lodestar_shards::NearOptimalRegion { region: band.region(&grid, 64), delta: 0.05, cost: band.cost }
                 }),
+                car: None,
             });
         }
     }
