@@ -4,7 +4,7 @@ use crate::config::{GenerationSpec, Robot};
 use crate::store::Dest;
 use lodestar_planner::car::{
     CarBandOptions, CarGroundTruthOptions, FootprintChecker, MOTION_RESOLUTION, car_ground_truth_tasks,
-    car_near_optimal_bands, sample_car_tasks,
+    car_near_optimal_bands, car_upper_bound, sample_car_tasks,
 };
 use lodestar_planner::{CollisionChecker, GroundTruthOptions, RrtOptions, ground_truth_tasks, near_optimal_bands};
 use lodestar_shards::{CarRecord, CarTask, Created, DatasetStore};
@@ -15,6 +15,7 @@ use lodestar_shards::{
 use lodestar_world::rng::stream;
 use lodestar_world::{FamilyMix, Grid, MapFamily, Pose, Task, TaskOptions, sample_tasks};
 use rand::Rng;
+use rayon::prelude::*;
 use std::path::Path;
 
 /// Fresh maps drawn for one map slot before giving up: a map whose free space cannot hold its
@@ -343,14 +344,18 @@ fn write_car_maps(
         let map = car_shard_map(spec, index, m)?;
         let truths = car_ground_truth_tasks(&map.checker, &map.tasks, &gt, d.seed, &[index as u64, m as u64, RUNS]);
         let mut bands = if g.near_optimal {
-            let upper: Vec<Option<f64>> = truths
-                .iter()
+            let upper: Vec<Option<f64>> = map
+                .tasks
+                .par_iter()
+                .zip(&truths)
                 .enumerate()
-                .map(|(t, truth)| {
-                    truth.upper_bound(&map.checker, d.seed, &[index as u64, m as u64, SHORTCUT, t as u64])
+                .map(|(t, (&(s, goal), truth))| {
+                    let stream_path = [index as u64, m as u64, SHORTCUT, t as u64];
+                    car_upper_bound(&map.grid, &map.checker, s, goal, truth, d.seed, &stream_path)
                 })
                 .collect();
-            car_near_optimal_bands(&map.checker, &map.tasks, &upper, g.near_optimal_delta, &CarBandOptions::default())
+            let band = CarBandOptions::default();
+            car_near_optimal_bands(&map.grid, &map.checker, &map.tasks, &upper, g.near_optimal_delta, &band)
         } else {
             Vec::new()
         }

@@ -1,10 +1,12 @@
-//! Car ground truth per family, on one thread: the time of each region kind per sample, and the
-//! near-optimal band's error against the best-known cost (the smaller of anytime Hybrid A*'s and
-//! the shortcut RRT path's), with a digest of every path and band.
+//! Car ground truth per family, on one thread: the time of each region kind per sample (the
+//! band's with its upper bound, [`car_upper_bound`]), and the band's error against the best-known
+//! cost (the smaller of anytime Hybrid A*'s and the upper bound), with a digest of every path and
+//! band.
 //!
-//! `cargo run --release -p lodestar-planner --example car_ground_truth [SIZE] [MAPS] [RUNS] [DELTA]`
-//! (defaults: 201² maps, 2 maps × 4 tasks per family, 50 runs of range 16, δ = 0.1; the default
-//! 4×2 Reeds–Shepp car of radius 8).
+//! `cargo run --release -p lodestar-planner --example car_ground_truth [SIZE] [MAPS] [RUNS] [DELTA]
+//! [MAX_ITERATIONS]` (defaults: 201² maps, 2 maps × 4 tasks per family, 50 runs of range 16 and at
+//! most 20,000 samples, δ = 0.1; the default 4×2 Reeds–Shepp car of radius 8). `pipeline/car.toml`'s
+//! settings are `101 2 10 0.1 5000`.
 
 use lodestar_planner::car::*;
 use lodestar_world::MapFamily;
@@ -23,12 +25,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     let (size, maps, runs, delta): (u32, u64, u32, f64) = (arg(1, 201), arg(2, 2), arg(3, 50), arg(4, 0.1));
+    let max_iterations: u32 = arg(5, 20_000);
     // One thread: the figures are per core, as the generation target is.
     rayon::ThreadPoolBuilder::new().num_threads(1).build_global().expect("first pool");
-    let opts = CarGroundTruthOptions { runs, ..CarGroundTruthOptions::default() };
+    let opts = CarGroundTruthOptions { runs, max_iterations, ..CarGroundTruthOptions::default() };
     let mut digest = std::collections::hash_map::DefaultHasher::new();
     let (mut all_union, mut all_band, mut all_ratio) = (Vec::new(), Vec::new(), Vec::new());
-    println!("{size}² maps, {maps} maps × 4 tasks per family, {runs} RRT runs, δ = {delta}, one thread");
+    println!(
+        "{size}² maps, {maps} maps × 4 tasks per family, {runs} RRT runs of ≤ {max_iterations}, δ = {delta}, one thread"
+    );
     for family in MapFamily::ALL {
         let (mut union_s, mut band_s, mut ratio, mut cover, mut fails) = (vec![], vec![], vec![], vec![], 0u32);
         for m in 0..maps {
@@ -40,10 +45,10 @@ fn main() {
                 let clock = Instant::now();
                 let truth = car_ground_truth(&checker, s, g, &opts, 7, &[m, t as u64]);
                 let _region = truth.region(&checker, 64);
-                let upper = truth.upper_bound(&checker, 7, &[m, t as u64, 1]);
                 union_s.push(clock.elapsed().as_secs_f64());
                 let clock = Instant::now();
-                let band = car_near_optimal_band(&checker, s, g, delta, upper, &CarBandOptions::default());
+                let upper = car_upper_bound(&grid, &checker, s, g, &truth, 7, &[m, t as u64, 1]);
+                let band = car_near_optimal_band(&grid, &checker, s, g, delta, upper, &CarBandOptions::default());
                 band_s.push(clock.elapsed().as_secs_f64());
                 fails += truth.failures;
                 digest.write_u32(truth.failures);

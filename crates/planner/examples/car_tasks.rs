@@ -171,6 +171,7 @@ fn run(path: &str, runs: u64, budget: f64, planners: &[String], hybrid: HybridAS
                     hybrid,
                     rrt: CarRrtOptions::default(),
                     sampler: CarSampler::Uniform,
+                    area: None,
                 };
                 let result = plan_car(grid, &checker, &query, &mut rng, clock);
                 let seconds = clock.elapsed().as_secs_f64();

@@ -186,7 +186,7 @@ pub fn near_optimal_bands(
 
 /// Fast marching's overestimate is below this share of a distance (1.8% measured on an open
 /// map); the pruning bound leaves this much room so no band cell is cut off.
-const MARCHING_SLACK: f64 = 0.05;
+pub(crate) const MARCHING_SLACK: f64 = 0.05;
 
 /// The cells through which a start–goal path costs at most (1 + δ)·c*.
 pub fn near_optimal_band(grid: &Grid, start: Point, goal: Point, delta: f64) -> NearOptimalBand {

@@ -9,11 +9,12 @@
 //! Both are pure functions of their inputs and a seed, whatever the thread count.
 
 use super::footprint::FootprintChecker;
+use super::hybrid::{HybridAStarOptions, hybrid_a_star};
 use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star};
 use super::steer::{Motion, SteerPath, Turn};
 use super::{CarPath, ShortcutOptions, shortcut};
 use lodestar_world::rng::stream;
-use lodestar_world::{Point, Pose, RegionMask};
+use lodestar_world::{Grid, Point, Pose, RegionMask};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
@@ -82,6 +83,29 @@ impl CarGroundTruth {
         let short = shortcut(checker, shortest, &ShortcutOptions::default(), &mut stream(seed, stream_path));
         Some(short.length().min(shortest.length()))
     }
+}
+
+/// Expansions after which the Hybrid A* of [`car_upper_bound`] gives up (a 201² map has 2.9
+/// million states; a task it cannot solve in this many keeps the RRT bound).
+const UPPER_BOUND_EXPANSIONS: u32 = 200_000;
+
+/// The best-known cost of a task, for cutting and pruning its band: the smaller of the shortcut
+/// RRT path's ([`CarGroundTruth::upper_bound`]) and Hybrid A*'s at weight 1.5, shortcut
+/// (deterministic, a few milliseconds). `None` when neither finds a path.
+pub fn car_upper_bound(
+    grid: &Grid,
+    checker: &FootprintChecker,
+    start: Pose,
+    goal: Pose,
+    truth: &CarGroundTruth,
+    seed: u64,
+    stream_path: &[u64],
+) -> Option<f64> {
+    let opts =
+        HybridAStarOptions { heuristic_weight: 1.5, max_expansions: UPPER_BOUND_EXPANSIONS, ..Default::default() };
+    let hybrid = hybrid_a_star(grid, checker, start, goal, &opts).cost;
+    let rrt = truth.upper_bound(checker, seed, stream_path);
+    [hybrid, rrt].into_iter().flatten().reduce(f64::min)
 }
 
 /// Runs `opts.runs` plain RRTs in SE(2) for one task, each to its first path; run `r` draws from
@@ -186,11 +210,41 @@ impl PartialOrd for Open {
 
 const UNSEEN: u32 = u32::MAX;
 
+/// A lower bound of what the rest of a band path from a point to `target` costs: the larger of
+/// the straight line and the point robot's geodesic distance (the reference point of a free
+/// footprint moves through free space, so its path is a point's path), the latter from fast
+/// marching less its error and the half-diagonal from the point to its cell's centre; both less a
+/// cell's diagonal, since the fields join two poses that share a cell rather than one pose.
+struct LowerBound {
+    target: Point,
+    field: Vec<f64>,
+    width: usize,
+}
+
+impl LowerBound {
+    fn new(grid: &Grid, target: Point) -> Self {
+        Self { target, field: crate::near_optimal::distance_field(grid, target), width: grid.width() as usize }
+    }
+
+    #[inline]
+    fn at(&self, p: Point) -> f64 {
+        let euclid = p.distance(self.target);
+        let d = self.field[p.y as usize * self.width + p.x as usize];
+        if d.is_finite() {
+            let geodesic = d / (1.0 + crate::near_optimal::MARCHING_SLACK) - std::f64::consts::FRAC_1_SQRT_2;
+            euclid.max(geodesic) - std::f64::consts::SQRT_2
+        } else {
+            // Not joined to the target for a point, so not for the car either.
+            f64::INFINITY
+        }
+    }
+}
+
 /// One cost field: Dijkstra over the lattice from `source`, driving each primitive `sign`
 /// (forward from the start; for the backward field from the goal, the primitives driven the other
-/// way, so a backward path read in reverse is a forward one). States whose cost plus the
-/// straight-line distance to `other` exceeds `limit` are not expanded (no path through them can
-/// be within it, since a lattice path is at least as long as the straight line).
+/// way, so a backward path read in reverse is a forward one). States whose cost plus a lower
+/// bound of the rest of the way to the other end exceeds `limit` are not expanded: no path
+/// through them can be within it.
 struct Field {
     /// State (cell × bin) → node + 1, or [`UNSEEN`].
     slot: Vec<u32>,
@@ -201,7 +255,7 @@ struct Field {
 fn cost_field(
     checker: &FootprintChecker,
     source: Pose,
-    other: Point,
+    other: &LowerBound,
     sign: f64,
     limit: f64,
     opts: &CarBandOptions,
@@ -245,7 +299,7 @@ fn cost_field(
                 let motion = SteerPath::single(pose, car.turning_radius, turn, sign * dir * opts.step);
                 let end = motion.end();
                 let ng = g + opts.step;
-                if ng + end.point().distance(other) > limit {
+                if ng > limit || (limit.is_finite() && ng + other.at(end.point()) > limit) {
                     continue;
                 }
                 let k = key_of(end);
@@ -288,6 +342,7 @@ fn cost_field(
 /// manoeuvre that link would take, and the lattice's fixed primitives overshoot the continuous
 /// optimum. `upper` prunes both fields to the states that can lie within (1 + δ)·`upper`.
 pub fn car_near_optimal_band(
+    grid: &Grid,
     checker: &FootprintChecker,
     start: Pose,
     goal: Pose,
@@ -298,8 +353,8 @@ pub fn car_near_optimal_band(
     let cells_len = checker.width() as usize * checker.height() as usize;
     let limit = upper.map_or(f64::INFINITY, |u| (1.0 + delta) * u + 1e-9);
     let (forward, backward) = rayon::join(
-        || cost_field(checker, start, goal.point(), 1.0, limit, opts),
-        || cost_field(checker, goal, start.point(), -1.0, limit, opts),
+        || cost_field(checker, start, &LowerBound::new(grid, goal.point()), 1.0, limit, opts),
+        || cost_field(checker, goal, &LowerBound::new(grid, start.point()), -1.0, limit, opts),
     );
     let total = |node: usize| -> f64 {
         let b = backward.slot[forward.key[node] as usize];
@@ -326,6 +381,7 @@ pub fn car_near_optimal_band(
 
 /// [`car_near_optimal_band`] for many tasks of one map on the rayon pool, in task order.
 pub fn car_near_optimal_bands(
+    grid: &Grid,
     checker: &FootprintChecker,
     tasks: &[(Pose, Pose)],
     upper: &[Option<f64>],
@@ -335,7 +391,7 @@ pub fn car_near_optimal_bands(
     tasks
         .par_iter()
         .enumerate()
-        .map(|(i, &(s, g))| car_near_optimal_band(checker, s, g, delta, upper.get(i).copied().flatten(), opts))
+        .map(|(i, &(s, g))| car_near_optimal_band(grid, checker, s, g, delta, upper.get(i).copied().flatten(), opts))
         .collect()
 }
 
@@ -383,10 +439,10 @@ mod tests {
 
     #[test]
     fn the_band_holds_the_best_path_and_shrinks_with_delta() {
-        let (_, checker, tasks) = map(5);
+        let (grid, checker, tasks) = map(5);
         let (s, g) = tasks[0];
-        let wide = car_near_optimal_band(&checker, s, g, 0.3, None, &CarBandOptions::default());
-        let tight = car_near_optimal_band(&checker, s, g, 0.02, None, &CarBandOptions::default());
+        let wide = car_near_optimal_band(&grid, &checker, s, g, 0.3, None, &CarBandOptions::default());
+        let tight = car_near_optimal_band(&grid, &checker, s, g, 0.02, None, &CarBandOptions::default());
         assert!(wide.lattice_cost.is_finite(), "the fields meet on a disks task");
         assert!(wide.lattice_cost >= s.point().distance(g.point()) - 1e-9);
         let count = |b: &CarBand| b.cells.iter().filter(|&&c| c).count();
@@ -399,7 +455,8 @@ mod tests {
             assert!(tight.cells[y as usize * w + x as usize]);
         }
         // A known path's cost prunes the work but not the band when the lattice is cheaper.
-        let pruned = car_near_optimal_band(&checker, s, g, 0.3, Some(wide.lattice_cost), &CarBandOptions::default());
+        let pruned =
+            car_near_optimal_band(&grid, &checker, s, g, 0.3, Some(wide.lattice_cost), &CarBandOptions::default());
         assert_eq!(pruned.cells, wide.cells);
         assert_eq!(pruned.lattice_cost, wide.lattice_cost);
     }
@@ -410,9 +467,9 @@ mod tests {
         let car = Car { motion: Motion::Dubins, ..Car::default() };
         let checker = FootprintChecker::new(&grid, car, MOTION_RESOLUTION).unwrap();
         let (s, g) = tasks[0];
-        let dubins = car_near_optimal_band(&checker, s, g, 0.1, None, &CarBandOptions::default());
+        let dubins = car_near_optimal_band(&grid, &checker, s, g, 0.1, None, &CarBandOptions::default());
         let rs_checker = FootprintChecker::new(&grid, Car::default(), MOTION_RESOLUTION).unwrap();
-        let rs = car_near_optimal_band(&rs_checker, s, g, 0.1, None, &CarBandOptions::default());
+        let rs = car_near_optimal_band(&grid, &rs_checker, s, g, 0.1, None, &CarBandOptions::default());
         assert!(dubins.lattice_cost >= rs.lattice_cost - 1e-9, "reversing can only help");
     }
 }

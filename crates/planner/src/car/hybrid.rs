@@ -244,6 +244,86 @@ pub fn hybrid_a_star_with(
     opts: &HybridAStarOptions,
     clock: Instant,
 ) -> CarPlanResult {
+    hybrid_a_star_within(checker, goal_distance, start, goal, opts, clock, None)
+}
+
+/// A row-major set of map cells a search may enter: a region, grown so the car has room.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchArea {
+    width: u32,
+    cells: Vec<bool>,
+}
+
+impl SearchArea {
+    /// The cells within `grow` cells (Chebyshev) of `cells` (indices `y * width + x`) on a
+    /// `width × height` map, and those of `start` and `goal`.
+    pub fn grown(cells: &[u32], width: u32, height: u32, grow: u32, start: Point, goal: Point) -> Self {
+        let (w, h) = (width as usize, height as usize);
+        let mut seed = vec![false; w * h];
+        for &c in cells {
+            if (c as usize) < seed.len() {
+                seed[c as usize] = true;
+            }
+        }
+        for p in [start, goal] {
+            let (x, y) = p.cell();
+            if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                seed[y as usize * w + x as usize] = true;
+            }
+        }
+        // Separable dilation: rows, then columns.
+        let g = grow as usize;
+        let mut rows = vec![false; w * h];
+        for y in 0..h {
+            let mut last: Option<usize> = None;
+            for x in 0..w {
+                if seed[y * w + x] {
+                    last = Some(x);
+                }
+                let near_left = last.is_some_and(|l| x - l <= g);
+                let near_right = (x..(x + g + 1).min(w)).any(|xx| seed[y * w + xx]);
+                rows[y * w + x] = near_left || near_right;
+            }
+        }
+        let mut out = vec![false; w * h];
+        for x in 0..w {
+            for y in 0..h {
+                let lo = y.saturating_sub(g);
+                let hi = (y + g + 1).min(h);
+                out[y * w + x] = (lo..hi).any(|yy| rows[yy * w + x]);
+            }
+        }
+        Self { width, cells: out }
+    }
+
+    #[inline]
+    fn contains(&self, p: Point) -> bool {
+        let w = self.width as usize;
+        let (x, y) = (p.x.max(0.0) as usize, p.y.max(0.0) as usize);
+        x < w && self.cells.get(y * w + x).copied().unwrap_or(false)
+    }
+
+    /// How many cells the area holds.
+    pub fn len(&self) -> usize {
+        self.cells.iter().filter(|&&c| c).count()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// [`hybrid_a_star_with`], expanding only nodes whose pose lies in `area` when one is given (a
+/// search confined to a region: it fails where the region misses the way).
+pub fn hybrid_a_star_within(
+    checker: &FootprintChecker,
+    goal_distance: &GoalDistance,
+    start: Pose,
+    goal: Pose,
+    opts: &HybridAStarOptions,
+    clock: Instant,
+    area: Option<&SearchArea>,
+) -> CarPlanResult {
     let car = *checker.car();
     let (w, h) = (checker.width() as usize, checker.height() as usize);
     let bins = opts.headings.max(1) as usize;
@@ -314,7 +394,7 @@ pub fn hybrid_a_star_with(
                     {
                         continue;
                     }
-                    if !checker.path_free(&motion) {
+                    if area.is_some_and(|a| !a.contains(end.point())) || !checker.path_free(&motion) {
                         continue;
                     }
                     let (hv, to_goal) = heuristic(end);
@@ -382,6 +462,22 @@ pub fn anytime_hybrid_a_star(
     weights: &[f64],
     clock: Instant,
 ) -> CarPlanResult {
+    anytime_hybrid_a_star_within(grid, checker, start, goal, opts, weights, clock, None)
+}
+
+/// [`anytime_hybrid_a_star`] with every search confined to `area` when one is given; if the
+/// first (fastest) search finds no path there, the searches go on over the whole map.
+#[allow(clippy::too_many_arguments)]
+pub fn anytime_hybrid_a_star_within(
+    grid: &Grid,
+    checker: &FootprintChecker,
+    start: Pose,
+    goal: Pose,
+    opts: &HybridAStarOptions,
+    weights: &[f64],
+    clock: Instant,
+    mut area: Option<&SearchArea>,
+) -> CarPlanResult {
     let goal_distance = GoalDistance::for_car(grid, checker, goal.point());
     let mut best: Option<CarPlanResult> = None;
     let (mut iterations, mut nodes) = (0, 0);
@@ -390,14 +486,16 @@ pub fn anytime_hybrid_a_star(
         if opts.time_limit.is_some_and(|t| clock.elapsed().as_secs_f64() >= t) {
             break;
         }
-        let run = hybrid_a_star_with(
-            checker,
-            &goal_distance,
-            start,
-            goal,
-            &HybridAStarOptions { heuristic_weight: w, ..*opts },
-            clock,
-        );
+        let weighted = HybridAStarOptions { heuristic_weight: w, ..*opts };
+        let mut run = hybrid_a_star_within(checker, &goal_distance, start, goal, &weighted, clock, area);
+        if area.is_some() && best.is_none() && !run.solved() {
+            // The area misses the way: search the whole map from here on.
+            area = None;
+            let rest = hybrid_a_star_within(checker, &goal_distance, start, goal, &weighted, clock, None);
+            iterations += run.iterations;
+            nodes += run.nodes;
+            run = rest;
+        }
         iterations += run.iterations;
         nodes += run.nodes;
         for i in &run.history {
@@ -422,3 +520,47 @@ pub fn anytime_hybrid_a_star(
 
 /// The weights [`anytime_hybrid_a_star`] runs by default: a fast first path, then tighter ones.
 pub const ANYTIME_WEIGHTS: [f64; 3] = [1.5, 1.2, 1.0];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::car::{Car, MOTION_RESOLUTION};
+
+    #[test]
+    fn an_area_grows_by_whole_cells_and_holds_both_ends() {
+        let area = SearchArea::grown(&[5 * 10 + 5], 10, 10, 1, Point::new(0.5, 0.5), Point::new(9.5, 9.5));
+        // The 3×3 block around (5, 5), and the two end cells grown too.
+        assert_eq!(area.len(), 9 + 4 + 4);
+        assert!(area.contains(Point::new(4.1, 6.9)) && !area.contains(Point::new(3.9, 5.5)));
+        assert!(area.contains(Point::new(1.5, 1.5)) && area.contains(Point::new(8.2, 8.2)));
+    }
+
+    #[test]
+    fn a_confined_search_stays_in_its_area_and_the_anytime_form_falls_back_when_it_misses() {
+        // A wall across the map with a gap at the top: the way goes up and around.
+        let mut grid = Grid::new(80, 80);
+        for y in 0..60 {
+            grid.set(40, y, true);
+            grid.set(41, y, true);
+        }
+        let checker = FootprintChecker::new(&grid, Car::default(), MOTION_RESOLUTION).unwrap();
+        let (start, goal) = (Pose::new(20.5, 10.5, 0.0), Pose::new(60.5, 10.5, 0.0));
+        let goal_distance = GoalDistance::for_car(&grid, &checker, goal.point());
+        let opts = HybridAStarOptions { heuristic_weight: 1.5, shortcut: None, ..Default::default() };
+        let clock = Instant::now();
+        // An area along the straight line misses the gap.
+        let line: Vec<u32> = (10..70).map(|x| 10 * 80 + x).collect();
+        let blocked = SearchArea::grown(&line, 80, 80, 3, start.point(), goal.point());
+        let confined = hybrid_a_star_within(&checker, &goal_distance, start, goal, &opts, clock, Some(&blocked));
+        assert!(!confined.solved(), "the area holds no way round the wall");
+        let run = anytime_hybrid_a_star_within(&grid, &checker, start, goal, &opts, &[1.5], clock, Some(&blocked));
+        assert!(run.solved(), "the anytime form searches the whole map once the area fails");
+        // The whole map as the area is the unconfined search.
+        let all: Vec<u32> = (0..80 * 80).collect();
+        let whole = SearchArea::grown(&all, 80, 80, 0, start.point(), goal.point());
+        let a = hybrid_a_star_within(&checker, &goal_distance, start, goal, &opts, clock, Some(&whole));
+        let b = hybrid_a_star_with(&checker, &goal_distance, start, goal, &opts, clock);
+        assert_eq!(a.cost, b.cost);
+        assert!(a.path.unwrap().poses(0.5).iter().all(|p| whole.contains(p.point())));
+    }
+}

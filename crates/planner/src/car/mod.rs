@@ -14,10 +14,11 @@ pub mod steer;
 pub use footprint::{FootprintChecker, MOTION_RESOLUTION};
 pub use ground_truth::{
     CarBand, CarBandOptions, CarGroundTruth, CarGroundTruthOptions, car_ground_truth, car_ground_truth_tasks,
-    car_near_optimal_band, car_near_optimal_bands,
+    car_near_optimal_band, car_near_optimal_bands, car_upper_bound,
 };
 pub use hybrid::{
-    ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, anytime_hybrid_a_star, hybrid_a_star, hybrid_a_star_with,
+    ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, SearchArea, anytime_hybrid_a_star, anytime_hybrid_a_star_within,
+    hybrid_a_star, hybrid_a_star_with, hybrid_a_star_within,
 };
 pub use query::{CarPlanner, CarQuery, plan_car};
 pub use robot::{Car, Reference, RobotError};

@@ -3,7 +3,9 @@
 
 use super::CarPlanResult;
 use super::footprint::FootprintChecker;
-use super::hybrid::{ANYTIME_WEIGHTS, HybridAStarOptions, anytime_hybrid_a_star, hybrid_a_star};
+use super::hybrid::{
+    ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, SearchArea, anytime_hybrid_a_star_within, hybrid_a_star_within,
+};
 use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star_timed};
 use lodestar_world::{Grid, Pose};
 use rand::Rng;
@@ -57,6 +59,8 @@ pub struct CarQuery<'a> {
     pub rrt: CarRrtOptions,
     /// Where the RRT* planners draw (x, y) from.
     pub sampler: CarSampler<'a>,
+    /// Where Hybrid A* searches first (a grown region); the whole map when it misses the way.
+    pub area: Option<&'a SearchArea>,
 }
 
 /// Answers one car query on `grid`; every time in the result counts from `clock`.
@@ -69,12 +73,25 @@ pub fn plan_car(
 ) -> CarPlanResult {
     let hybrid = HybridAStarOptions { time_limit: Some(q.budget), ..q.hybrid };
     let rrt = CarRrtOptions { time_limit: Some(q.budget), ..q.rrt };
-    let anytime = || anytime_hybrid_a_star(grid, checker, q.start, q.goal, &hybrid, &ANYTIME_WEIGHTS, clock);
+    let anytime =
+        || anytime_hybrid_a_star_within(grid, checker, q.start, q.goal, &hybrid, &ANYTIME_WEIGHTS, clock, q.area);
     let rrt_star = |opts: &CarRrtOptions, seed, rng: &mut _| {
         car_rrt_star_timed(checker, q.start, q.goal, opts, &q.sampler, seed, rng, clock)
     };
     match q.planner {
-        CarPlanner::HybridAStar => hybrid_a_star(grid, checker, q.start, q.goal, &hybrid),
+        CarPlanner::HybridAStar => {
+            let goal_distance = GoalDistance::for_car(grid, checker, q.goal.point());
+            let search = |area| hybrid_a_star_within(checker, &goal_distance, q.start, q.goal, &hybrid, clock, area);
+            let confined = search(q.area);
+            if q.area.is_some() && !confined.solved() {
+                let mut whole = search(None);
+                whole.iterations += confined.iterations;
+                whole.nodes += confined.nodes;
+                whole
+            } else {
+                confined
+            }
+        }
         CarPlanner::HybridAnytime => anytime(),
         CarPlanner::HybridInformed => {
             let seed = anytime();

@@ -111,6 +111,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             ..defaults
         },
         sampler,
+        area: None,
     };
     let result = plan_car(&grid, &checker, &query, &mut stream(a.seed, &[]), Instant::now());
     report(planner, &car, &result);
