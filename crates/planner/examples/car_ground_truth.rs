@@ -34,7 +34,7 @@ fn main() {
     println!(
         "{size}² maps, {maps} maps × 4 tasks per family, {runs} RRT runs of ≤ {max_iterations}, δ = {delta}, one thread"
     );
-    for family in MapFamily::ALL {
+    for family in MapFamily::EVERY {
         let (mut union_s, mut band_s, mut ratio, mut cover, mut fails) = (vec![], vec![], vec![], vec![], 0u32);
         for m in 0..maps {
             let grid = family.generate(size, size, &mut stream(2026, &[m, family as u64]));
@@ -110,7 +110,7 @@ fn main() {
     let n = all_union.len() as f64;
     let per_sample = (all_union.iter().sum::<f64>() + all_band.iter().sum::<f64>()) / n;
     println!(
-        "five families: {:.0} ms per sample ({:.0} union + {:.0} band), {:.2} samples/s/core; lattice/best median {:.3}",
+        "all families: {:.0} ms per sample ({:.0} union + {:.0} band), {:.2} samples/s/core; lattice/best median {:.3}",
         per_sample * 1e3,
         all_union.iter().sum::<f64>() / n * 1e3,
         all_band.iter().sum::<f64>() / n * 1e3,

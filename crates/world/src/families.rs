@@ -20,10 +20,21 @@ pub enum MapFamily {
     Rooms,
     /// Dense clutter of small squares.
     Clutter,
+    /// A car park: double rows of stalls, most of them taken by parked cars, between driving
+    /// aisles, with a cross aisle through some rows.
+    ParkingLot,
+    /// A warehouse: long racks in parallel rows, broken by cross aisles, with a few pallets left
+    /// in the aisles.
+    Warehouse,
 }
 
 impl MapFamily {
+    /// The five families of the paper-style datasets (`dataset.families`' default).
     pub const ALL: [MapFamily; 5] = [Self::Rectangles, Self::Disks, Self::Corridors, Self::Rooms, Self::Clutter];
+    /// Every family, the car layouts included (opt-in by name, so the default datasets keep
+    /// their bytes).
+    pub const EVERY: [MapFamily; 7] =
+        [Self::Rectangles, Self::Disks, Self::Corridors, Self::Rooms, Self::Clutter, Self::ParkingLot, Self::Warehouse];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -32,6 +43,8 @@ impl MapFamily {
             Self::Corridors => "corridors",
             Self::Rooms => "rooms",
             Self::Clutter => "clutter",
+            Self::ParkingLot => "parking-lot",
+            Self::Warehouse => "warehouse",
         }
     }
 
@@ -100,8 +113,86 @@ impl MapFamily {
                     filled += (side * side) as f64;
                 }
             }
+            Self::ParkingLot => parking_lot(&mut g, rng, &sc),
+            Self::Warehouse => warehouse(&mut g, rng, &sc),
         }
         g
+    }
+}
+
+/// Double rows of stalls (back to back) along x between aisles; a stall holds a parked car
+/// (the stall less a cell's margin) with probability 0.55–0.85. Stalls and aisles are in cells,
+/// not scaled with the map: they are sized for lodestar's default 4×2 car.
+fn parking_lot(g: &mut Grid, rng: &mut impl Rng, sc: &impl Fn(f64) -> i64) {
+    let (w, h) = (g.width() as i64, g.height() as i64);
+    let (stall_w, stall_d) = (3, 6);
+    let aisle = rng.random_range(12..=18);
+    let margin = sc(12.0);
+    let taken = rng.random_range(0.55..0.85);
+    // One cross aisle through every double row, somewhere in the middle half, or none.
+    let cross = rng.random_bool(0.6).then(|| {
+        let at = rng.random_range(w / 4..(3 * w / 4).max(w / 4 + 1));
+        (at, at + aisle)
+    });
+    let mut y = margin;
+    while y + 2 * stall_d <= h - margin {
+        for side in 0..2 {
+            let y0 = y + side * stall_d;
+            let mut x = margin;
+            while x + stall_w <= w - margin {
+                let in_cross = cross.is_some_and(|(a, b)| x + stall_w > a && x < b);
+                if !in_cross && rng.random_bool(taken) {
+                    g.fill_rect(x + 1, y0 + 1, x + stall_w, y0 + stall_d, true);
+                }
+                x += stall_w;
+            }
+        }
+        y += 2 * stall_d + aisle;
+    }
+}
+
+/// Racks along x (or y) separated by aisles, each rack cut by the cross aisles; a few pallets in
+/// the aisles. Racks and aisles are in cells, not scaled with the map (sized for the 4×2 car).
+fn warehouse(g: &mut Grid, rng: &mut impl Rng, sc: &impl Fn(f64) -> i64) {
+    let (w, h) = (g.width() as i64, g.height() as i64);
+    let vertical = rng.random_bool(0.5);
+    let (along, across) = if vertical { (w, h) } else { (h, w) };
+    let rack = rng.random_range(3..=5);
+    let aisle = rng.random_range(9..=14);
+    let margin = sc(14.0);
+    let crosses: Vec<(i64, i64)> = (0..rng.random_range(1..=2))
+        .map(|_| {
+            let width = rng.random_range(10..=16);
+            let at = rng.random_range(margin..(across - margin - width).max(margin + 1));
+            (at, at + width)
+        })
+        .collect();
+    let mut fill = |a0: i64, a1: i64, c0: i64, c1: i64| {
+        if vertical {
+            g.fill_rect(a0, c0, a1, c1, true);
+        } else {
+            g.fill_rect(c0, a0, c1, a1, true);
+        }
+    };
+    let mut a = margin;
+    while a + rack <= along - margin {
+        // The rack from one end to the other, less the cross aisles.
+        let mut c = margin;
+        for &(lo, hi) in crosses.iter().filter(|(lo, _)| *lo > margin) {
+            if lo > c {
+                fill(a, a + rack, c, lo);
+            }
+            c = c.max(hi);
+        }
+        if c < across - margin {
+            fill(a, a + rack, c, across - margin);
+        }
+        a += rack + aisle;
+    }
+    for _ in 0..rng.random_range(2..=6) {
+        let side = rng.random_range(2..=3);
+        let (x, y) = (rng.random_range(0..w), rng.random_range(0..h));
+        g.fill_rect(x, y, x + side, y + side, true);
     }
 }
 
@@ -114,8 +205,9 @@ impl fmt::Display for MapFamily {
 impl FromStr for MapFamily {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|f| f.name() == s).ok_or_else(|| {
-            format!("unknown map family {s:?}; expected one of rectangles, disks, corridors, rooms, clutter")
+        Self::EVERY.into_iter().find(|f| f.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Self::EVERY.iter().map(|f| f.name()).collect();
+            format!("unknown map family {s:?}; expected one of {}", names.join(", "))
         })
     }
 }
@@ -218,7 +310,7 @@ mod tests {
 
     #[test]
     fn every_family_is_seeded_and_mostly_connected() {
-        for family in MapFamily::ALL {
+        for family in MapFamily::EVERY {
             for seed in 0..20 {
                 let a = family.generate(201, 201, &mut stream(seed, &[1]));
                 let b = family.generate(201, 201, &mut stream(seed, &[1]));
@@ -238,7 +330,7 @@ mod tests {
 
     #[test]
     fn family_names_round_trip() {
-        for f in MapFamily::ALL {
+        for f in MapFamily::EVERY {
             assert_eq!(f.name().parse::<MapFamily>().unwrap(), f);
         }
         assert!("nope".parse::<MapFamily>().is_err());
