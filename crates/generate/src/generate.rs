@@ -12,7 +12,7 @@ use lodestar_shards::{
     GenerationParams, NearOptimalRegion, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter,
     shard_file_name,
 };
-use lodestar_world::rng::stream;
+use lodestar_world::rng::{StreamRng, stream};
 use lodestar_world::{FamilyMix, Grid, MapFamily, Pose, Task, TaskOptions, sample_tasks};
 use rand::Rng;
 use rayon::prelude::*;
@@ -86,25 +86,16 @@ pub struct ShardMap {
 
 /// Draws map `m` of shard `shard` and its tasks (deterministic in the config).
 pub fn shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<ShardMap, GenerateError> {
-    let (d, g) = (&spec.dataset, &spec.generation);
-    let mix = FamilyMix(d.families.clone());
-    let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
+    let g = &spec.generation;
     let topts = TaskOptions {
         min_tasks: g.min_tasks,
         max_tasks: g.max_tasks,
         min_distance: g.min_distance,
         max_attempts_per_task: g.max_attempts_per_task,
     };
-    let mut reason = String::new();
-    for attempt in 0..MAP_ATTEMPTS {
-        let grid =
-            family.generate(d.map_size, d.map_size, &mut stream(d.seed, &[shard as u64, m as u64, MAP, attempt]));
-        match sample_tasks(&grid, &topts, &mut stream(d.seed, &[shard as u64, m as u64, TASKS, attempt])) {
-            Ok(tasks) => return Ok(ShardMap { family, grid, tasks }),
-            Err(e) => reason = e.to_string(),
-        }
-    }
-    Err(GenerateError::Tasks { index: shard, map: m, family, reason })
+    let (family, grid, tasks) =
+        draw_map(spec, shard, m, |grid, rng| sample_tasks(grid, &topts, rng).map_err(|e| e.to_string()))?;
+    Ok(ShardMap { family, grid, tasks })
 }
 
 /// One map of a car dataset with its checker and its start and goal poses.
@@ -119,31 +110,44 @@ pub struct CarShardMap {
 /// Draws map `m` of shard `shard` of a car dataset and its tasks: the same maps as a point
 /// dataset of the seed, with poses where the car's grown footprint is free.
 pub fn car_shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<CarShardMap, GenerateError> {
-    let (d, g) = (&spec.dataset, &spec.generation);
+    let g = &spec.generation;
+    let (family, grid, (checker, tasks)) = draw_map(spec, shard, m, |grid, rng| {
+        // The config check made sure the car fits the map.
+        let checker = FootprintChecker::new(grid, g.car, MOTION_RESOLUTION).map_err(|e| e.to_string())?;
+        let wanted = rng.random_range(g.min_tasks..=g.max_tasks);
+        let tasks = sample_car_tasks(grid, &checker, wanted as usize, g.min_distance, rng);
+        if tasks.len() == wanted as usize {
+            Ok((checker, tasks))
+        } else {
+            Err(format!(
+                "{} of {wanted} car tasks at least {} cells apart, with the grown footprint free at both ends",
+                tasks.len(),
+                g.min_distance
+            ))
+        }
+    })?;
+    Ok(CarShardMap { family, grid, checker, tasks })
+}
+
+/// The family of map `m` of shard `shard`, then up to [`MAP_ATTEMPTS`] maps of it until `tasks`
+/// (given the map and the attempt's task stream) accepts one; its last refusal names the failure.
+fn draw_map<T>(
+    spec: &GenerationSpec,
+    shard: u32,
+    m: u32,
+    mut tasks: impl FnMut(&Grid, &mut StreamRng) -> Result<T, String>,
+) -> Result<(MapFamily, Grid, T), GenerateError> {
+    let d = &spec.dataset;
     let mix = FamilyMix(d.families.clone());
     let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
     let mut reason = String::new();
     for attempt in 0..MAP_ATTEMPTS {
         let grid =
             family.generate(d.map_size, d.map_size, &mut stream(d.seed, &[shard as u64, m as u64, MAP, attempt]));
-        // The config check made sure the car fits the map.
-        let checker = FootprintChecker::new(&grid, g.car, MOTION_RESOLUTION).map_err(|e| GenerateError::Tasks {
-            index: shard,
-            map: m,
-            family,
-            reason: e.to_string(),
-        })?;
-        let mut rng = stream(d.seed, &[shard as u64, m as u64, TASKS, attempt]);
-        let wanted = rng.random_range(g.min_tasks..=g.max_tasks);
-        let tasks = sample_car_tasks(&grid, &checker, wanted as usize, g.min_distance, &mut rng);
-        if tasks.len() == wanted as usize {
-            return Ok(CarShardMap { family, grid, checker, tasks });
+        match tasks(&grid, &mut stream(d.seed, &[shard as u64, m as u64, TASKS, attempt])) {
+            Ok(t) => return Ok((family, grid, t)),
+            Err(e) => reason = e,
         }
-        reason = format!(
-            "{} of {wanted} car tasks at least {} cells apart, with the grown footprint free at both ends",
-            tasks.len(),
-            g.min_distance
-        );
     }
     Err(GenerateError::Tasks { index: shard, map: m, family, reason })
 }
