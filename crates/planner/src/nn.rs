@@ -177,7 +177,9 @@ impl BucketIndex {
 
 /// Index of the nearest point to (qx, qy) (the lowest index among equals), in one pass of
 /// lane-wise minima with their indices, which the compiler vectorises (compiled for AVX-512 and
-/// AVX2 too, chosen at run time).
+/// AVX2 too, chosen at run time). The three loops per chunk keep the lane state in registers:
+/// written as one loop with a conditional update, LLVM kept the minima on the stack behind masked
+/// stores, which AMD cores execute slowly (1.9× slower on the ground truth's queries).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2+fma"))]
 fn argmin_distance(xs: &[f32], ys: &[f32], qx: f32, qy: f32) -> u32 {
     const LANES: usize = 16;
@@ -187,12 +189,18 @@ fn argmin_distance(xs: &[f32], ys: &[f32], qx: f32, qy: f32) -> u32 {
     let tail = xc.remainder().len();
     for (c, (cx, cy)) in xc.zip(yc).enumerate() {
         let base = (c * LANES) as u32;
+        let mut d = [0f32; LANES];
         for l in 0..LANES {
             let (dx, dy) = (cx[l] - qx, cy[l] - qy);
-            let v = dx * dx + dy * dy;
-            let better = v < lane_min[l];
-            lane_min[l] = if better { v } else { lane_min[l] };
-            lane_idx[l] = if better { base + l as u32 } else { lane_idx[l] };
+            d[l] = dx * dx + dy * dy;
+        }
+        for l in 0..LANES {
+            lane_idx[l] = if d[l] < lane_min[l] { base + l as u32 } else { lane_idx[l] };
+        }
+        // The same as the strict `<` update above: distances are never NaN, and equal values
+        // keep the lane's (identical) minimum.
+        for l in 0..LANES {
+            lane_min[l] = lane_min[l].min(d[l]);
         }
     }
     let mut best = (f32::INFINITY, u32::MAX);
@@ -241,6 +249,25 @@ mod tests {
                 .filter(|(_, (x, y))| Point::new(*x, *y).distance_squared(q) <= radius * radius)
                 .map(|(i, _)| i as u32).collect();
             prop_assert_eq!(got, want);
+        }
+
+        /// The vectorised scan picks exactly what a plain scalar scan picks: the lowest index of
+        /// the smallest f32 distance (the ground truth's bytes depend on it). Coordinates on a
+        /// coarse lattice make ties common.
+        #[test]
+        fn the_scan_picks_the_lowest_index_of_the_smallest_f32_distance(
+            pts in prop::collection::vec((0u8..40, 0u8..40), 1..300),
+            q in (0.0f32..40.0, 0.0f32..40.0),
+        ) {
+            let xs: Vec<f32> = pts.iter().map(|p| p.0 as f32 * 0.5).collect();
+            let ys: Vec<f32> = pts.iter().map(|p| p.1 as f32 * 0.5).collect();
+            let mut want = (f32::INFINITY, 0u32);
+            for i in 0..xs.len() {
+                let (dx, dy) = (xs[i] - q.0, ys[i] - q.1);
+                let d = dx * dx + dy * dy;
+                if d < want.0 { want = (d, i as u32); }
+            }
+            prop_assert_eq!(argmin_distance(&xs, &ys, q.0, q.1), want.1);
         }
     }
 }
