@@ -1,13 +1,9 @@
 //! End-to-end evaluation: baselines that must hold, identical reruns, plots, the leaderboard,
 //! and the bad inputs of `lodestar eval`.
 
-mod common;
-
-use common::{lodestar, ok, text};
+use crate::common::{TINY, lodestar, ok, text, write_config};
 use std::path::{Path, PathBuf};
 use std::process::Output;
-
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 /// A tiny dataset and a one-step checkpoint of it; the eval config asks for enough RRT*
 /// iterations that uniform RRT* gets near the optimum.
@@ -20,13 +16,12 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
         .args(["--run", "r", "--steps", "1"])
         .output()
         .unwrap());
-    let cfg = dir.join("eval.toml");
-    let text = std::fs::read_to_string(TINY)
-        .unwrap()
-        .replace("rrt_star_iterations = 4000", "rrt_star_iterations = 30000")
-        .replace("paper_iterations = 4000", "paper_iterations = 30000")
-        .replace("runs = 4", "runs = 6");
-    std::fs::write(&cfg, text).unwrap();
+    let edits = [
+        ("evaluation.rrt_star_iterations", "30000"),
+        ("evaluation.paper_iterations", "30000"),
+        ("evaluation.runs", "6"),
+    ];
+    let cfg = write_config(dir.join("eval.toml"), TINY, &edits);
     (data, ck.join("r/step-000001"), cfg)
 }
 

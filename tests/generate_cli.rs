@@ -1,13 +1,9 @@
 //! End-to-end: dataset generation by workers and by the local engine, and its faults.
 
-mod common;
-
-use common::{lodestar, quiet, run, text};
+use crate::common::{TINY, lodestar, quiet, run, text, write_config};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<_> = std::fs::read_dir(dir)
@@ -21,13 +17,7 @@ fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 fn slower_config(dir: &Path) -> PathBuf {
     // More maps and the paper's 50 runs: a shard takes long enough to be killed mid-write.
-    let text = std::fs::read_to_string(TINY)
-        .unwrap()
-        .replace("maps_per_shard = 2", "maps_per_shard = 12")
-        .replace("runs = 10", "runs = 50");
-    let p = dir.join("slow.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    write_config(dir.join("slow.toml"), TINY, &[("dataset.maps_per_shard", "12"), ("generation.runs", "50")])
 }
 
 #[test]
@@ -140,7 +130,7 @@ fn permanent_failures_are_reported_by_shard_and_block_the_manifest() {
     let out = root.path().join("out");
     // Shard 1 already committed by another config: that worker fails permanently (exit 3).
     let other = root.path().join("other.toml");
-    std::fs::write(&other, std::fs::read_to_string(TINY).unwrap().replace("seed = 7", "seed = 8")).unwrap();
+    write_config(other.clone(), TINY, &[("dataset.seed", "8")]);
     let o =
         run(&["generate", "--config", other.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shard-index", "1"]);
     assert!(o.status.success(), "{}", text(&o));
@@ -157,7 +147,7 @@ fn permanent_failures_are_reported_by_shard_and_block_the_manifest() {
     assert!(!out.join("manifest.json").exists());
     // Bad configs and indexes exit 3, naming the key.
     let bad = root.path().join("bad.toml");
-    std::fs::write(&bad, std::fs::read_to_string(TINY).unwrap().replace("runs = 10", "runs = 0")).unwrap();
+    write_config(bad.clone(), TINY, &[("generation.runs", "0")]);
     let o = run(&["generate", "--config", bad.to_str().unwrap(), "--out", out.to_str().unwrap(), "--shard-index", "0"]);
     assert_eq!(o.status.code(), Some(3));
     assert!(text(&o).contains("generation.runs"), "{}", text(&o));
@@ -208,7 +198,7 @@ fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worke
     let (a, b) = (root.path().join("a"), root.path().join("b"));
     let o = run(&["generate", "--config", config, "--out", a.to_str().unwrap(), "--jobs", "1"]);
     assert!(o.status.success(), "{}", text(&o));
-    let o = common::lodestar()
+    let o = crate::common::lodestar()
         .env("RAYON_NUM_THREADS", "1")
         .args(["generate", "--config", config, "--out", b.to_str().unwrap(), "--jobs", "2"])
         .output()
@@ -218,7 +208,7 @@ fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worke
     let o = run(&["shards", "verify", a.to_str().unwrap()]);
     assert!(o.status.success() && text(&o).contains("2 of 2 shards good"), "{}", text(&o));
 
-    let ds = common::open(&a);
+    let ds = crate::common::open(&a);
     let mut samples = ds.read_samples(0).unwrap();
     samples.extend(ds.read_samples(1).unwrap());
     assert!(!samples.is_empty());

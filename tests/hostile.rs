@@ -3,15 +3,11 @@
 //! abort, a panic or a hang. Each of these once allocated gigabytes to terabytes, panicked or
 //! ran for minutes.
 
-mod common;
-
-use common::{quiet, text};
+use crate::common::{TINY, quiet, text};
 use lodestar_shards::{Manifest, ShardInfo, ShardOptions, ShardReader, ShardWriter};
 use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
-
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 /// `lodestar ARGS` with at most 2 GiB of address space and 60 s.
 fn limited(args: &[&str]) -> (Output, Duration) {

@@ -4,9 +4,9 @@
 //! (L1 × 100, as pix2pix), a generator learning rate of 2e-3, one discriminator step per
 //! generator step, start and goal discs of radius 2.
 
-use std::process::Command;
+use crate::common::TINY;
 
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
+use std::process::Command;
 
 fn config() -> String {
     let mut table: toml::Table = toml::from_str(&std::fs::read_to_string(TINY).unwrap()).unwrap();

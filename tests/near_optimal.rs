@@ -3,9 +3,7 @@
 //! batches for any thread count), a clear error for a dataset without the band, and an evaluation
 //! against the checkpoint's own target with the repair reported before and after.
 
-mod common;
-
-use common::{ok, open, same, text};
+use crate::common::{TINY, ok, open, same, text, write_config};
 use lodestar_shards::Dataset;
 use lodestar_shards::RegionKind;
 use lodestar_trainer::{Batch, Loader, LoaderOptions, Position, Split};
@@ -13,22 +11,20 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::sync::Arc;
 
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
-
 fn run(args: &[&str]) -> Output {
-    common::lodestar().env("RAYON_NUM_THREADS", "2").args(args).output().expect("runs")
+    crate::common::lodestar().env("RAYON_NUM_THREADS", "2").args(args).output().expect("runs")
 }
 
 /// tiny.toml with the band in its shards, trained on with augmentation and repaired at inference.
 fn near_optimal_config(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(TINY).unwrap();
-    let text = text
-        .replace("[generation]\n", "[generation]\nnear_optimal = true\nnear_optimal_delta = 0.05\n")
-        .replace("[model]\n", "[model]\nrepair = \"connect\"\n")
-        .replace("keep_checkpoints = 2", "keep_checkpoints = 2\ntarget = \"near-optimal\"\naugment = true");
-    let path = dir.join("near-optimal.toml");
-    std::fs::write(&path, text).unwrap();
-    path
+    let edits = [
+        ("generation.near_optimal", "true"),
+        ("generation.near_optimal_delta", "0.05"),
+        ("model.repair", "\"connect\""),
+        ("training.target", "\"near-optimal\""),
+        ("training.augment", "true"),
+    ];
+    write_config(dir.join("near-optimal.toml"), TINY, &edits)
 }
 
 fn generate(config: &str, out: &Path) {

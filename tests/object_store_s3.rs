@@ -3,16 +3,12 @@
 //! killed while publishing a checkpoint and resumed from the store to the same bytes; `eval`,
 //! `plan` and `shards inspect|export` on URLs.
 
-mod common;
-
-use common::{ok, text, train_steps};
+use crate::common::{TINY, ok, text, train_steps, write_config};
 use lodestar_shards::{Created, DatasetStore};
 use std::net::TcpListener;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 struct Moto {
     child: Child,
@@ -126,14 +122,7 @@ fn s3_dataset_matches_local_and_create_only_puts_pick_one_winner() {
     // Two workers race for one shard of a fresh dataset: one commits, the other exits cleanly.
     let slow = tempfile::tempdir().unwrap();
     let cfg = slow.path().join("slow.toml");
-    std::fs::write(
-        &cfg,
-        std::fs::read_to_string(TINY)
-            .unwrap()
-            .replace("maps_per_shard = 2", "maps_per_shard = 8")
-            .replace("runs = 10", "runs = 50"),
-    )
-    .unwrap();
+    write_config(cfg.clone(), TINY, &[("dataset.maps_per_shard", "8"), ("generation.runs", "50")]);
     let race = "s3://lodestar-test/datasets/race";
     let spawn = || {
         lodestar(&m)

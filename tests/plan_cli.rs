@@ -1,8 +1,6 @@
 //! End-to-end: the `lodestar` binary's planning and map commands, and their errors.
 
-mod common;
-
-use common::{run as lodestar, text};
+use crate::common::{run as lodestar, text};
 use std::path::Path;
 
 fn sample_map(dir: &Path) -> String {
@@ -422,7 +420,7 @@ struct Server {
 impl Server {
     fn start(args: &[&str]) -> Server {
         use std::io::BufRead;
-        let mut child = common::lodestar()
+        let mut child = crate::common::lodestar()
             .args(["serve", "--listen", "127.0.0.1:0"])
             .args(args)
             .stdout(std::process::Stdio::piped())

@@ -2,11 +2,12 @@
 //! from README.md, not copied) in a fresh folder, and `lodestar run` end to end on the tiny
 //! config, checking that every stage's outputs exist, verify and agree.
 
+use crate::common::TINY;
+
 use std::path::Path;
 use std::process::Command;
 
 const README: &str = include_str!("../README.md");
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 fn quickstart_lines() -> Vec<Vec<String>> {
     let section = &README[README.find("## Quickstart").expect("a Quickstart section")..];

@@ -1,13 +1,9 @@
 //! The retrain cycle: promotion both ways, the lock, and a cycle killed mid-way that converges
 //! to the same state when run again.
 
-mod common;
-
-use common::text;
+use crate::common::{TINY, text, write_config};
 use std::path::Path;
 use std::process::{Command, Output};
-
-const TINY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipeline/tiny.toml");
 
 fn retrain(workdir: &Path, config: &Path, fault: Option<&str>) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_lodestar"));
@@ -30,11 +26,7 @@ fn state(workdir: &Path) -> serde_json::Value {
 }
 
 fn with_min_improvement(dir: &Path, v: f64) -> std::path::PathBuf {
-    let p = dir.join(format!("retrain-{v}.toml"));
-    let text =
-        std::fs::read_to_string(TINY).unwrap().replace("[retrain]\n", &format!("[retrain]\nmin_improvement = {v:?}\n"));
-    std::fs::write(&p, text).unwrap();
-    p
+    write_config(dir.join(format!("retrain-{v}.toml")), TINY, &[("retrain.min_improvement", &format!("{v:?}"))])
 }
 
 #[test]

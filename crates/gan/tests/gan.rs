@@ -1,6 +1,8 @@
 //! The model's contracts: sizes, shapes, attention, separate optimisation of the three networks
 //! (the PathGAN bug, caught), the loss formulas, seeding, and checkpoints.
 
+mod torch_reference;
+
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{Optimizer, VarBuilder, VarMap};
 use lodestar_gan::*;

@@ -4,8 +4,7 @@
 use candle_core::{DType, Device, Tensor};
 use proptest::prelude::*;
 
-mod common;
-use common::{assert_same_gradients, max_diff, twin_vars};
+use crate::common::{assert_same_gradients, max_diff, twin_vars};
 
 fn check(b: usize, cq: usize, c: usize, n: usize, scale: f32, dtype: DType) {
     let rand = |shape: &[usize]| Tensor::rand(-scale, scale, shape, &Device::Cpu).unwrap().to_dtype(dtype).unwrap();

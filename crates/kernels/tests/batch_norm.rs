@@ -7,8 +7,7 @@ use candle_core::{DType, Device, Module, ModuleT, Tensor, Var};
 use lodestar_kernels::Activation;
 use proptest::prelude::*;
 
-mod common;
-use common::{assert_same_gradients, max_diff, twin_vars};
+use crate::common::{assert_same_gradients, max_diff, twin_vars};
 
 fn rand(shape: &[usize], lo: f32, hi: f32, dtype: DType) -> Tensor {
     Tensor::rand(lo, hi, shape, &Device::Cpu).unwrap().to_dtype(dtype).unwrap()

@@ -4,8 +4,7 @@
 use candle_core::{DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
-mod common;
-use common::{assert_same_gradients, max_diff, twin_vars};
+use crate::common::{assert_same_gradients, max_diff, twin_vars};
 
 fn rand(shape: &[usize], dtype: DType) -> Tensor {
     Tensor::rand(-1f32, 1.0, shape, &Device::Cpu).unwrap().to_dtype(dtype).unwrap()

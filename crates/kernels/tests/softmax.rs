@@ -3,8 +3,7 @@
 use candle_core::{D, DType, Device, Tensor, Var};
 use proptest::prelude::*;
 
-mod common;
-use common::max_diff;
+use crate::common::max_diff;
 
 fn check(shape: &[usize], seed: u64, dtype: DType, scale: f64) {
     let dev = Device::Cpu;

@@ -1,16 +1,14 @@
 //! An independent client reads our shards: the Python `mcap` and `mcap-protobuf-support`
 //! packages decode every sample through the schema stored in the file.
 
-mod common;
-
 use lodestar_shards::{ShardOptions, ShardWriter};
 use std::process::Command;
 
 #[test]
 fn python_mcap_decodes_every_sample() {
     let dir = tempfile::tempdir().unwrap();
-    let samples = common::samples(0, 2, 3);
-    let mut w = ShardWriter::create(dir.path(), common::info(0, 1, "h"), ShardOptions::default()).unwrap();
+    let samples = crate::common::samples(0, 2, 3);
+    let mut w = ShardWriter::create(dir.path(), crate::common::info(0, 1, "h"), ShardOptions::default()).unwrap();
     for s in &samples {
         w.write(s).unwrap();
     }

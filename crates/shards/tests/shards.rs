@@ -1,6 +1,7 @@
 //! Shard round trips, determinism, and every corruption the format must catch.
 
 mod common;
+mod python_interop;
 
 use lodestar_shards::*;
 use std::path::Path;
