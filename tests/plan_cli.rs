@@ -587,10 +587,10 @@ fn serve_refuses_a_missing_model_and_an_oversized_map_at_start() {
     assert!(text(&o).contains("expected NAME=FILE"), "{}", text(&o));
 }
 
-/// The README's Python client, run as written against the server its section starts.
+/// The guide's Python client, run as written against the server its section starts.
 #[test]
-fn the_readme_python_client_runs_against_a_live_server() {
-    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).unwrap();
+fn the_guide_python_client_runs_against_a_live_server() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/guide.md")).unwrap();
     let section = &readme[readme.find("## Planning service").expect("the section")..];
     let client = section.split("```python\n").nth(1).and_then(|b| b.split("```").next()).expect("a python block");
     let dir = tempfile::tempdir().unwrap();
