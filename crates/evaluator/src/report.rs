@@ -3,7 +3,7 @@
 
 use crate::EvalError;
 use crate::evaluate::{EvalReport, SetReport};
-use crate::score::{Method, TaskRuns};
+use crate::score::{Method, RunOutcome, TaskRuns};
 use crate::tasks::EvalSet;
 use lodestar_plot::{Labels, Series, box_plot, line_chart};
 use lodestar_world::RegionMask;
@@ -44,29 +44,68 @@ pub fn write_outputs(
     lodestar_world::atomic_write(&p, &json).map_err(io(&p))
 }
 
-const SIX: [(&str, &str); 6] = [
-    ("first_cost_ratio", "first-path cost / optimum"),
-    ("first_seconds", "time to first path (s)"),
-    ("first_nodes", "nodes at first path"),
-    ("near_seconds", "time to (1+ε)·c* (s)"),
-    ("near_nodes", "nodes at (1+ε)·c*"),
-    ("near_iterations", "iterations to (1+ε)·c*"),
-];
+/// A per-run figure the box plots show, one plot each.
+#[derive(Debug, Clone, Copy)]
+enum RunMetric {
+    FirstCostRatio,
+    FirstSeconds,
+    FirstNodes,
+    NearSeconds,
+    NearNodes,
+    NearIterations,
+}
 
-fn values(runs: &[TaskRuns], m: Method, metric: &str) -> Vec<f64> {
+impl RunMetric {
+    const ALL: [Self; 6] = [
+        Self::FirstCostRatio,
+        Self::FirstSeconds,
+        Self::FirstNodes,
+        Self::NearSeconds,
+        Self::NearNodes,
+        Self::NearIterations,
+    ];
+
+    /// The plot's file name is `box_{key}.png`.
+    fn key(self) -> &'static str {
+        match self {
+            Self::FirstCostRatio => "first_cost_ratio",
+            Self::FirstSeconds => "first_seconds",
+            Self::FirstNodes => "first_nodes",
+            Self::NearSeconds => "near_seconds",
+            Self::NearNodes => "near_nodes",
+            Self::NearIterations => "near_iterations",
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            Self::FirstCostRatio => "first-path cost / optimum",
+            Self::FirstSeconds => "time to first path (s)",
+            Self::FirstNodes => "nodes at first path",
+            Self::NearSeconds => "time to (1+ε)·c* (s)",
+            Self::NearNodes => "nodes at (1+ε)·c*",
+            Self::NearIterations => "iterations to (1+ε)·c*",
+        }
+    }
+
+    /// The run's value, if it reached the point the metric measures.
+    fn of(self, o: &RunOutcome) -> Option<f64> {
+        let near = o.near_optimal.first().copied().flatten();
+        match self {
+            Self::FirstCostRatio => o.first.map(|f| f.cost_ratio),
+            Self::FirstSeconds => o.first.map(|f| f.seconds),
+            Self::FirstNodes => o.first.map(|f| f.nodes as f64),
+            Self::NearSeconds => near.map(|f| f.seconds),
+            Self::NearNodes => near.map(|f| f.nodes as f64),
+            Self::NearIterations => near.map(|f| f.iterations as f64),
+        }
+    }
+}
+
+fn values(runs: &[TaskRuns], m: Method, metric: RunMetric) -> Vec<f64> {
     runs.iter()
         .flat_map(|tr| tr.runs.iter().filter(|r| r.0 == m).flat_map(|r| r.1.iter()))
-        .filter_map(|o| {
-            let near = o.near_optimal.first().copied().flatten();
-            match metric {
-                "first_cost_ratio" => o.first.map(|f| f.cost_ratio),
-                "first_seconds" => o.first.map(|f| f.seconds),
-                "first_nodes" => o.first.map(|f| f.nodes as f64),
-                "near_seconds" => near.map(|f| f.seconds),
-                "near_nodes" => near.map(|f| f.nodes as f64),
-                _ => near.map(|f| f.iterations as f64),
-            }
-        })
+        .filter_map(|o| metric.of(o))
         .collect()
 }
 
@@ -78,9 +117,10 @@ fn methods_in(runs: &[TaskRuns]) -> Vec<Method> {
 }
 
 fn box_plots(dir: &Path, runs: &[TaskRuns]) -> Result<(), EvalError> {
-    for (key, label) in SIX {
+    for metric in RunMetric::ALL {
         let groups: Vec<(String, Vec<f64>)> =
-            methods_in(runs).into_iter().map(|m| (m.name().to_owned(), values(runs, m, key))).collect();
+            methods_in(runs).into_iter().map(|m| (m.name().to_owned(), values(runs, m, metric))).collect();
+        let (key, label) = (metric.key(), metric.label());
         box_plot(&dir.join(format!("box_{key}.png")), &Labels::new(label, "method", label), &groups, (640, 420))
             .map_err(plot_err)?;
     }

@@ -7,7 +7,7 @@ use crate::config::EvaluationConfig;
 use crate::tasks::EvalTask;
 use lodestar_planner::{
     Arrival, CollisionChecker, PlanResult, PointPlanner, PointQuery, QUERY_WORK, RegionCells, RrtOptions,
-    RrtStarOptions, Sampler, default_range, optimal_path, plan_point, rrt, rrt_star,
+    RrtStarOptions, RrtStarRun, Sampler, default_range, optimal_path, plan_point, rrt, rrt_star,
 };
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, Point, RegionMask};
@@ -446,7 +446,11 @@ pub fn rrt_star_comparison(
                     let out = if m == Method::Exact {
                         exact_run(checker, task, &opts, &star, optimum, &c.epsilons, &mut rng)
                     } else {
-                        let res = rrt_star(checker, task.start, task.goal, &opts, &star, &sampler, false, &mut rng);
+                        let res = rrt_star(
+                            checker,
+                            &RrtStarRun { opts, star, sampler, ..RrtStarRun::new(task.start, task.goal) },
+                            &mut rng,
+                        );
                         outcome(&res, optimum, &c.epsilons)
                     };
                     progress();

@@ -210,7 +210,7 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, PipelineErro
             // The first cycle resumes a killed attempt; later ones start from `best`.
             train_opts.training.steps = start + r.steps_per_cycle;
             train_opts.training.checkpoint_every = train_opts.training.checkpoint_every.min(r.steps_per_cycle);
-            train_opts.init_from = best_dir.clone();
+            train_opts.warm_start = best_dir.clone();
             let summary = train(dataset.clone(), &train_opts)?;
             let name = summary.latest.file_name().unwrap_or_default().to_string_lossy().into_owned();
             state.pending = Some((cycle, name));

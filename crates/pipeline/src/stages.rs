@@ -60,7 +60,7 @@ pub fn train_options(
         config: serde_json::to_value(config).expect("config serialises"),
         config_hash: config.hash(),
         progress,
-        init_from: None,
+        warm_start: None,
         stop: None,
         remote: None,
     })

@@ -147,12 +147,14 @@ fn rrt_star_iterations(c: &mut Criterion) {
     // Measure how many iterations grow the tree to 5,000 nodes, then time that many.
     let probe = rrt_star(
         &checker,
-        task.start,
-        task.goal,
-        &RrtOptions { max_iterations: 20_000, ..Default::default() },
-        &RrtStarOptions::default(),
-        &Sampler::Uniform,
-        false,
+        &RrtStarRun {
+            start: task.start,
+            goal: task.goal,
+            opts: RrtOptions { max_iterations: 20_000, ..Default::default() },
+            star: RrtStarOptions::default(),
+            sampler: Sampler::Uniform,
+            keep_tree: false,
+        },
         &mut stream(4, &[]),
     );
     let per_node = probe.iterations as f64 / probe.nodes as f64;
@@ -165,12 +167,7 @@ fn rrt_star_iterations(c: &mut Criterion) {
         b.iter(|| {
             rrt_star(
                 &checker,
-                task.start,
-                task.goal,
-                &opts,
-                &RrtStarOptions::default(),
-                &Sampler::Uniform,
-                false,
+                &RrtStarRun { opts, star: RrtStarOptions::default(), ..RrtStarRun::new(task.start, task.goal) },
                 &mut stream(4, &[]),
             )
         })

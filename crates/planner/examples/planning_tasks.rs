@@ -13,7 +13,7 @@
 //! `task MAP SX SY GX GY CSTAR` line each.
 
 use lodestar_planner::{
-    CollisionChecker, GroundTruthOptions, RegionCells, RrtOptions, RrtStarOptions, Sampler, default_range,
+    CollisionChecker, GroundTruthOptions, RegionCells, RrtOptions, RrtStarOptions, RrtStarRun, Sampler, default_range,
     ground_truth, optimal_path, rrt_star,
 };
 use lodestar_world::rng::stream;
@@ -141,12 +141,7 @@ fn run(path: &str, runs: u64, budget: f64) {
             for r in 0..runs {
                 let res = rrt_star(
                     checker,
-                    t.start,
-                    t.goal,
-                    &opts,
-                    &star,
-                    &sampler,
-                    false,
+                    &RrtStarRun { opts, star, sampler, ..RrtStarRun::new(t.start, t.goal) },
                     &mut stream(99, &[i as u64, r, k as u64]),
                 );
                 let at = |ratio: f64| res.first_at_or_below(ratio * t.optimum + 1e-9);

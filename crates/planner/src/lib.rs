@@ -29,7 +29,7 @@ pub use nn::BucketIndex;
 pub use optimal::{OPTIMUM_WORK, Optimum, OptimumTooCostly, QUERY_WORK, optimal_path, optimal_path_within};
 pub use query::{PointPlan, PointPlanner, PointQuery, plan_point};
 pub use rrt::{
-    Arrival, Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtWorkspace, STALL_MIN_ITERATIONS, Sampler,
-    kf_gamma, rrt, rrt_in, rrt_star, stalled_uniform_share,
+    Arrival, Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtStarRun, RrtWorkspace, STALL_MIN_ITERATIONS,
+    Sampler, kf_gamma, rrt, rrt_in, rrt_star, stalled_uniform_share,
 };
 pub use sampling::{Ellipse, RegionCells, default_range};

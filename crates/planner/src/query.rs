@@ -3,7 +3,7 @@
 
 use crate::collision::CollisionChecker;
 use crate::optimal::optimal_path_within;
-use crate::rrt::{Improvement, PlanResult, RrtOptions, RrtStarOptions, Sampler, rrt, rrt_star};
+use crate::rrt::{Improvement, PlanResult, RrtOptions, RrtStarOptions, RrtStarRun, Sampler, rrt, rrt_star};
 use lodestar_world::Point;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -96,12 +96,19 @@ pub struct PointPlan {
 /// search before it).
 pub fn plan_point(checker: &CollisionChecker, q: &PointQuery<'_>, rng: &mut impl Rng) -> PointPlan {
     let star = RrtStarOptions { informed: q.planner.informed(), ..q.star };
+    let run = |sampler| RrtStarRun {
+        opts: q.opts,
+        star,
+        sampler,
+        keep_tree: q.keep_tree,
+        ..RrtStarRun::new(q.start, q.goal)
+    };
     let sampling = |planner: PointPlanner, rng: &mut _| match planner {
         PointPlanner::Rrt => rrt(checker, q.start, q.goal, &q.opts, q.keep_tree, rng),
         PointPlanner::HeuristicRrtStar | PointPlanner::HeuristicInformedRrtStar => {
-            rrt_star(checker, q.start, q.goal, &q.opts, &star, &q.sampler, q.keep_tree, rng)
+            rrt_star(checker, &run(q.sampler), rng)
         }
-        _ => rrt_star(checker, q.start, q.goal, &q.opts, &star, &Sampler::Uniform, q.keep_tree, rng),
+        _ => rrt_star(checker, &run(Sampler::Uniform), rng),
     };
     if q.planner != PointPlanner::Exact {
         return PointPlan { result: sampling(q.planner, rng), used: q.planner, fell_back: None, exact_seconds: None };

@@ -366,20 +366,37 @@ pub fn kf_gamma(free_area: f64) -> f64 {
     2.0 * (1.5 * free_area / std::f64::consts::PI).sqrt()
 }
 
+/// What one [`rrt_star`] run plans and how: a struct, so that call sites name each setting.
+#[derive(Debug, Clone, Copy)]
+pub struct RrtStarRun<'a> {
+    pub start: Point,
+    pub goal: Point,
+    pub opts: RrtOptions,
+    pub star: RrtStarOptions,
+    pub sampler: Sampler<'a>,
+    /// Keep the tree's edges in the result (for pictures).
+    pub keep_tree: bool,
+}
+
+impl RrtStarRun<'_> {
+    /// Uniform RRT* from `start` to `goal` with the default settings.
+    pub fn new(start: Point, goal: Point) -> Self {
+        Self {
+            start,
+            goal,
+            opts: RrtOptions::default(),
+            star: RrtStarOptions::default(),
+            sampler: Sampler::Uniform,
+            keep_tree: false,
+        }
+    }
+}
+
 /// RRT* (and, with a [`Sampler::Region`], heuristic RRT*; with `star.informed`, Informed RRT*):
 /// runs to the iteration cap, the time limit or `stop_at_cost`, whichever comes first, recording
 /// every improvement of the best path.
-#[allow(clippy::too_many_arguments)]
-pub fn rrt_star(
-    checker: &CollisionChecker,
-    start: Point,
-    goal: Point,
-    opts: &RrtOptions,
-    star: &RrtStarOptions,
-    sampler: &Sampler<'_>,
-    keep_tree: bool,
-    rng: &mut impl Rng,
-) -> PlanResult {
+pub fn rrt_star(checker: &CollisionChecker, run: &RrtStarRun<'_>, rng: &mut impl Rng) -> PlanResult {
+    let RrtStarRun { start, goal, ref opts, ref star, ref sampler, keep_tree } = *run;
     let clock = Instant::now();
     let mut tree = Tree::new(checker, start, true);
     let gamma = star.gamma.unwrap_or_else(|| kf_gamma(checker.free_cells() as f64));

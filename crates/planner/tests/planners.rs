@@ -122,12 +122,14 @@ fn every_planner_path_is_valid_and_never_beats_the_optimum() {
             let star = RrtStarOptions::default();
             let rs = rrt_star(
                 &c,
-                s,
-                g,
-                &RrtOptions { max_iterations: 3000, ..rrt_opts },
-                &star,
-                &Sampler::Uniform,
-                false,
+                &RrtStarRun {
+                    start: s,
+                    goal: g,
+                    opts: RrtOptions { max_iterations: 3000, ..rrt_opts },
+                    star,
+                    sampler: Sampler::Uniform,
+                    keep_tree: false,
+                },
                 &mut stream(2, &[i as u64]),
             );
             if let Some(p) = &rs.path {
@@ -145,12 +147,14 @@ fn every_planner_path_is_valid_and_never_beats_the_optimum() {
             let region: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
             let h = rrt_star(
                 &c,
-                s,
-                g,
-                &RrtOptions { max_iterations: 3000, ..rrt_opts },
-                &star,
-                &Sampler::Region { region: &RegionCells::new(region.clone(), grid.width(), s, g), mu: 0.1 },
-                false,
+                &RrtStarRun {
+                    start: s,
+                    goal: g,
+                    opts: RrtOptions { max_iterations: 3000, ..rrt_opts },
+                    star,
+                    sampler: Sampler::Region { region: &RegionCells::new(region.clone(), grid.width(), s, g), mu: 0.1 },
+                    keep_tree: false,
+                },
                 &mut stream(3, &[i as u64]),
             );
             if let Some(p) = &h.path {
@@ -169,7 +173,7 @@ fn rrt_star_approaches_the_optimum_on_open_maps() {
     let opt = optimal_path(&c, s, g).unwrap().unwrap().cost;
     let opts = RrtOptions { max_iterations: 60_000, ..RrtOptions::default() };
     let star = RrtStarOptions { radius_cap: Some(20.0), ..RrtStarOptions::default() };
-    let r = rrt_star(&c, s, g, &opts, &star, &Sampler::Uniform, false, &mut stream(5, &[]));
+    let r = rrt_star(&c, &RrtStarRun { opts, star, ..RrtStarRun::new(s, g) }, &mut stream(5, &[]));
     let cost = r.cost.unwrap();
     assert!(cost >= opt - 1e-9 && cost <= 1.05 * opt, "cost {cost} vs optimum {opt}");
 }
@@ -182,12 +186,14 @@ fn stop_at_cost_stops_early() {
     let star = RrtStarOptions { stop_at_cost: Some(1.2 * opt), ..RrtStarOptions::default() };
     let r = rrt_star(
         &c,
-        s,
-        g,
-        &RrtOptions { max_iterations: 100_000, ..RrtOptions::default() },
-        &star,
-        &Sampler::Uniform,
-        false,
+        &RrtStarRun {
+            start: s,
+            goal: g,
+            opts: RrtOptions { max_iterations: 100_000, ..RrtOptions::default() },
+            star,
+            sampler: Sampler::Uniform,
+            keep_tree: false,
+        },
         &mut stream(6, &[]),
     );
     assert!(r.cost.unwrap() <= 1.2 * opt);
@@ -236,7 +242,11 @@ fn informed_rrt_star_paths_are_valid_and_converge_on_every_family() {
             let region = RegionCells::new(free, grid.width(), s, g);
             for sampler in [Sampler::Uniform, Sampler::Region { region: &region, mu: 0.1 }] {
                 let star = RrtStarOptions { informed: true, ..RrtStarOptions::default() };
-                let r = rrt_star(&c, s, g, &planning(&c, 20_000), &star, &sampler, false, &mut stream(8, &[i as u64]));
+                let r = rrt_star(
+                    &c,
+                    &RrtStarRun { opts: planning(&c, 20_000), star, sampler, ..RrtStarRun::new(s, g) },
+                    &mut stream(8, &[i as u64]),
+                );
                 let path = r.path.as_ref().expect("informed RRT* solves at 20k iterations");
                 assert_valid_path(&c, path, s, g);
                 let cost = r.cost.unwrap();
@@ -257,7 +267,11 @@ fn informed_rrt_star_grows_inside_the_ellipse_of_its_best_path() {
     let (s, g) = (Point::new(20.5, 100.5), Point::new(180.5, 100.5));
     let outside_share = |informed: bool| {
         let star = RrtStarOptions { informed, ..RrtStarOptions::default() };
-        let r = rrt_star(&c, s, g, &planning(&c, 3000), &star, &Sampler::Uniform, true, &mut stream(9, &[]));
+        let r = rrt_star(
+            &c,
+            &RrtStarRun { opts: planning(&c, 3000), star, keep_tree: true, ..RrtStarRun::new(s, g) },
+            &mut stream(9, &[]),
+        );
         let first = *r.history.first().expect("a path on an open map");
         let late: Vec<Point> = r.tree.as_ref().unwrap().iter().skip(first.nodes as usize).map(|e| e.1).collect();
         assert!(late.len() > 1000);
@@ -274,12 +288,14 @@ fn a_time_limit_stops_the_run_and_an_unsolved_run_gets_longer() {
     let c = CollisionChecker::new(&grid);
     let (s, g) = tasks[0];
     let star = RrtStarOptions { time_limit: Some(0.02), ..RrtStarOptions::default() };
-    let r = rrt_star(&c, s, g, &planning(&c, u32::MAX), &star, &Sampler::Uniform, false, &mut stream(10, &[]));
+    let r =
+        rrt_star(&c, &RrtStarRun { opts: planning(&c, u32::MAX), star, ..RrtStarRun::new(s, g) }, &mut stream(10, &[]));
     assert!(r.iterations < u32::MAX, "the time limit ended the run");
     assert!(r.seconds >= 0.02);
     // With no time to find a path, the unsolved limit keeps the run going until it has one.
     let star = RrtStarOptions { time_limit: Some(0.0), unsolved_time_limit: Some(5.0), ..RrtStarOptions::default() };
-    let r = rrt_star(&c, s, g, &planning(&c, u32::MAX), &star, &Sampler::Uniform, false, &mut stream(10, &[]));
+    let r =
+        rrt_star(&c, &RrtStarRun { opts: planning(&c, u32::MAX), star, ..RrtStarRun::new(s, g) }, &mut stream(10, &[]));
     assert!(r.solved(), "the unsolved limit ran on to a first path");
     assert_eq!(r.history.len(), 1, "and stopped at it");
 }
@@ -292,8 +308,13 @@ fn a_late_region_leaves_the_run_uniform_until_it_arrives() {
     let free: Vec<u32> = (0..grid.cells().len() as u32).filter(|&k| !grid.cells()[k as usize]).collect();
     let region = RegionCells::new(free, grid.width(), s, g);
     let star = RrtStarOptions { informed: true, ..RrtStarOptions::default() };
-    let run =
-        |sampler: Sampler<'_>| rrt_star(&c, s, g, &planning(&c, 4000), &star, &sampler, false, &mut stream(3, &[]));
+    let run = |sampler: Sampler<'_>| {
+        rrt_star(
+            &c,
+            &RrtStarRun { opts: planning(&c, 4000), star, sampler, ..RrtStarRun::new(s, g) },
+            &mut stream(3, &[]),
+        )
+    };
     let uniform = run(Sampler::Uniform);
     let at = uniform.history.first().expect("a path in 4000 iterations").iteration + 200;
     let late = run(Sampler::Late { arrival: Arrival::AtIteration(at, &region), mu: 0.1 });
@@ -327,8 +348,18 @@ fn a_region_around_the_wrong_corridor_cannot_trap_a_widening_run() {
     let opts = RrtOptions { goal_bias: 0.0, ..planning(&c, 20_000) };
     let run = |widen: bool| {
         let star = RrtStarOptions { informed: true, widen_on_stall: widen, ..RrtStarOptions::default() };
-        let r =
-            rrt_star(&c, s, g, &opts, &star, &Sampler::Region { region: &region, mu: 0.0 }, false, &mut stream(4, &[]));
+        let r = rrt_star(
+            &c,
+            &RrtStarRun {
+                start: s,
+                goal: g,
+                opts,
+                star,
+                sampler: Sampler::Region { region: &region, mu: 0.0 },
+                keep_tree: false,
+            },
+            &mut stream(4, &[]),
+        );
         r.cost.expect("the detour has a path")
     };
     let optimum = optimal_path(&c, s, g).unwrap().unwrap().cost;

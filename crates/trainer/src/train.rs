@@ -142,7 +142,7 @@ pub struct TrainOptions {
     /// Warm start: continue from this checkpoint (weights, optimiser, step) on this dataset,
     /// from the start of its first epoch. For a dataset that grew (the retrain cycle); the
     /// model config must match. Later checkpoints of the run are replaced as training reaches them.
-    pub init_from: Option<PathBuf>,
+    pub warm_start: Option<PathBuf>,
     /// When set (a signal handler's flag: Slurm's warning before a time limit or preemption),
     /// the run stops after the current step, writes a checkpoint and returns
     /// [`TrainError::Stopped`].
@@ -361,7 +361,7 @@ struct Trainer<'a> {
 }
 
 impl<'a> Trainer<'a> {
-    /// Opens the run and restores its state: a warm start (`opts.init_from`), a fine-tune from
+    /// Opens the run and restores its state: a warm start (`opts.warm_start`), a fine-tune from
     /// `training.init_from`'s weights, a resume from `latest`, or a fresh start (which is
     /// validated once before the first step).
     fn restore(dataset: Arc<Dataset>, opts: &'a TrainOptions) -> Result<Self, TrainError> {
@@ -406,7 +406,7 @@ impl<'a> Trainer<'a> {
                 None => Ok(()),
             }
         };
-        if let Some(dir) = &opts.init_from {
+        if let Some(dir) = &opts.warm_start {
             let meta = CheckpointMeta::load(dir)?;
             same_model(dir, &meta, false)?;
             gan.load(dir)?;
@@ -421,8 +421,8 @@ impl<'a> Trainer<'a> {
             gan.load(dir)?;
             tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
         }
-        match (&latest, opts.resume && opts.init_from.is_none()) {
-            (Some(_), false) if opts.init_from.is_some() => {}
+        match (&latest, opts.resume && opts.warm_start.is_none()) {
+            (Some(_), false) if opts.warm_start.is_some() => {}
             (Some(dir), false) => {
                 return Err(TrainError::Exists {
                     run: run.root().display().to_string(),
