@@ -554,7 +554,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
     let target = match meta.as_ref().map(|m| &m.training["target"]) {
         None | Some(serde_json::Value::Null) => RegionKind::default(),
         Some(v) => serde_json::from_value(v.clone()).map_err(|e| EvalError::Input {
-            path: opts.checkpoint.join("meta.json"),
+            path: opts.checkpoint.join(lodestar_checkpoint::META),
             message: format!("`training.target`: {e}"),
         })?,
     };

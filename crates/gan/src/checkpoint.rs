@@ -47,7 +47,7 @@ impl ModelMeta {
     /// not parse, or whose model config breaks a bound, is an error: inference uses these values
     /// as given (a point radius of 3·10⁶ once looped for minutes).
     pub fn load(dir: &Path) -> Result<Option<Self>, CheckpointError> {
-        let path = dir.join("meta.json");
+        let path = dir.join(lodestar_checkpoint::META);
         let bytes = match std::fs::read(&path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),

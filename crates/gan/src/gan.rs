@@ -112,9 +112,9 @@ impl Gan {
 
     fn files(&self) -> [(&'static str, &VarMap); 3] {
         [
-            ("generator.safetensors", &self.generator.vars),
-            ("d_map.safetensors", &self.d_map.vars),
-            ("d_point.safetensors", &self.d_point.vars),
+            (lodestar_checkpoint::GENERATOR, &self.generator.vars),
+            (lodestar_checkpoint::MAP_DISCRIMINATOR, &self.d_map.vars),
+            (lodestar_checkpoint::POINT_DISCRIMINATOR, &self.d_point.vars),
         ]
     }
 

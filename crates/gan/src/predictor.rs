@@ -46,7 +46,7 @@ impl RegionPredictor {
     /// Loads `dir/generator.safetensors` (the preset comes from its metadata), read as
     /// `dir/meta.json`'s model config says (threshold, point radius, repair) when there is one.
     pub fn load(dir: &Path) -> Result<Self, CheckpointError> {
-        let path = dir.join("generator.safetensors");
+        let path = dir.join(lodestar_checkpoint::GENERATOR);
         let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
             .map_err(|e| CheckpointError::Format { path: path.clone(), message: e.to_string() })?;
@@ -61,7 +61,7 @@ impl RegionPredictor {
         if let Some(meta) = crate::checkpoint::ModelMeta::load(dir)? {
             if meta.model.preset != preset {
                 return Err(CheckpointError::Preset {
-                    path: dir.join("meta.json"),
+                    path: dir.join(lodestar_checkpoint::META),
                     found: meta.model.preset.name().to_owned(),
                     expected: preset,
                 });

@@ -200,7 +200,9 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, PipelineErro
     let dataset = Arc::new(Dataset::open_parts(stores)?);
     let best_dir = state.best.as_ref().map(|b| run_root.join(b));
     let candidate = match &state.pending {
-        Some((k, name)) if *k == cycle && run_root.join(name).join("meta.json").is_file() => run_root.join(name),
+        Some((k, name)) if *k == cycle && lodestar_checkpoint::is_checkpoint(&run_root.join(name)) => {
+            run_root.join(name)
+        }
         _ => {
             let start = match &best_dir {
                 Some(d) => lodestar_trainer::CheckpointMeta::load(d)?.step,

@@ -19,7 +19,7 @@ use crate::run_dir::{BEST, LATEST, RunDir, fault_point, parse_step_name, step_na
 use lodestar_shards::{Created, DatasetStore, LocalDir, SharedStore};
 use std::path::Path;
 
-const META: &str = "meta.json";
+use lodestar_checkpoint::META;
 /// The run-level files published after each checkpoint and restored before a resume.
 const RUN_FILES: [&str; 3] = ["metrics.jsonl", "losses.png", "val_iou.png"];
 const TENSORBOARD: &str = "tensorboard";

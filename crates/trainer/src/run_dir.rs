@@ -6,8 +6,9 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-pub const LATEST: &str = "latest";
-pub const BEST: &str = "best";
+pub use lodestar_checkpoint::{BEST, LATEST, parse_step_name, step_name};
+use lodestar_checkpoint::{LayoutError, Pointer, is_checkpoint, read_pointer};
+
 const INCOMPLETE: &str = ".incomplete-";
 
 #[derive(Debug, thiserror::Error)]
@@ -26,14 +27,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
     move |source| RunDirError::Io { path: path.to_owned(), source }
 }
 
-/// `step-NNNNNN`.
-pub fn step_name(step: u64) -> String {
-    format!("step-{step:06}")
-}
-
-pub fn parse_step_name(name: &str) -> Option<u64> {
-    let digits = name.strip_prefix("step-")?;
-    (digits.len() >= 6 && digits.bytes().all(|b| b.is_ascii_digit())).then(|| digits.parse().ok())?
+impl From<LayoutError> for RunDirError {
+    fn from(e: LayoutError) -> Self {
+        match e {
+            LayoutError::Io { path, source } => Self::Io { path, source },
+            LayoutError::BadPointer { path, name } => Self::BadPointer { path, name },
+        }
+    }
 }
 
 /// A run folder, locked for this process while the value lives.
@@ -92,26 +92,12 @@ impl RunDir {
 
     /// The checkpoint `latest` names, if any; it must exist and hold `meta.json`.
     pub fn latest(&self) -> Result<Option<PathBuf>, RunDirError> {
-        self.pointer(LATEST)
+        Ok(read_pointer(&self.root, Pointer::Latest)?)
     }
 
     /// The checkpoint `best` names, if any.
     pub fn best(&self) -> Result<Option<PathBuf>, RunDirError> {
-        self.pointer(BEST)
-    }
-
-    fn pointer(&self, file: &str) -> Result<Option<PathBuf>, RunDirError> {
-        let path = self.root.join(file);
-        let name = match std::fs::read_to_string(&path) {
-            Ok(s) => s.trim().to_owned(),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(e) => return Err(RunDirError::Io { path, source: e }),
-        };
-        let dir = self.root.join(&name);
-        if parse_step_name(&name).is_none() || !dir.join("meta.json").is_file() {
-            return Err(RunDirError::BadPointer { path, name });
-        }
-        Ok(Some(dir))
+        Ok(read_pointer(&self.root, Pointer::Best)?)
     }
 
     /// Points `best` at a checkpoint of this run.
@@ -127,7 +113,7 @@ impl RunDir {
         for entry in std::fs::read_dir(&self.root).map_err(io(&self.root))? {
             let entry = entry.map_err(io(&self.root))?;
             if let Some(step) = parse_step_name(&entry.file_name().to_string_lossy())
-                && entry.path().join("meta.json").is_file()
+                && is_checkpoint(&entry.path())
             {
                 out.push((step, entry.path()));
             }
@@ -244,7 +230,7 @@ mod tests {
     use super::*;
 
     fn fake(dir: &Path) -> Result<(), String> {
-        std::fs::write(dir.join("meta.json"), b"{}").map_err(|e| e.to_string())
+        std::fs::write(dir.join(lodestar_checkpoint::META), b"{}").map_err(|e| e.to_string())
     }
 
     #[test]
@@ -268,7 +254,7 @@ mod tests {
 
     /// A checkpoint of two files with the same contents.
     fn two_files(dir: &Path, contents: &[u8]) -> Result<(), String> {
-        ["meta.json", "weights"]
+        [lodestar_checkpoint::META, "weights"]
             .iter()
             .try_for_each(|f| std::fs::write(dir.join(f), contents))
             .map_err(|e| e.to_string())
@@ -305,7 +291,7 @@ mod tests {
             // clears the leftover folder.
             let run = RunDir::open(t.path(), "r").unwrap();
             let latest = run.latest().unwrap().expect("latest still names a checkpoint");
-            for f in ["meta.json", "weights"] {
+            for f in [lodestar_checkpoint::META, "weights"] {
                 assert_eq!(std::fs::read(latest.join(f)).unwrap(), want.as_bytes(), "{fault}: {f}");
             }
             let left: Vec<_> = std::fs::read_dir(run.root())

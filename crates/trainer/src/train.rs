@@ -9,6 +9,7 @@ use crate::remote::{RemoteError, RemoteRun};
 use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
 use crate::tensorboard::wall_time;
 use candle_core::{Device, Tensor};
+use lodestar_checkpoint::{META, OPTIMIZER};
 use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss, named_trainable};
 use lodestar_shards::Dataset;
 use lodestar_world::RegionMask;
@@ -112,7 +113,7 @@ pub const META_FORMAT: u32 = 1;
 
 impl CheckpointMeta {
     pub fn load(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join("meta.json");
+        let path = dir.join(META);
         let bytes = std::fs::read(&path).map_err(|source| TrainError::Io { path: path.clone(), source })?;
         let meta: Self = serde_json::from_slice(&bytes)
             .map_err(|e| TrainError::Meta { path: path.clone(), message: e.to_string() })?;
@@ -398,10 +399,10 @@ impl<'a> Trainer<'a> {
             let (was, now) = (network(&meta.model), network(&opts.model));
             match diff("model", &was, &now) {
                 Some((field, found, expected)) if fine_tune => {
-                    Err(TrainError::FineTuneMismatch { path: dir.join("meta.json"), field, found, expected })
+                    Err(TrainError::FineTuneMismatch { path: dir.join(META), field, found, expected })
                 }
                 Some((field, found, expected)) => {
-                    Err(TrainError::Mismatch { path: dir.join("meta.json"), field, found, expected })
+                    Err(TrainError::Mismatch { path: dir.join(META), field, found, expected })
                 }
                 None => Ok(()),
             }
@@ -410,7 +411,7 @@ impl<'a> Trainer<'a> {
             let meta = CheckpointMeta::load(dir)?;
             same_model(dir, &meta, false)?;
             gan.load(dir)?;
-            optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
+            optim.load(&dir.join(OPTIMIZER), meta.optimizer_steps, device)?;
             step = meta.step;
             tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
         } else if let (Some(dir), None) = (&t.init_from, &latest) {
@@ -433,7 +434,7 @@ impl<'a> Trainer<'a> {
                 let meta = CheckpointMeta::load(dir)?;
                 check_resumable(&meta, dir, opts, &dataset)?;
                 gan.load(dir)?;
-                optim.load(&dir.join("optimizer.safetensors"), meta.optimizer_steps, device)?;
+                optim.load(&dir.join(OPTIMIZER), meta.optimizer_steps, device)?;
                 position = meta.position;
                 step = meta.step;
                 tracing::info!(checkpoint = %dir.display(), step, epoch = position.epoch, "resuming");
@@ -661,9 +662,9 @@ impl<'a> Trainer<'a> {
         let written = self.run.commit(step, t.keep_checkpoints, |dir| {
             gan.save(dir, step, &opts.config_hash).map_err(|e| e.to_string())?;
             fault_point("checkpoint", step);
-            optim.save(&dir.join("optimizer.safetensors"))?;
+            optim.save(&dir.join(OPTIMIZER))?;
             let json = serde_json::to_vec_pretty(&meta).expect("meta serialises");
-            lodestar_world::atomic_write(&dir.join("meta.json"), &json).map_err(|e| e.to_string())
+            lodestar_world::atomic_write(&dir.join(META), &json).map_err(|e| e.to_string())
         })?;
         match written {
             Ok(path) => tracing::debug!(checkpoint = %path.display(), "checkpoint written"),
@@ -769,7 +770,7 @@ fn check_resumable(
     opts: &TrainOptions,
     dataset: &Dataset,
 ) -> Result<(), TrainError> {
-    let path = dir.join("meta.json");
+    let path = dir.join(META);
     let mismatch = |field: String, found: String, expected: String| TrainError::Mismatch {
         path: path.clone(),
         field,

@@ -3,11 +3,11 @@
 
 use crate::exit::bad_input;
 use clap::Args;
+use lodestar_checkpoint::{parse_step_name, step_name};
 use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
 use lodestar_generate::Dest;
 use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
-use lodestar_trainer::{parse_step_name, step_name};
 
 use super::{CheckpointSource, open_checkpoint};
 use std::path::{Path, PathBuf};
@@ -106,7 +106,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             let mut v: Vec<PathBuf> = glob::glob(pattern)
                 .map_err(|e| bad_input(format!("--checkpoints {pattern:?}: {e}")))?
                 .filter_map(Result::ok)
-                .filter(|p| p.join("meta.json").is_file())
+                .filter(|p| lodestar_checkpoint::is_checkpoint(p))
                 .collect();
             v.sort();
             if v.is_empty() {

@@ -49,22 +49,12 @@ pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource
 }
 
 /// A local checkpoint folder. A run's folder (no `meta.json`, a `latest` pointer) stands for the
-/// checkpoint `latest` names, as a run's URL does; read without the run's lock, so it works
-/// beside a trainer.
+/// checkpoint `latest` names, as a run's URL does ([`lodestar_checkpoint::resolve`]).
 fn local_checkpoint(dir: &Path) -> anyhow::Result<PathBuf> {
-    let pointer = dir.join("latest");
-    if dir.join("meta.json").is_file() || !pointer.is_file() {
-        return Ok(dir.to_owned());
-    }
-    let name = std::fs::read_to_string(&pointer)?.trim().to_owned();
-    let step = dir.join(&name);
-    if lodestar_trainer::parse_step_name(&name).is_none() || !step.join("meta.json").is_file() {
-        return Err(bad_input(format!(
-            "{}: names {name:?}: expected a checkpoint of the run (step-NNNNNN, with meta.json)",
-            pointer.display()
-        )));
-    }
-    Ok(step)
+    lodestar_checkpoint::resolve(dir).map_err(|e| match e {
+        e @ lodestar_checkpoint::LayoutError::BadPointer { .. } => bad_input(e.to_string()),
+        e => e.into(),
+    })
 }
 
 /// Loads a config (the embedded default for `None`) and resolves its paths once: a relative
@@ -78,7 +68,7 @@ pub(crate) fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
         } else {
             vec![init.clone(), Path::new(SOURCE_TREE).join(&init)]
         };
-        let found = candidates.iter().find(|c| c.join("meta.json").is_file()).ok_or_else(|| {
+        let found = candidates.iter().find(|c| lodestar_checkpoint::is_checkpoint(c)).ok_or_else(|| {
             bad_input(format!(
                 "{}: `training.init_from` = {:?}: expected a checkpoint folder with meta.json (looked in {})",
                 path.map_or("pipeline/default.toml (embedded)".into(), |p| p.display().to_string()),
