@@ -361,6 +361,39 @@ struct Trainer<'a> {
     bar: indicatif::ProgressBar,
 }
 
+/// How a run starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StartMode<'p> {
+    /// A new run with freshly initialised networks.
+    Fresh,
+    /// A new run from `training.init_from`'s weights (a fine-tune).
+    FineTune(&'p Path),
+    /// The weights, optimiser and step of another checkpoint (`TrainOptions::warm_start`, the
+    /// retrain cycle's); later checkpoints of the run are replaced as training reaches them.
+    WarmStart(&'p Path),
+    /// `--resume`: the run's own latest checkpoint, trajectory and all.
+    Resume(&'p Path),
+    /// The run has checkpoints and nothing asked to resume it: refused.
+    Exists(&'p Path),
+}
+
+/// The start a run's options and its `latest` checkpoint call for: a warm start whatever the run
+/// holds; else the run's own checkpoints, resumed or refused; else a fine-tune or a fresh start.
+fn start_mode<'p>(
+    warm_start: Option<&'p Path>,
+    init_from: Option<&'p Path>,
+    latest: Option<&'p Path>,
+    resume: bool,
+) -> StartMode<'p> {
+    match (warm_start, latest, init_from) {
+        (Some(dir), _, _) => StartMode::WarmStart(dir),
+        (None, Some(dir), _) if resume => StartMode::Resume(dir),
+        (None, Some(dir), _) => StartMode::Exists(dir),
+        (None, None, Some(dir)) => StartMode::FineTune(dir),
+        (None, None, None) => StartMode::Fresh,
+    }
+}
+
 impl<'a> Trainer<'a> {
     /// Opens the run and restores its state: a warm start (`opts.warm_start`), a fine-tune from
     /// `training.init_from`'s weights, a resume from `latest`, or a fresh start (which is
@@ -407,30 +440,24 @@ impl<'a> Trainer<'a> {
                 None => Ok(()),
             }
         };
-        if let Some(dir) = &opts.warm_start {
-            let meta = CheckpointMeta::load(dir)?;
-            same_model(dir, &meta, false)?;
-            gan.load(dir)?;
-            optim.load(&dir.join(OPTIMIZER), meta.optimizer_steps, device)?;
-            step = meta.step;
-            tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
-        } else if let (Some(dir), None) = (&t.init_from, &latest) {
-            // Fine-tuning a new run: the weights only (a shipped model has no optimiser moments),
-            // and the run counts its own steps from 0.
-            let meta = CheckpointMeta::load(dir)?;
-            same_model(dir, &meta, true)?;
-            gan.load(dir)?;
-            tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
-        }
-        match (&latest, opts.resume && opts.warm_start.is_none()) {
-            (Some(_), false) if opts.warm_start.is_some() => {}
-            (Some(dir), false) => {
-                return Err(TrainError::Exists {
-                    run: run.root().display().to_string(),
-                    latest: dir.file_name().unwrap_or_default().to_string_lossy().into_owned(),
-                });
+        match start_mode(opts.warm_start.as_deref(), t.init_from.as_deref(), latest.as_deref(), opts.resume) {
+            StartMode::WarmStart(dir) => {
+                let meta = CheckpointMeta::load(dir)?;
+                same_model(dir, &meta, false)?;
+                gan.load(dir)?;
+                optim.load(&dir.join(OPTIMIZER), meta.optimizer_steps, device)?;
+                step = meta.step;
+                tracing::info!(checkpoint = %dir.display(), step, "warm start on {}", dataset.location());
             }
-            (Some(dir), true) => {
+            StartMode::FineTune(dir) => {
+                // The weights only (a shipped model has no optimiser moments), and the run counts
+                // its own steps from 0.
+                let meta = CheckpointMeta::load(dir)?;
+                same_model(dir, &meta, true)?;
+                gan.load(dir)?;
+                tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
+            }
+            StartMode::Resume(dir) => {
                 let meta = CheckpointMeta::load(dir)?;
                 check_resumable(&meta, dir, opts, &dataset)?;
                 gan.load(dir)?;
@@ -439,7 +466,13 @@ impl<'a> Trainer<'a> {
                 step = meta.step;
                 tracing::info!(checkpoint = %dir.display(), step, epoch = position.epoch, "resuming");
             }
-            (None, _) => {}
+            StartMode::Exists(dir) => {
+                return Err(TrainError::Exists {
+                    run: run.root().display().to_string(),
+                    latest: dir.file_name().unwrap_or_default().to_string_lossy().into_owned(),
+                });
+            }
+            StartMode::Fresh => {}
         }
         let window_bytes = crate::loader::check_window_memory(&dataset, t.shuffle_window, t.loader_memory)?;
         tracing::info!(window_bytes, bound = t.loader_memory, "loader window of {} shards", t.shuffle_window);
@@ -817,4 +850,32 @@ fn progress_bar(show: bool, start: u64, total: u64) -> indicatif::ProgressBar {
     );
     bar.set_position(start);
     bar
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_start_follows_the_options_and_the_run() {
+        let (warm, init, latest) = (Path::new("warm"), Path::new("init"), Path::new("run/step-000004"));
+        // A warm start wins, whatever the run holds or asks for.
+        for run_latest in [None, Some(latest)] {
+            for resume in [false, true] {
+                for init_from in [None, Some(init)] {
+                    assert_eq!(start_mode(Some(warm), init_from, run_latest, resume), StartMode::WarmStart(warm));
+                }
+            }
+        }
+        // A run with checkpoints resumes only when asked to, whatever `init_from` says.
+        for init_from in [None, Some(init)] {
+            assert_eq!(start_mode(None, init_from, Some(latest), true), StartMode::Resume(latest));
+            assert_eq!(start_mode(None, init_from, Some(latest), false), StartMode::Exists(latest));
+        }
+        // A new run, with `--resume` or without, fine-tunes `init_from` or starts fresh.
+        for resume in [false, true] {
+            assert_eq!(start_mode(None, Some(init), None, resume), StartMode::FineTune(init));
+            assert_eq!(start_mode(None, None, None, resume), StartMode::Fresh);
+        }
+    }
 }
