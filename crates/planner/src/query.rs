@@ -96,13 +96,8 @@ pub struct PointPlan {
 /// search before it).
 pub fn plan_point(checker: &CollisionChecker, q: &PointQuery<'_>, rng: &mut impl Rng) -> PointPlan {
     let star = RrtStarOptions { informed: q.planner.informed(), ..q.star };
-    let run = |sampler| RrtStarRun {
-        opts: q.opts,
-        star,
-        sampler,
-        keep_tree: q.keep_tree,
-        ..RrtStarRun::new(q.start, q.goal)
-    };
+    let run =
+        |sampler| RrtStarRun { start: q.start, goal: q.goal, opts: q.opts, star, sampler, keep_tree: q.keep_tree };
     let sampling = |planner: PointPlanner, rng: &mut _| match planner {
         PointPlanner::Rrt => rrt(checker, q.start, q.goal, &q.opts, q.keep_tree, rng),
         PointPlanner::HeuristicRrtStar | PointPlanner::HeuristicInformedRrtStar => {

@@ -15,11 +15,11 @@
 //! One trainer per run: object stores have no lock, so two trainers on the same URL (which the
 //! local lock file stops on one disk) must be kept apart by the scheduler.
 
-use crate::run_dir::{BEST, LATEST, RunDir, fault_point, parse_step_name, step_name};
+use crate::run_dir::{RunDir, fault_point};
+use lodestar_checkpoint::{BEST, LATEST, META, parse_step_name, step_name};
 use lodestar_shards::{Created, DatasetStore, LocalDir, SharedStore};
 use std::path::Path;
 
-use lodestar_checkpoint::META;
 /// The run-level files published after each checkpoint and restored before a resume.
 const RUN_FILES: [&str; 3] = ["metrics.jsonl", "losses.png", "val_iou.png"];
 const TENSORBOARD: &str = "tensorboard";

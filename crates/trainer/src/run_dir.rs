@@ -19,21 +19,13 @@ pub enum RunDirError {
     BadName(String),
     #[error("{path}: another lodestar process holds this run (lock {lock}); wait for it or choose another --run")]
     Locked { path: PathBuf, lock: PathBuf },
-    #[error("{path}: names {name:?}, which is not a complete checkpoint of this run")]
-    BadPointer { path: PathBuf, name: String },
+    /// A pointer that cannot be read, or names no complete checkpoint of the run.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
     move |source| RunDirError::Io { path: path.to_owned(), source }
-}
-
-impl From<LayoutError> for RunDirError {
-    fn from(e: LayoutError) -> Self {
-        match e {
-            LayoutError::Io { path, source } => Self::Io { path, source },
-            LayoutError::BadPointer { path, name } => Self::BadPointer { path, name },
-        }
-    }
 }
 
 /// A run folder, locked for this process while the value lives.

@@ -71,7 +71,12 @@ impl TrainError {
         match self {
             Self::Loader(l) => l.is_bad_input(),
             Self::Mismatch { .. } | Self::FineTuneMismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
-            Self::RunDir(r) => matches!(r, RunDirError::BadName(_) | RunDirError::BadPointer { .. }),
+            Self::RunDir(r) => {
+                matches!(
+                    r,
+                    RunDirError::BadName(_) | RunDirError::Layout(lodestar_checkpoint::LayoutError::BadPointer { .. })
+                )
+            }
             Self::Remote(r) => r.is_bad_input(),
             _ => false,
         }
