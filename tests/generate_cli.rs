@@ -179,12 +179,12 @@ fn files_follow_the_umask_so_other_users_of_a_cluster_folder_can_read_them() {
 }
 
 /// A car dataset small enough for a test: 2 shards of one 64² map, 2 tasks each.
-fn car_config(dir: &Path) -> PathBuf {
+pub(crate) fn car_config(dir: &Path) -> PathBuf {
     let text = "[dataset]\nname = \"car-test\"\nseed = 5\nnum_shards = 2\nmaps_per_shard = 1\nmap_size = 64\n\
                 families = [\"rectangles\", \"rooms\"]\n\
                 [generation]\nrobot = \"car\"\nmin_tasks = 2\nmax_tasks = 2\nmin_distance = 20.0\nruns = 4\n\
                 step = 16.0\nmax_iterations = 3000\nnear_optimal = true\nnear_optimal_delta = 0.1\n\
-                [generation.car]\nturning_radius = 6.0\n";
+                [generation.car]\nturning_radius = 6.0\n[model]\n[training]\n[evaluation]\n";
     let p = dir.join("car.toml");
     std::fs::write(&p, text).unwrap();
     p
@@ -237,8 +237,8 @@ fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worke
             assert_eq!(s.paths.len() as u32, s.runs_attempted - s.runs_failed);
         }
     }
-    // The pipeline refuses to train a point model on it, and says what to do instead.
+    // The pipeline refuses to train a point model on it, and says what to set instead.
     let o = run(&["run", "--config", config, "--workdir", root.path().join("w").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
-    assert!(text(&o).contains("generation.robot = ") && text(&o).contains("lodestar generate"), "{}", text(&o));
+    assert!(text(&o).contains("model.conditioning = \"pose\""), "{}", text(&o));
 }

@@ -7,6 +7,7 @@
 mod common;
 
 mod architecture;
+mod car_model;
 mod eval_cli;
 mod generate_cli;
 mod hostile;

@@ -41,6 +41,7 @@ fn batches(ds: &Arc<Dataset>, threads: usize, augment: bool, from: Position, n: 
         point_radius: 1,
         threads,
         target: RegionKind::NearOptimal,
+        conditioning: Default::default(),
         augment,
     };
     let mut loader = Loader::start(ds.clone(), split, opts, from);

@@ -319,7 +319,7 @@ fn a_checkpoint_guides_the_planner_from_when_its_prediction_arrives() {
 }
 
 /// A 100×100 map split by a wall at x = 50 with a 10-cell gap at y ∈ [40, 50).
-fn gap_map(dir: &Path) -> String {
+pub(crate) fn gap_map(dir: &Path) -> String {
     let path = dir.join("gap.png");
     let mut img = image::GrayImage::from_pixel(100, 100, image::Luma([255]));
     for y in (0..100).filter(|y| !(40..50).contains(y)) {

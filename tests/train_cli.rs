@@ -25,6 +25,7 @@ fn batches(ds: &Arc<Dataset>, threads: usize, from: Position, n: usize) -> Vec<B
         point_radius: 1,
         threads,
         target: Default::default(),
+        conditioning: Default::default(),
         augment: false,
     };
     let mut loader = Loader::start(ds.clone(), split, opts, from);

@@ -49,6 +49,14 @@ pub struct EvaluationConfig {
     /// Shards of the held-out evaluation dataset `lodestar run` generates (its seed derived from
     /// dataset.seed).
     pub eval_shards: u32,
+    /// A car evaluation's budget per planner run, in seconds, the prediction included.
+    /// Left out of the serialised form at its default, as `car_runs` is, so a point
+    /// evaluation's config (and its digest) keeps its bytes.
+    #[serde(default = "default_car_budget", skip_serializing_if = "is_default_car_budget")]
+    pub car_budget: f64,
+    /// A car evaluation's runs per task and method (each runs the whole budget).
+    #[serde(default = "default_car_runs", skip_serializing_if = "is_default_car_runs")]
+    pub car_runs: u32,
 }
 
 impl Default for EvaluationConfig {
@@ -73,8 +81,26 @@ impl Default for EvaluationConfig {
             min_distance_share: 0.25,
             examples: 6,
             eval_shards: 1,
+            car_budget: default_car_budget(),
+            car_runs: default_car_runs(),
         }
     }
+}
+
+fn default_car_budget() -> f64 {
+    1.0
+}
+
+fn default_car_runs() -> u32 {
+    3
+}
+
+fn is_default_car_budget(v: &f64) -> bool {
+    *v == default_car_budget()
+}
+
+fn is_default_car_runs(v: &u32) -> bool {
+    *v == default_car_runs()
 }
 
 fn default_paper_iterations() -> u32 {
@@ -136,6 +162,12 @@ impl EvaluationConfig {
         }
         if !(1..=1_000).contains(&self.tasks_per_map) {
             return Err(("evaluation.tasks_per_map", self.tasks_per_map.to_string(), "1..=1000"));
+        }
+        if !(positive(self.car_budget) && self.car_budget <= 600.0) {
+            return Err(("evaluation.car_budget", self.car_budget.to_string(), "positive seconds, at most 600"));
+        }
+        if !(1..=1_000).contains(&self.car_runs) {
+            return Err(("evaluation.car_runs", self.car_runs.to_string(), "1..=1000"));
         }
         if !(1..=100_000).contains(&self.eval_shards) {
             return Err(("evaluation.eval_shards", self.eval_shards.to_string(), "1..=100000"));

@@ -33,6 +33,41 @@ pub struct EvalOptions {
     pub label: Option<String>,
 }
 
+/// Whose region a connectivity figure is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConnectivityOf {
+    /// The prediction as the planners get it (after the threshold and repair).
+    Predicted,
+    /// The network's own output (threshold 0, no repair), when the planners get something else.
+    PredictedRaw,
+    /// The ground-truth region.
+    Oracle,
+    /// The straight start–goal corridor.
+    Corridor,
+}
+
+impl ConnectivityOf {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Predicted => "predicted",
+            Self::PredictedRaw => "predicted_raw",
+            Self::Oracle => "oracle",
+            Self::Corridor => "corridor",
+        }
+    }
+}
+
+impl From<RegionSource> for ConnectivityOf {
+    fn from(source: RegionSource) -> Self {
+        match source {
+            RegionSource::Predicted => Self::Predicted,
+            RegionSource::Oracle => Self::Oracle,
+            RegionSource::Corridor => Self::Corridor,
+        }
+    }
+}
+
 /// Connectivity as shares of tasks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Connectivity {
@@ -65,10 +100,10 @@ pub struct NearOptimal {
     pub iterations: Option<Censored>,
     /// Against each uniform planner on the same tasks (`uniform_paper` is the paper's own
     /// baseline).
-    pub speedups: BTreeMap<String, Speedup>,
+    pub speedups: BTreeMap<Method, Speedup>,
     /// The strongest uniform planner on these tasks: the lowest failure-aware median time to this
     /// ε. Chosen by time, so (like every `seconds` field) it may change between reruns.
-    pub strongest_by_seconds: Option<String>,
+    pub strongest_by_seconds: Option<Method>,
     /// The share of runs that reached this ε within each budget (seconds, as a key), failures
     /// counted: the reach a user with that budget gets.
     #[serde(default)]
@@ -79,10 +114,10 @@ pub struct NearOptimal {
 pub const BUDGETS: [f64; 4] = [0.01, 0.1, 1.0, 2.0];
 
 impl NearOptimal {
-    /// The speedup against the strongest uniform planner, and its name.
-    pub fn against_strongest(&self) -> Option<(&Speedup, &str)> {
-        let name = self.strongest_by_seconds.as_deref()?;
-        Some((self.speedups.get(name)?, name))
+    /// The speedup against the strongest uniform planner, and that planner.
+    pub fn against_strongest(&self) -> Option<(&Speedup, Method)> {
+        let strongest = self.strongest_by_seconds?;
+        Some((self.speedups.get(&strongest)?, strongest))
     }
 }
 
@@ -101,7 +136,7 @@ pub struct Speedup {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroupReport {
     pub tasks: usize,
-    pub methods: BTreeMap<String, MethodStats>,
+    pub methods: BTreeMap<Method, MethodStats>,
 }
 
 /// The results on one evaluation set.
@@ -111,8 +146,8 @@ pub struct SetReport {
     pub location: String,
     pub digest: String,
     pub tasks: usize,
-    /// Connectivity of each region source (predicted, oracle, corridor).
-    pub connectivity: BTreeMap<String, Connectivity>,
+    /// Connectivity of each region source (predicted, as drawn, oracle, corridor).
+    pub connectivity: BTreeMap<ConnectivityOf, Connectivity>,
     /// Against the checkpoint's own target (`target`).
     pub iou: Option<f64>,
     pub dice: Option<f64>,
@@ -124,7 +159,7 @@ pub struct SetReport {
     pub overlap: BTreeMap<String, Overlap>,
     pub per_family: BTreeMap<String, FamilyReport>,
     pub rrt_star_tasks: usize,
-    pub rrt_star: BTreeMap<String, MethodStats>,
+    pub rrt_star: BTreeMap<Method, MethodStats>,
     /// The same comparison by group: `hard` and `easy` (c* / straight line ≥ 1.05 or not) and
     /// `family:NAME`.
     pub rrt_star_groups: BTreeMap<String, GroupReport>,
@@ -167,13 +202,13 @@ pub struct PredictionLatency {
 
 impl SetReport {
     /// A method's figures to (1 + `eps`)·c*.
-    pub fn near(&self, method: &str, eps: f64) -> Option<&NearOptimal> {
-        self.rrt_star.get(method)?.near_optimal.get(&format!("{eps}"))
+    pub fn near(&self, method: Method, eps: f64) -> Option<&NearOptimal> {
+        self.rrt_star.get(&method)?.near_optimal.get(&format!("{eps}"))
     }
 
     /// A method's failure-aware speedup in time to (1 + `eps`)·c* against the strongest
-    /// uniform planner, and that planner's name.
-    pub fn speedup(&self, method: &str, eps: f64) -> Option<(f64, &str)> {
+    /// uniform planner, and that planner.
+    pub fn speedup(&self, method: Method, eps: f64) -> Option<(f64, Method)> {
         let (s, name) = self.near(method, eps)?.against_strongest()?;
         Some((s.seconds?, name))
     }
@@ -349,13 +384,13 @@ pub fn set_report(
     let mut connectivity_map = BTreeMap::new();
     for (k, src) in sources.iter().enumerate() {
         connectivity_map.insert(
-            src.name().to_owned(),
+            ConnectivityOf::from(*src),
             Connectivity { paper: share(conn.iter().map(|c| c[k].0)), strict: share(conn.iter().map(|c| c[k].1)) },
         );
     }
     if let Some(raw) = &raw_conn {
         connectivity_map.insert(
-            "predicted_raw".to_owned(),
+            ConnectivityOf::PredictedRaw,
             Connectivity { paper: share(raw.iter().map(|c| c.0)), strict: share(raw.iter().map(|c| c.1)) },
         );
     }
@@ -434,7 +469,7 @@ fn connectivity_key(src: RegionSource) -> u64 {
 }
 
 /// Every method's statistics over some tasks, with speedups against each uniform planner.
-fn comparison(runs: &[TaskRuns], methods: &[Method], c: &EvaluationConfig) -> BTreeMap<String, MethodStats> {
+fn comparison(runs: &[TaskRuns], methods: &[Method], c: &EvaluationConfig) -> BTreeMap<Method, MethodStats> {
     let uniform: Vec<Method> = methods.iter().copied().filter(|m| m.region().is_none()).collect();
     // The strongest uniform planner per ε: the lowest failure-aware median time over all runs.
     let strongest: Vec<Option<Method>> = (0..c.epsilons.len())
@@ -454,7 +489,7 @@ fn comparison(runs: &[TaskRuns], methods: &[Method], c: &EvaluationConfig) -> BT
                 .map(|x| x.0)
         })
         .collect();
-    methods.iter().map(|&m| (m.name().to_owned(), method_stats(runs, m, &uniform, &strongest, c))).collect()
+    methods.iter().map(|&m| (m, method_stats(runs, m, &uniform, &strongest, c))).collect()
 }
 
 fn all_runs(runs: &[TaskRuns], m: Method) -> impl Iterator<Item = &RunOutcome> {
@@ -516,8 +551,8 @@ fn method_stats(
                 seconds: of(&|r| r.seconds, &pick),
                 nodes: of(&|r| r.nodes as f64, &pick),
                 iterations: of(&|r| r.iterations as f64, &pick),
-                speedups: uniform.iter().map(|&b| (b.name().to_owned(), speedup(runs, m, b, k))).collect(),
-                strongest_by_seconds: strongest[k].map(|b| b.name().to_owned()),
+                speedups: uniform.iter().map(|&b| (b, speedup(runs, m, b, k))).collect(),
+                strongest_by_seconds: strongest[k],
                 reached_within_seconds: BUDGETS
                     .iter()
                     .map(|&b| {
@@ -625,7 +660,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         tracing::info!(
             set = %set.name,
             seconds,
-            connectivity_strict = report.connectivity.get("predicted").map(|c| c.strict),
+            connectivity_strict = report.connectivity.get(&ConnectivityOf::Predicted).map(|c| c.strict),
             "scored"
         );
         clock.insert(format!("{}_score_seconds", set.name), seconds);
@@ -803,8 +838,8 @@ mod tests {
         assert!((report.iou.unwrap() - k / n).abs() < 1e-12);
         assert!((report.dice.unwrap() - 2.0 * k / (n + k)).abs() < 1e-12);
         // The full truth (a straight band on an open map) connects; half of it does not.
-        assert_eq!(report.connectivity["oracle"], Connectivity { paper: 1.0, strict: 1.0 });
-        assert_eq!(report.connectivity["predicted"], Connectivity { paper: 0.0, strict: 0.0 });
-        assert_eq!(report.rrt_star["uniform"].runs, 2);
+        assert_eq!(report.connectivity[&ConnectivityOf::Oracle], Connectivity { paper: 1.0, strict: 1.0 });
+        assert_eq!(report.connectivity[&ConnectivityOf::Predicted], Connectivity { paper: 0.0, strict: 0.0 });
+        assert_eq!(report.rrt_star[&Method::Uniform].runs, 2);
     }
 }

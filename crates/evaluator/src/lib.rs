@@ -7,12 +7,17 @@
 //! This crate owns evaluation. It must not train, and does not link the trainer: it reads
 //! datasets through `lodestar_shards::Dataset` and checkpoints through `lodestar_gan`.
 
+pub mod car;
 pub mod config;
 pub mod evaluate;
 pub mod report;
 pub mod score;
 pub mod tasks;
 
+pub use car::{
+    CarEvalOptions, CarEvalSet, CarMethod, CarReport, car_set_from_dataset, car_set_from_maps, evaluate_car,
+    evaluate_car_unless_done,
+};
 pub use config::EvaluationConfig;
 pub use evaluate::{
     EvalOptions, EvalReport, Predictions, SetReport, evaluate, evaluate_unless_done, set_report, with_near_optimal,

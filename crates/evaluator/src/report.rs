@@ -2,7 +2,7 @@
 //! curves, example predictions) and the leaderboard, one JSON line per evaluation.
 
 use crate::EvalError;
-use crate::evaluate::{EvalReport, SetReport};
+use crate::evaluate::{ConnectivityOf, EvalReport, SetReport};
 use crate::score::{Method, RunOutcome, TaskRuns};
 use crate::tasks::EvalSet;
 use lodestar_plot::{Labels, Series, box_plot, line_chart};
@@ -206,10 +206,10 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
     use std::fmt::Write as _;
     let _ = writeln!(md, "## {} — {} tasks ({})\n", s.name, s.tasks, s.location);
     let _ = writeln!(md, "| region | connectivity (strict) | connectivity (paper) |\n|---|---|---|");
-    for (name, c) in &s.connectivity {
-        let _ = writeln!(md, "| {name} | {} | {} |", pct(c.strict), pct(c.paper));
+    for (source, c) in &s.connectivity {
+        let _ = writeln!(md, "| {} | {} | {} |", source.name(), pct(c.strict), pct(c.paper));
     }
-    if s.connectivity.contains_key("predicted_raw") {
+    if s.connectivity.contains_key(&ConnectivityOf::PredictedRaw) {
         let _ = writeln!(
             md,
             "\n`predicted` is after the checkpoint's post-processing (its threshold, and its repair: start and goal \
@@ -267,7 +267,8 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
         for (eps, n) in &st.near_optimal {
             let _ = writeln!(
                 md,
-                "| {m} | {} | {} | {eps} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {eps} | {} | {} | {} | {} | {} | {} | {} |",
+                m.name(),
                 pct(st.first_found_share),
                 opt(st.first_cost_ratio.map(|q| q.median), 3),
                 pct(n.reached_share),
@@ -275,14 +276,8 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
                 opt(n.nodes.and_then(|q| q.median), 0),
                 opt(n.against_strongest().and_then(|x| x.0.seconds), 2),
                 opt(n.against_strongest().and_then(|x| x.0.nodes), 2),
-                n.against_strongest().map_or("–", |x| x.1),
-                opt(
-                    Method::by_name(m)
-                        .and_then(Method::paper_baseline)
-                        .and_then(|b| n.speedups.get(b.name()))
-                        .and_then(|x| x.iterations),
-                    2
-                ),
+                n.against_strongest().map_or("–", |x| x.1.name()),
+                opt(m.paper_baseline().and_then(|b| n.speedups.get(&b)).and_then(|x| x.iterations), 2),
             );
         }
     }
@@ -298,12 +293,13 @@ fn set_markdown(s: &SetReport, tightest: &str, md: &mut String) {
                 if let Some(n) = st.near_optimal.get(eps) {
                     let _ = writeln!(
                         md,
-                        "| {g} | {} | {m} | {} | {} | {} | {} |",
+                        "| {g} | {} | {} | {} | {} | {} | {} |",
                         gr.tasks,
+                        m.name(),
                         pct(n.reached_share),
                         opt(n.seconds.and_then(|q| q.median).map(|v| v * 1000.0), 2),
                         opt(n.against_strongest().and_then(|x| x.0.seconds), 2),
-                        n.against_strongest().map_or("–", |x| x.1),
+                        n.against_strongest().map_or("–", |x| x.1.name()),
                     );
                 }
             }
@@ -373,7 +369,8 @@ pub struct LeaderboardEntry {
 impl LeaderboardEntry {
     pub fn of(r: &EvalReport, out: &Path) -> Self {
         let head = r.headline();
-        let strict = |s: Option<&SetReport>| s.and_then(|s| s.connectivity.get("predicted")).map(|c| c.strict);
+        let strict =
+            |s: Option<&SetReport>| s.and_then(|s| s.connectivity.get(&ConnectivityOf::Predicted)).map(|c| c.strict);
         let first_eps = r.config.epsilons.first().copied().unwrap_or(0.05);
 
         Self {
@@ -384,14 +381,20 @@ impl LeaderboardEntry {
             eval_set_digest: r.eval_set_digest.clone(),
             eval_dir: out.display().to_string(),
             connectivity_strict: strict(head).unwrap_or(0.0),
-            connectivity_paper: head.and_then(|s| s.connectivity.get("predicted")).map_or(0.0, |c| c.paper),
+            connectivity_paper: head
+                .and_then(|s| s.connectivity.get(&ConnectivityOf::Predicted))
+                .map_or(0.0, |c| c.paper),
             iou: head.and_then(|s| s.iou),
             dice: head.and_then(|s| s.dice),
-            speedup: head.and_then(|s| s.speedup("predicted_concurrent", r.config.tightest_epsilon())).map(|s| s.0),
-            speedup_planner_only: head.and_then(|s| s.speedup("predicted", r.config.tightest_epsilon())).map(|s| s.0),
+            speedup: head
+                .and_then(|s| s.speedup(Method::PredictedConcurrent, r.config.tightest_epsilon()))
+                .map(|s| s.0),
+            speedup_planner_only: head
+                .and_then(|s| s.speedup(Method::Predicted, r.config.tightest_epsilon()))
+                .map(|s| s.0),
             speedup_paper: head
-                .and_then(|s| s.near("predicted_paper", first_eps))
-                .and_then(|n| n.speedups.get("uniform_paper"))
+                .and_then(|s| s.near(Method::PredictedPaper, first_eps))
+                .and_then(|n| n.speedups.get(&Method::UniformPaper))
                 .and_then(|s| s.iterations),
             unseen_connectivity_strict: strict(r.sets.get(1)),
         }

@@ -73,7 +73,7 @@ pub fn from_dataset(
 /// Up to `max` (shard, ordinal) pairs, sorted: a seeded shuffle of every sample while the
 /// dataset is small enough to list (the choice every evaluation so far made), otherwise Floyd's
 /// sampling of `max` distinct ones, so a dataset's declared size never decides the memory used.
-fn choose_samples(dataset: &Dataset, max: usize, seed: u64) -> Vec<(usize, u64)> {
+pub(crate) fn choose_samples(dataset: &Dataset, max: usize, seed: u64) -> Vec<(usize, u64)> {
     const LISTED: u64 = 4_000_000;
     let shards = dataset.shards();
     let total: u64 = shards.iter().map(|s| s.entry.samples).sum();

@@ -18,4 +18,4 @@ pub use gan::{Gan, Net, is_running_stat, named_trainable, parameter_count, train
 pub use loss::{PixelLoss, bce_with_logits, discriminator_loss, dynamic_weights, generator_loss};
 pub use model::{Discriminator, DiscriminatorKind, Generator};
 pub use predictor::{Region, RegionPredictor, noise_image};
-pub use preset::{ModelConfig, Preset};
+pub use preset::{Conditioning, ModelConfig, Preset};

@@ -2,10 +2,11 @@
 
 use crate::checkpoint::{CheckpointError, load};
 use crate::gan::Gan;
+use crate::preset::Conditioning;
 use crate::preset::Preset;
 use candle_core::{Device, Tensor};
-use lodestar_world::raster::{MODEL_SIZE, map_image, points_image};
-use lodestar_world::{Grid, Point, RegionMask, Repair};
+use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, poses_image};
+use lodestar_world::{Grid, Point, Pose, RegionMask, Repair};
 use rand::Rng;
 use std::path::Path;
 
@@ -38,6 +39,8 @@ pub struct RegionPredictor {
     pub point_radius: u32,
     /// Applied after thresholding; `Region::raw` keeps the output before both.
     pub repair: Repair,
+    /// Whether the generator was trained on poses (a car's) or points.
+    pub conditioning: Conditioning,
     /// The checkpoint's `meta.json` as read by [`RegionPredictor::load`] (`None` without one).
     pub meta: Option<crate::checkpoint::ModelMeta>,
 }
@@ -56,7 +59,15 @@ impl RegionPredictor {
         let gan =
             Gan::new(preset, 0, &device).map_err(|source| CheckpointError::Candle { path: path.clone(), source })?;
         load(&gan.generator.vars, &path, preset)?;
-        let mut predictor = Self { gan, device, threshold: 0.0, point_radius: 1, repair: Repair::None, meta: None };
+        let mut predictor = Self {
+            gan,
+            device,
+            threshold: 0.0,
+            point_radius: 1,
+            repair: Repair::None,
+            conditioning: Conditioning::Point,
+            meta: None,
+        };
         // The checkpoint says how its generator is read: threshold, point radius, repair.
         if let Some(meta) = crate::checkpoint::ModelMeta::load(dir)? {
             if meta.model.preset != preset {
@@ -69,6 +80,7 @@ impl RegionPredictor {
             predictor.threshold = meta.model.threshold;
             predictor.point_radius = meta.model.point_radius;
             predictor.repair = meta.model.repair;
+            predictor.conditioning = meta.model.conditioning;
             predictor.meta = Some(meta);
         }
         Ok(predictor)
@@ -76,7 +88,15 @@ impl RegionPredictor {
 
     /// From networks already in memory (e.g. during training).
     pub fn from_gan(gan: Gan) -> Self {
-        Self { gan, device: Device::Cpu, threshold: 0.0, point_radius: 1, repair: Repair::None, meta: None }
+        Self {
+            gan,
+            device: Device::Cpu,
+            threshold: 0.0,
+            point_radius: 1,
+            repair: Repair::None,
+            conditioning: Conditioning::Point,
+            meta: None,
+        }
     }
 
     pub fn preset(&self) -> Preset {
@@ -84,15 +104,58 @@ impl RegionPredictor {
     }
 
     /// Predicts one region per query, in one batch; query `i` draws its noise from `(seed, [i])`.
+    /// A pose-conditioned generator needs headings: give it [`RegionPredictor::predict_poses`].
     pub fn predict_batch(&self, queries: &[(&Grid, Point, Point)], seed: u64) -> candle_core::Result<Vec<Region>> {
+        if self.conditioning == Conditioning::Pose {
+            return Err(candle_core::Error::Msg(
+                "this generator is pose-conditioned (model.conditioning = \"pose\", a car's): it needs start and \
+                 goal poses with headings (`lodestar plan --robot car --start X,Y,θ --goal X,Y,θ`)"
+                    .into(),
+            ));
+        }
+        let images = queries
+            .iter()
+            .map(|(grid, start, goal)| {
+                points_image(*start, *goal, grid.width(), grid.height(), MODEL_SIZE, self.point_radius)
+            })
+            .collect();
+        let points: Vec<_> = queries.iter().map(|(grid, start, goal)| (*grid, *start, *goal)).collect();
+        self.predict_images(&points, images, seed)
+    }
+
+    /// [`RegionPredictor::predict_batch`] for start and goal poses: a pose-conditioned generator
+    /// sees their headings; a point generator sees their points only (a 2-D region for a car).
+    pub fn predict_poses(&self, queries: &[(&Grid, Pose, Pose)], seed: u64) -> candle_core::Result<Vec<Region>> {
+        let images = queries
+            .iter()
+            .map(|(grid, start, goal)| {
+                let (w, h) = (grid.width(), grid.height());
+                match self.conditioning {
+                    Conditioning::Pose => poses_image(*start, *goal, w, h, MODEL_SIZE, self.point_radius),
+                    Conditioning::Point => {
+                        points_image(start.point(), goal.point(), w, h, MODEL_SIZE, self.point_radius)
+                    }
+                }
+            })
+            .collect();
+        let points: Vec<_> = queries.iter().map(|(grid, start, goal)| (*grid, start.point(), goal.point())).collect();
+        self.predict_images(&points, images, seed)
+    }
+
+    fn predict_images(
+        &self,
+        queries: &[(&Grid, Point, Point)],
+        condition: Vec<ModelImage>,
+        seed: u64,
+    ) -> candle_core::Result<Vec<Region>> {
         let s = MODEL_SIZE as usize;
         let n = queries.len();
-        let (mut maps, mut points, mut noise) = (Vec::new(), Vec::new(), Vec::new());
-        for (i, (grid, start, goal)) in queries.iter().enumerate() {
+        let (mut maps, mut noise) = (Vec::new(), Vec::new());
+        for (i, (grid, _, _)) in queries.iter().enumerate() {
             maps.extend(map_image(grid, MODEL_SIZE));
-            points.extend(points_image(*start, *goal, grid.width(), grid.height(), MODEL_SIZE, self.point_radius));
             noise.extend(noise_image(seed, &[i as u64]));
         }
+        let points: Vec<f32> = condition.into_iter().flatten().collect();
         let t = |v: Vec<f32>, c: usize| Tensor::from_vec(v, (n, c, s, s), &self.device);
         let out = self.gan.generator.model.infer(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?)?;
         let out = out.flatten_all()?.to_vec1::<f32>()?;

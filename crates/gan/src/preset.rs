@@ -67,11 +67,46 @@ pub struct ModelConfig {
     /// Post-processing of the thresholded region before a planner samples it.
     #[serde(default)]
     pub repair: Repair,
+    /// What the condition image shows of a task. Left out of the serialised form when it is
+    /// `point`, so point configs and checkpoints keep their bytes and hashes.
+    #[serde(default, skip_serializing_if = "Conditioning::is_point")]
+    pub conditioning: Conditioning,
+}
+
+/// What the generator and the point discriminator are told of a task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Conditioning {
+    /// Start and goal discs (the paper's point image).
+    #[default]
+    Point,
+    /// The discs with a mark along each heading (`raster::poses_image`): a car's start and goal
+    /// poses. Trains on car datasets only (`generation.robot = "car"`).
+    Pose,
+}
+
+impl Conditioning {
+    pub fn is_point(&self) -> bool {
+        *self == Self::Point
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Point => "point",
+            Self::Pose => "pose",
+        }
+    }
 }
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        Self { preset: Preset::Small, point_radius: 1, threshold: 0.0, repair: Repair::None }
+        Self {
+            preset: Preset::Small,
+            point_radius: 1,
+            threshold: 0.0,
+            repair: Repair::None,
+            conditioning: Conditioning::Point,
+        }
     }
 }
 

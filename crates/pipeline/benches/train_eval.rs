@@ -42,6 +42,7 @@ fn main() {
         point_radius: 1,
         threads: 0,
         target: Default::default(),
+        conditioning: Default::default(),
         augment: false,
     };
     let mut loader = Loader::start(dataset.clone(), split, opts, Position::default());

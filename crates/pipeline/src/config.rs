@@ -77,6 +77,17 @@ impl Config {
         if let Some(Err((key, value, expected))) = checks.into_iter().find(|c| c.is_err()) {
             return Err(range(key, value, expected));
         }
+        // Only a car's tasks have headings (a car's dataset with a point model is refused where
+        // training starts, so that `generate` needs no [model]).
+        if self.generation.robot != lodestar_generate::Robot::Car
+            && self.model.conditioning == lodestar_gan::Conditioning::Pose
+        {
+            return Err(range(
+                "model.conditioning",
+                "\"pose\"".into(),
+                "\"point\" unless generation.robot = \"car\" (a point's tasks have no heading)",
+            ));
+        }
         Ok(())
     }
 

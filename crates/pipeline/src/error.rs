@@ -13,10 +13,15 @@ pub enum PipelineError {
     #[error("training.device: {message}")]
     Device { message: String },
     #[error(
-        "generation.robot = \"car\": `{command}` trains and evaluates point-robot models only, until the \
-         pose-conditioned generator lands; make the car dataset with `lodestar generate --config FILE`"
+        "generation.robot = \"car\": `{command}` does not retrain car models yet; train one with `lodestar run` \
+         or `lodestar train` (model.conditioning = \"pose\")"
     )]
     CarNotTrainable { command: &'static str },
+    #[error(
+        "generation.robot = \"car\" with model.conditioning = \"point\": a car's model must see the start and \
+         goal headings; set model.conditioning = \"pose\" under [model] (as pipeline/car.toml does)"
+    )]
+    PointModelForCar,
     #[error("generation: {0}")]
     Generate(Box<lodestar_generate::PoolError>),
     #[error("generation: {0}")]
@@ -64,7 +69,7 @@ impl PipelineError {
     /// A stage's input can never work; the same errors the stage's own command exits 3 for.
     pub fn is_bad_input(&self) -> bool {
         match self {
-            Self::State { .. } | Self::Device { .. } | Self::CarNotTrainable { .. } => true,
+            Self::State { .. } | Self::Device { .. } | Self::CarNotTrainable { .. } | Self::PointModelForCar => true,
             Self::Generate(e) => e.is_bad_input(),
             Self::Train(e) => e.is_bad_input(),
             Self::Dataset(e) => e.is_bad_input(),

@@ -15,5 +15,5 @@ pub mod stages;
 pub use config::{Config, ConfigError};
 pub use error::PipelineError;
 pub use retrain::{CycleOutcome, RetrainConfig, RetrainOptions, RetrainState, retrain_cycle};
-pub use run::{RunOptions, RunOutcome, run};
+pub use run::{Evaluation, RunOptions, RunOutcome, run};
 pub use stages::{Engine, eval_options, generate_dataset, train_options};

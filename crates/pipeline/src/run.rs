@@ -7,7 +7,10 @@ use crate::config::Config;
 use crate::error::PipelineError;
 use crate::retrain::eval_seed;
 use crate::stages::{Engine, eval_options, generate_dataset, train_options};
-use lodestar_evaluator::{EvalReport, evaluate_unless_done, from_dataset};
+use lodestar_evaluator::{
+    CarEvalOptions, CarReport, EvalReport, car_set_from_dataset, evaluate_car_unless_done, evaluate_unless_done,
+    from_dataset,
+};
 use lodestar_generate::{Dest, Generated};
 use lodestar_shards::{Dataset, LocalDir, SharedStore};
 use lodestar_trainer::TrainSummary;
@@ -33,18 +36,26 @@ pub struct RunOutcome {
     pub eval_data: PathBuf,
     pub eval_dataset: Generated,
     pub train: TrainSummary,
-    pub report: EvalReport,
+    pub report: Evaluation,
     /// `CHECKPOINT/eval`, where the report and plots are.
     pub eval_out: PathBuf,
     /// False when the checkpoint had been evaluated on the same set already (kept as it was).
     pub evaluated: bool,
 }
 
+/// The last stage's report: a point model's, or a car model's (in SE(2)).
+#[derive(Debug)]
+pub enum Evaluation {
+    Point(Box<EvalReport>),
+    Car(Box<CarReport>),
+}
+
 /// Runs the pipeline; `stage(i, what)` is called as each of the four stages starts.
 pub fn run(opts: &RunOptions, mut stage: impl FnMut(usize, &str)) -> Result<RunOutcome, PipelineError> {
     let config = &opts.config;
-    if config.generation.robot == lodestar_generate::Robot::Car {
-        return Err(PipelineError::CarNotTrainable { command: "lodestar run" });
+    let car = config.generation.robot == lodestar_generate::Robot::Car;
+    if car && config.model.conditioning != lodestar_gan::Conditioning::Pose {
+        return Err(PipelineError::PointModelForCar);
     }
     let name = &config.dataset.name;
     let shards = opts.workdir.join("shards");
@@ -65,8 +76,22 @@ pub fn run(opts: &RunOptions, mut stage: impl FnMut(usize, &str)) -> Result<RunO
     let train = lodestar_trainer::train(Arc::new(Dataset::open(store)?), &train_opts)?;
     stage(4, &format!("evaluate {}", train.latest.display()));
     let eval_store: SharedStore = Arc::new(LocalDir::new(&eval_data));
-    let set = from_dataset("test", eval_store, config.evaluation.max_tasks, config.evaluation.seed)?;
     let eval = eval_options(config, &train.latest, Some(checkpoints.join("leaderboard.jsonl")));
-    let (report, evaluated) = evaluate_unless_done(&[set], &eval)?;
+    let c = &config.evaluation;
+    let (report, evaluated) = if car {
+        let set = car_set_from_dataset("test", eval_store, c.max_tasks, c.seed)?;
+        let opts = CarEvalOptions {
+            checkpoint: eval.checkpoint.clone(),
+            out: eval.out.clone(),
+            config: c.clone(),
+            label: None,
+        };
+        let (report, evaluated) = evaluate_car_unless_done(&[set], &opts)?;
+        (Evaluation::Car(Box::new(report)), evaluated)
+    } else {
+        let set = from_dataset("test", eval_store, c.max_tasks, c.seed)?;
+        let (report, evaluated) = evaluate_unless_done(&[set], &eval)?;
+        (Evaluation::Point(Box::new(report)), evaluated)
+    };
     Ok(RunOutcome { data, dataset, eval_data, eval_dataset, train, report, eval_out: eval.out, evaluated })
 }

@@ -49,7 +49,7 @@ pub fn train_options(
     progress: bool,
 ) -> Result<TrainOptions, PipelineError> {
     let device =
-        lodestar_trainer::parse_device(&config.training.device).map_err(|message| PipelineError::Device { message })?;
+        lodestar_trainer::open_device(config.training.device).map_err(|message| PipelineError::Device { message })?;
     Ok(TrainOptions {
         run: run.to_owned(),
         checkpoints: checkpoints.to_owned(),

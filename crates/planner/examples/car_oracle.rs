@@ -40,9 +40,6 @@ const METHODS: [(&str, CarPlanner, Region, bool); 7] = [
     ("informed-rrt-star + band", CarPlanner::InformedRrtStar, Region::Band, false),
 ];
 
-/// How far a confined search may leave the region, in cells: the car's half diagonal, rounded up.
-const GROW: u32 = 3;
-
 struct Task {
     family: String,
     grid: lodestar_world::Grid,
@@ -115,8 +112,8 @@ fn main() {
             let swept = cells(&truth.region(&checker, 64), grid, (s, g));
             let band = cells(&band.region(&checker, 64), grid, (s, g));
             let (w, h) = (grid.width(), grid.height());
-            let swept_area = SearchArea::grown(swept.cells(), w, h, GROW, s.point(), g.point());
-            let band_area = SearchArea::grown(band.cells(), w, h, GROW, s.point(), g.point());
+            let swept_area = SearchArea::grown(swept.cells(), w, h, REGION_GROW, s.point(), g.point());
+            let band_area = SearchArea::grown(band.cells(), w, h, REGION_GROW, s.point(), g.point());
             let (grid, checker) = (grid.clone(), checker.clone());
             let family = name.clone();
             tasks.push(Task { family, grid, checker, start: s, goal: g, swept, band, swept_area, band_area, upper });

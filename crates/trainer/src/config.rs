@@ -70,7 +70,55 @@ pub struct TrainingConfig {
     pub init_from: Option<std::path::PathBuf>,
     /// Where training runs: `cpu`, `cuda` or `cuda:N` (CUDA needs a build with `--features
     /// cuda`). Not part of the trajectory: a run may resume on another device.
-    pub device: String,
+    pub device: DeviceName,
+}
+
+/// A training device as a config names it, parsed once where the config is read: `cpu`, `cuda`
+/// (GPU 0) or `cuda:N`. Opening it is [`crate::open_device`]'s.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DeviceName {
+    #[default]
+    Cpu,
+    /// `cuda` is `Cuda(None)`, written back as it was.
+    Cuda(Option<usize>),
+}
+
+impl std::str::FromStr for DeviceName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cpu" => Ok(Self::Cpu),
+            "cuda" => Ok(Self::Cuda(None)),
+            _ => s
+                .strip_prefix("cuda:")
+                .and_then(|n| n.parse().ok())
+                .map(|n| Self::Cuda(Some(n)))
+                .ok_or_else(|| format!("{s:?}: expected cpu, cuda or cuda:N")),
+        }
+    }
+}
+
+impl std::fmt::Display for DeviceName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Cpu => f.write_str("cpu"),
+            Self::Cuda(None) => f.write_str("cuda"),
+            Self::Cuda(Some(n)) => write!(f, "cuda:{n}"),
+        }
+    }
+}
+
+impl Serialize for DeviceName {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for DeviceName {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(deserializer)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
 }
 
 impl Default for TrainingConfig {
@@ -105,7 +153,7 @@ impl Default for TrainingConfig {
             target: RegionKind::RrtUnion,
             augment: false,
             init_from: None,
-            device: "cpu".into(),
+            device: DeviceName::Cpu,
         }
     }
 }
@@ -116,10 +164,6 @@ impl TrainingConfig {
         let positive = |v: f64| v > 0.0 && v.is_finite();
         if self.steps == 0 {
             return Err(("training.steps", "0".into(), "at least 1"));
-        }
-        let cuda_ordinal = self.device.strip_prefix("cuda:").is_some_and(|n| n.parse::<usize>().is_ok());
-        if !(self.device == "cpu" || self.device == "cuda" || cuda_ordinal) {
-            return Err(("training.device", format!("{:?}", self.device), "cpu, cuda or cuda:N"));
         }
         if !(1..=4096).contains(&self.batch_size) {
             return Err(("training.batch_size", self.batch_size.to_string(), "1..=4096"));
@@ -210,5 +254,29 @@ impl TrainingConfig {
             map.remove(free);
         }
         v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_device_name_is_parsed_once_and_written_back_as_it_was() {
+        for (text, name) in
+            [("cpu", DeviceName::Cpu), ("cuda", DeviceName::Cuda(None)), ("cuda:3", DeviceName::Cuda(Some(3)))]
+        {
+            assert_eq!(text.parse::<DeviceName>(), Ok(name));
+            assert_eq!(name.to_string(), text);
+            let json = serde_json::to_string(&name).unwrap();
+            assert_eq!(serde_json::from_str::<DeviceName>(&json).unwrap(), name);
+        }
+        for bad in ["gpu", "cuda:", "cuda:x", "CPU", ""] {
+            let e = bad.parse::<DeviceName>().unwrap_err();
+            assert!(e.contains("expected cpu, cuda or cuda:N"), "{bad}: {e}");
+        }
+        // In a config, the error names the value at its key.
+        let e = serde_json::from_value::<TrainingConfig>(serde_json::json!({"device": "tpu"})).unwrap_err();
+        assert!(e.to_string().contains("\"tpu\": expected cpu, cuda or cuda:N"), "{e}");
     }
 }

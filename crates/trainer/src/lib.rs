@@ -15,12 +15,12 @@ pub mod run_dir;
 pub mod tensorboard;
 pub mod train;
 
-pub use config::{LrSchedule, TrainingConfig};
+pub use config::{DeviceName, LrSchedule, TrainingConfig};
 pub use loader::{Batch, Loader, LoaderError, LoaderOptions, Position, Split, epoch_plan};
 pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord, predictions_sheet};
 pub use optim::Adam;
 pub use remote::{RemoteError, RemoteRun, fetch_checkpoint};
 pub use run_dir::{RunDir, RunDirError, parse_step_name, step_name};
 pub use train::{
-    CheckpointMeta, DatasetRef, TrainError, TrainOptions, TrainSummary, Validation, parse_device, train, validate,
+    CheckpointMeta, DatasetRef, TrainError, TrainOptions, TrainSummary, Validation, open_device, train, validate,
 };

@@ -6,10 +6,13 @@
 //! Decoding and rasterising run on the rayon pool, but results are collected in plan order, so
 //! the thread count never changes a batch. The loader's whole state is a [`Position`].
 
+use lodestar_gan::Conditioning;
 use lodestar_shards::{Dataset, DatasetError, RegionKind, Sample};
-use lodestar_world::raster::{MODEL_SIZE, ModelImage, map_image, points_image, region_image, square_symmetry};
+use lodestar_world::raster::{
+    MODEL_SIZE, ModelImage, map_image, points_image, poses_image, region_image, square_symmetry,
+};
 use lodestar_world::rng::{mix64, stream};
-use lodestar_world::{Point, RegionMask};
+use lodestar_world::{Point, Pose, RegionMask};
 use rand::seq::SliceRandom;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -166,6 +169,8 @@ pub struct Item {
     pub map_image: Arc<ModelImage>,
     pub start: Point,
     pub goal: Point,
+    /// The start and goal headings, for a pose-conditioned model (`None`: a point model).
+    pub headings: Option<(f64, f64)>,
     pub map_size: (u32, u32),
     pub region: RegionMask,
     pub family: String,
@@ -180,7 +185,13 @@ pub fn assemble(items: &[Item], point_radius: u32, next: Position, epoch: u64) -
         .par_iter()
         .map(|it| {
             let (w, h) = it.map_size;
-            let points = points_image(it.start, it.goal, w, h, MODEL_SIZE, point_radius);
+            let points = match it.headings {
+                Some((a, b)) => {
+                    let pose = |p: Point, theta| Pose::new(p.x, p.y, theta);
+                    poses_image(pose(it.start, a), pose(it.goal, b), w, h, MODEL_SIZE, point_radius)
+                }
+                None => points_image(it.start, it.goal, w, h, MODEL_SIZE, point_radius),
+            };
             let turn = |img: &[f32]| square_symmetry(img, MODEL_SIZE, it.symmetry);
             (turn(&it.map_image), turn(&points), turn(&region_image(&it.region)))
         })
@@ -235,6 +246,7 @@ struct Kept {
     map_image: Arc<ModelImage>,
     start: Point,
     goal: Point,
+    headings: Option<(f64, f64)>,
     map_size: (u32, u32),
     region: RegionMask,
     family: String,
@@ -276,10 +288,12 @@ fn keep_window(
                         }
                     };
                     let region = target_of(&sample, options.target, || dataset.shard_location(s))?;
+                    let headings = headings_of(&sample, options.conditioning, || dataset.shard_location(s))?;
                     Ok(Some(Kept {
                         map_image: image,
                         start: sample.start,
                         goal: sample.goal,
+                        headings,
                         map_size: (sample.grid.width(), sample.grid.height()),
                         region,
                         family: sample.map_family,
@@ -344,6 +358,8 @@ pub struct LoaderOptions {
     pub threads: usize,
     /// The region the model learns.
     pub target: RegionKind,
+    /// Points or poses in the condition image.
+    pub conditioning: Conditioning,
     /// Turn each training sample by one of the 8 symmetries of the square, drawn from (seed,
     /// epoch, position), so resuming draws the same ones.
     pub augment: bool,
@@ -366,6 +382,28 @@ fn target_of(sample: &Sample, kind: RegionKind, location: impl FnOnce() -> Strin
             sample.ordinal
         ),
     })
+}
+
+/// A sample's start and goal headings when the model is pose-conditioned, or an error naming the
+/// shard when the sample is a point robot's.
+fn headings_of(
+    sample: &Sample,
+    conditioning: Conditioning,
+    location: impl FnOnce() -> String,
+) -> Result<Option<(f64, f64)>, LoaderError> {
+    match (conditioning, &sample.car) {
+        (Conditioning::Point, _) => Ok(None),
+        (Conditioning::Pose, Some(car)) => Ok(Some((car.start_heading, car.goal_heading))),
+        (Conditioning::Pose, None) => Err(LoaderError::Invalid {
+            location: location(),
+            field: "car",
+            message: format!(
+                "sample {} is a point robot's task, with no headings, and model.conditioning = \"pose\" needs a \
+                 car dataset (generation.robot = \"car\"); train a point model with model.conditioning = \"point\"",
+                sample.ordinal
+            ),
+        }),
+    }
 }
 
 /// The background loader: a thread walks the plan from a position and fills a bounded queue.
@@ -454,6 +492,7 @@ fn produce(
                     map_image: sample.map_image,
                     start: sample.start,
                     goal: sample.goal,
+                    headings: sample.headings,
                     map_size: sample.map_size,
                     region: sample.region,
                     family: sample.family,
@@ -486,6 +525,7 @@ pub fn validation_items(
     limit: usize,
     seed: u64,
     target: RegionKind,
+    conditioning: Conditioning,
 ) -> Result<Vec<Item>, LoaderError> {
     let mut out = Vec::new();
     for (i, shard) in dataset.shards().iter().enumerate() {
@@ -508,6 +548,7 @@ pub fn validation_items(
                 map_image: images[&key(part, s)].clone(),
                 start: s.start,
                 goal: s.goal,
+                headings: headings_of(s, conditioning, || dataset.shard_location(i))?,
                 map_size: (s.grid.width(), s.grid.height()),
                 region: target_of(s, target, || dataset.shard_location(i))?,
                 family: s.map_family.clone(),

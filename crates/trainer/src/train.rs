@@ -1,7 +1,7 @@
 //! The training loop: n_critic discriminator steps (each on its own batch) per generator step,
 //! the dynamic weighting, Adam per network, validation IoU, checkpoints, metrics.
 
-use crate::config::TrainingConfig;
+use crate::config::{DeviceName, TrainingConfig};
 use crate::loader::{Batch, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items};
 use crate::metrics::{MetricsLog, TrainRecord, ValRecord, predictions_sheet};
 use crate::optim::Adam;
@@ -173,31 +173,21 @@ pub struct TrainSummary {
     pub final_val_iou: Option<f64>,
 }
 
-/// Parses `cpu`, `cuda` or `cuda:N`.
-pub fn parse_device(name: &str) -> Result<Device, String> {
+/// Opens a training device; CUDA where the build and the machine have it.
+pub fn open_device(name: DeviceName) -> Result<Device, String> {
     match name {
-        "cpu" => Ok(Device::Cpu),
-        _ => {
-            let ordinal = match name.strip_prefix("cuda") {
-                Some("") => 0,
-                Some(rest) => rest
-                    .strip_prefix(':')
-                    .and_then(|n| n.parse().ok())
-                    .ok_or_else(|| format!("--device {name:?}: expected cpu, cuda or cuda:N"))?,
-                None => return Err(format!("--device {name:?}: expected cpu, cuda or cuda:N")),
-            };
+        DeviceName::Cpu => Ok(Device::Cpu),
+        DeviceName::Cuda(ordinal) => {
             // cudarc panics, rather than failing, when the driver library is missing: catch it
             // quietly (no panic message) and say so.
             let hook = std::panic::take_hook();
             std::panic::set_hook(Box::new(|_| {}));
-            let device = std::panic::catch_unwind(|| Device::new_cuda(ordinal));
+            let device = std::panic::catch_unwind(|| Device::new_cuda(ordinal.unwrap_or(0)));
             std::panic::set_hook(hook);
             match device {
                 Ok(Ok(device)) => Ok(device),
-                Ok(Err(e)) => {
-                    Err(format!("--device {name}: {e} (CUDA needs a build with `--features cuda` and a GPU)"))
-                }
-                Err(_) => Err(format!("--device {name}: no CUDA device (the CUDA driver library could not be loaded)")),
+                Ok(Err(e)) => Err(format!("{name}: {e} (CUDA needs a build with `--features cuda` and a GPU)")),
+                Err(_) => Err(format!("{name}: no CUDA device (the CUDA driver library could not be loaded)")),
             }
         }
     }
@@ -424,17 +414,21 @@ impl<'a> Trainer<'a> {
         let mut position = Position::default();
         let mut step = 0u64;
         // A warm start needs the same network and inputs; the read-out (threshold, repair) is
-        // the new run's own.
-        let network = |m: &ModelConfig| {
+        // the new run's own. A fine-tune may also change what the condition image shows (a
+        // point model's weights start a pose model: the same layers, new marks to learn).
+        let network = |m: &ModelConfig, fine_tune: bool| {
             let mut v = serde_json::to_value(m).expect("ser");
             if let Some(o) = v.as_object_mut() {
                 o.remove("threshold");
                 o.remove("repair");
+                if fine_tune {
+                    o.remove("conditioning");
+                }
             }
             v
         };
         let same_model = |dir: &Path, meta: &CheckpointMeta, fine_tune: bool| {
-            let (was, now) = (network(&meta.model), network(&opts.model));
+            let (was, now) = (network(&meta.model, fine_tune), network(&opts.model, fine_tune));
             match diff("model", &was, &now) {
                 Some((field, found, expected)) if fine_tune => {
                     Err(TrainError::FineTuneMismatch { path: dir.join(META), field, found, expected })
@@ -483,7 +477,7 @@ impl<'a> Trainer<'a> {
         tracing::info!(window_bytes, bound = t.loader_memory, "loader window of {} shards", t.shuffle_window);
         let mut log = MetricsLog::open(run.metrics_path(), step)?;
         let split = Arc::new(Split::new(&dataset, t.validation_fraction, t.seed));
-        let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target)?;
+        let val = validation_items(&dataset, &split, t.validation_samples, t.seed, t.target, opts.model.conditioning)?;
         let mut initial_val = None;
         if step == 0 {
             let v = validate(&gan, &val, &opts.model, device)?;
@@ -502,6 +496,7 @@ impl<'a> Trainer<'a> {
                 point_radius: opts.model.point_radius,
                 threads: t.loader_threads,
                 target: t.target,
+                conditioning: opts.model.conditioning,
                 augment: t.augment,
             },
             position,

@@ -1,6 +1,6 @@
 //! Rasterising maps, points and regions to the model's images (DESIGN: Model images).
 
-use crate::geometry::{Point, for_each_crossed_cell};
+use crate::geometry::{Point, Pose, for_each_crossed_cell};
 use crate::grid::Grid;
 use crate::io::{ResizeRule, resize};
 
@@ -197,6 +197,43 @@ pub fn points_image(start: Point, goal: Point, map_w: u32, map_h: u32, size: u32
     img
 }
 
+/// How many pixels a pose's heading mark reaches beyond its disc.
+pub const HEADING_MARK: i64 = 3;
+
+/// The pose image: [`points_image`]'s discs, each with a mark along its heading, one pixel wide,
+/// from the disc's pixel out to `radius + HEADING_MARK` pixels, in the disc's colour at half
+/// strength (so the net can tell the mark from the disc, and which end the pose is). The mark's
+/// pixels are offsets from the centre pixel rounded half away from zero, so a symmetry of the
+/// square applied to the image equals the image of the symmetric poses: the 8 augmentations
+/// turn headings with the map.
+pub fn poses_image(start: Pose, goal: Pose, map_w: u32, map_h: u32, size: u32, radius: u32) -> ModelImage {
+    let mut img = white(size);
+    let (sx, sy) = (size as f64 / map_w as f64, size as f64 / map_h as f64);
+    let half = |rgb: [u8; 3]| rgb.map(|c| ((c as u16 + 255) / 2) as u8);
+    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < size as i64 && y < size as i64;
+    for (pose, rgb) in [(start, START_RGB), (goal, GOAL_RGB)] {
+        let (cx, cy) = pose.point().scaled(sx, sy).cell();
+        let (dx, dy) = (pose.theta.cos(), pose.theta.sin());
+        for k in 1..=(radius as i64 + HEADING_MARK) {
+            let (x, y) = (cx + (k as f64 * dx).round() as i64, cy + (k as f64 * dy).round() as i64);
+            if inside(x, y) {
+                paint(&mut img, size, x as u32, y as u32, half(rgb));
+            }
+        }
+    }
+    // The discs last, so a mark never hides a pose.
+    let discs = points_image(start.point(), goal.point(), map_w, map_h, size, radius);
+    let n = (size * size) as usize;
+    for i in 0..n {
+        if (0..3).any(|c| discs[c * n + i] != 1.0) {
+            for c in 0..3 {
+                img[c * n + i] = discs[c * n + i];
+            }
+        }
+    }
+    img
+}
+
 /// The region image: white, region green.
 /// One of the 8 symmetries of the square, applied to every channel of a `size × size` image:
 /// bit 2 transposes, then bit 0 mirrors x and bit 1 mirrors y (0 is the identity). The model sees
@@ -275,6 +312,53 @@ mod tests {
         assert_eq!(back, m);
         assert_eq!(m.iou(&m), 1.0);
         assert_eq!(m.dice(&RegionMask::empty(64)), 0.0);
+    }
+
+    #[test]
+    fn a_symmetry_of_the_pose_image_is_the_image_of_the_symmetric_poses() {
+        use std::f64::consts::PI;
+        // Poses at pixel centres of a 64² map (one cell a pixel), at headings that are not
+        // multiples of π/4 too.
+        let turn = |p: Pose, s: u8| {
+            let (mut x, mut y, mut t) = (p.x, p.y, p.theta);
+            if s & 4 != 0 {
+                (x, y, t) = (y, x, PI / 2.0 - t);
+            }
+            if s & 1 != 0 {
+                (x, t) = (64.0 - x, PI - t);
+            }
+            if s & 2 != 0 {
+                (y, t) = (64.0 - y, -t);
+            }
+            Pose::new(x, y, t)
+        };
+        for (start, goal) in [
+            (Pose::new(10.5, 20.5, 0.3), Pose::new(50.5, 40.5, -2.0)),
+            (Pose::new(3.5, 60.5, PI), Pose::new(32.5, 31.5, PI / 4.0)),
+            (Pose::new(1.5, 1.5, -PI / 2.0), Pose::new(62.5, 5.5, 1.1)),
+        ] {
+            let img = poses_image(start, goal, 64, 64, 64, 1);
+            for s in 0..8 {
+                let want = poses_image(turn(start, s), turn(goal, s), 64, 64, 64, 1);
+                assert_eq!(square_symmetry(&img, 64, s), want, "symmetry {s} of {start} → {goal}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_pose_mark_points_along_the_heading_in_half_strength() {
+        let img =
+            poses_image(Pose::new(10.5, 10.5, 0.0), Pose::new(50.5, 50.5, std::f64::consts::FRAC_PI_2), 64, 64, 64, 1);
+        let n = 64 * 64;
+        let rgb = |x: usize, y: usize| [img[y * 64 + x], img[n + y * 64 + x], img[2 * n + y * 64 + x]];
+        let half = to_unit(127);
+        assert_eq!(rgb(10, 10), [1.0, -1.0, -1.0]); // the start's disc
+        assert_eq!(rgb(11, 10), [1.0, -1.0, -1.0]); // its radius-1 disc covers the mark's first pixel
+        assert_eq!(rgb(14, 10), [1.0, half, half]); // the mark's end: 1 + 3 pixels along +x
+        assert_eq!(rgb(15, 10), [1.0, 1.0, 1.0]);
+        assert_eq!(rgb(9, 10), [1.0, -1.0, -1.0]);
+        assert_eq!(rgb(8, 10), [1.0, 1.0, 1.0]); // nothing behind the start
+        assert_eq!(rgb(50, 54), [half, half, 1.0]); // the goal's mark along +y
     }
 
     #[test]

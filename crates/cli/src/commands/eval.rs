@@ -4,7 +4,11 @@
 use crate::exit::bad_input;
 use clap::Args;
 use lodestar_checkpoint::{parse_step_name, step_name};
-use lodestar_evaluator::{EvalOptions, EvalSet, evaluate, evaluate_unless_done, from_dataset, from_maps};
+use lodestar_evaluator::evaluate::ConnectivityOf;
+use lodestar_evaluator::{
+    CarEvalOptions, CarEvalSet, CarReport, EvalOptions, EvalSet, Method, car_set_from_dataset, car_set_from_maps,
+    evaluate, evaluate_car, evaluate_unless_done, from_dataset, from_maps,
+};
 use lodestar_generate::Dest;
 use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
@@ -74,6 +78,37 @@ pub fn eval_sets(
     Ok(sets)
 }
 
+/// The car evaluation sets of the arguments: the car dataset, then each unseen set (a car
+/// dataset, or a folder of maps with one task a map and its ground truth made here for the
+/// checkpoint's robot: `config.generation.car` of its meta.json).
+pub fn car_eval_sets(
+    data: &str,
+    unseen: &[String],
+    c: &lodestar_evaluator::EvaluationConfig,
+    meta: &lodestar_gan::ModelMeta,
+) -> anyhow::Result<Vec<CarEvalSet>> {
+    let dataset = |name: &str, loc: &str| -> anyhow::Result<CarEvalSet> {
+        let store = Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared();
+        Ok(car_set_from_dataset(name, store, c.max_tasks, c.seed)?)
+    };
+    let mut sets = vec![dataset("test", data)?];
+    for (i, loc) in unseen.iter().enumerate() {
+        let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
+        if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
+            sets.push(dataset(&name, loc)?);
+        } else {
+            let car = match meta.config.pointer("/generation/car") {
+                Some(v) => serde_json::from_value(v.clone())
+                    .map_err(|e| bad_input(format!("the checkpoint's meta.json: `config.generation.car`: {e}")))?,
+                None => sets[0].car,
+            };
+            let delta = meta.config.pointer("/generation/near_optimal_delta").and_then(|v| v.as_f64()).unwrap_or(0.1);
+            sets.push(car_set_from_maps(&name, Path::new(loc), car, 1, delta, c.seed)?);
+        }
+    }
+    Ok(sets)
+}
+
 /// Where a checkpoint's leaderboard line goes by default: a run's step (`RUNS/RUN/step-NNNNNN`)
 /// joins the leaderboard of its folder of runs (`RUNS/leaderboard.jsonl`); any other checkpoint
 /// (a shipped model, or one fetched from a store into a temporary folder) writes it beside its
@@ -118,7 +153,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         }
         (None, None) => unreachable!("clap requires one"),
     };
-    let sets = eval_sets(&a.data, &a.data_unseen, &config)?;
+    // Point sets are made once, on first use: a car checkpoint reads its own kind.
+    let mut point_sets: Option<Vec<EvalSet>> = None;
     for source in checkpoints {
         let ck = &source.dir;
         let out = match &source.url {
@@ -139,8 +175,25 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             label: source.url.clone(),
         };
         let shown = source.url.clone().unwrap_or_else(|| ck.display().to_string());
+        let meta = lodestar_gan::ModelMeta::load(ck).map_err(|e| bad_input(e.to_string()))?;
+        if let Some(meta) = meta.filter(|m| m.model.conditioning == lodestar_gan::Conditioning::Pose) {
+            let sets = car_eval_sets(&a.data, &a.data_unseen, &config, &meta)?;
+            let opts = CarEvalOptions {
+                checkpoint: ck.clone(),
+                out: out.clone(),
+                config: config.clone(),
+                label: source.url.clone(),
+            };
+            let report = evaluate_car(&sets, &opts)?;
+            print_car_summary(&report, &out);
+            continue;
+        }
+        if point_sets.is_none() {
+            point_sets = Some(eval_sets(&a.data, &a.data_unseen, &config)?);
+        }
+        let sets = point_sets.as_deref().expect("made above");
         let (report, computed) =
-            if a.force { (evaluate(&sets, &opts)?, true) } else { evaluate_unless_done(&sets, &opts)? };
+            if a.force { (evaluate(sets, &opts)?, true) } else { evaluate_unless_done(sets, &opts)? };
         if computed {
             print_summary(&report, &out);
         } else {
@@ -153,9 +206,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
     println!("{} (step {})", r.checkpoint, r.step.map_or("?".into(), |s| s.to_string()));
     for s in &r.sets {
-        let c = s.connectivity.get("predicted");
+        let c = s.connectivity.get(&ConnectivityOf::Predicted);
         let eps = r.config.tightest_epsilon();
-        let speed = |m: &str| s.speedup(m, eps).map_or("-".into(), |(v, base)| format!("{v:.2} vs {base}"));
+        let speed = |m| s.speedup(m, eps).map_or("-".into(), |(v, base)| format!("{v:.2} vs {}", base.name()));
         println!(
             "  {:<8} {:>4} tasks  connectivity strict {:>6}  paper {:>6}  IoU {}  to (1+{eps})·c* ×{} end to end (×{} planner only)",
             s.name,
@@ -163,8 +216,8 @@ pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.strict)),
             c.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.paper)),
             s.iou.map_or("-".into(), |v| format!("{v:.3}")),
-            speed("predicted_concurrent"),
-            speed("predicted"),
+            speed(Method::PredictedConcurrent),
+            speed(Method::Predicted),
         );
     }
     if let Some(p) = &r.prediction {
@@ -176,4 +229,34 @@ pub fn print_summary(r: &lodestar_evaluator::EvalReport, out: &Path) {
         );
     }
     println!("  report {}", out.join("report.md").display());
+}
+
+pub fn print_car_summary(r: &CarReport, out: &Path) {
+    println!("{} (step {}, car)", r.checkpoint, r.step.map_or("?".into(), |s| s.to_string()));
+    let eps = r.epsilons.iter().copied().fold(0.0, f64::max);
+    for s in &r.sets {
+        let conn = s.connectivity.get(&lodestar_evaluator::car::CarRegion::Predicted);
+        let guided = s.methods.get(&lodestar_evaluator::CarMethod::PredictedHybridInformed);
+        let reach = guided.and_then(|m| m.targets.get(&format!("{eps}")));
+        let strongest = s.strongest.get(&format!("{eps}")).map_or("-".to_owned(), |m| m.name());
+        println!(
+            "  {:<8} {:>4} tasks  car connectivity {:>6}  IoU (swept) {}  to {}× best-known ×{} end to end vs {strongest}, {} of runs",
+            s.name,
+            s.tasks,
+            conn.map_or("-".into(), |c| format!("{:.1}%", 100.0 * c.car)),
+            s.overlap.get("swept").map_or("-".into(), |o| format!("{:.3}", o.iou)),
+            1.0 + eps,
+            reach.and_then(|r| r.against_strongest).map_or("-".into(), |v| format!("{v:.2}")),
+            reach.map_or("-".into(), |r| format!("{:.0}%", 100.0 * r.reached_share)),
+        );
+    }
+    if let Some(p) = &r.prediction {
+        println!(
+            "  prediction p50 {:.2} ms, p99 {:.2} ms per query (one thread; load {:.0} ms apart)",
+            p.p50_seconds * 1e3,
+            p.p99_seconds * 1e3,
+            p.load_seconds * 1e3
+        );
+    }
+    println!("  report {}", out.join(lodestar_evaluator::car::CAR_REPORT_MD).display());
 }

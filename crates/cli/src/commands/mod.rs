@@ -176,10 +176,7 @@ impl WorkArgs {
     pub fn config(&self) -> anyhow::Result<Config> {
         let mut config = load_config(self.config.as_deref())?;
         if let Some(d) = &self.device {
-            config.training.device.clone_from(d);
-            if let Err((key, value, expected)) = config.training.check() {
-                return Err(bad_input(format!("--device ({key}) {value}: expected {expected}")));
-            }
+            config.training.device = d.parse().map_err(|e| bad_input(format!("--device {e}")))?;
         }
         Ok(config)
     }

@@ -353,6 +353,12 @@ fn predict_region(
 ) -> anyhow::Result<(RegionMask, Vec<u32>, f64)> {
     let clock = std::time::Instant::now();
     let predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
+    if predictor.conditioning == lodestar_gan::Conditioning::Pose {
+        return Err(bad_input(format!(
+            "--checkpoint {}: a car's model (model.conditioning = \"pose\"): plan with --robot car and X,Y,θ poses",
+            dir.display()
+        )));
+    }
     let region = predictor.predict(grid, start, goal, seed)?;
     Ok((region.mask, region.cells, clock.elapsed().as_secs_f64()))
 }

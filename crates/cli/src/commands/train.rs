@@ -79,7 +79,7 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
     t.checkpoint_every = args.checkpoint_every.unwrap_or(t.checkpoint_every);
     t.seed = args.seed.unwrap_or(t.seed);
     if let Some(d) = &args.device {
-        t.device.clone_from(d);
+        t.device = d.parse().map_err(|e| bad_input(format!("--device {e}")))?;
     }
     if let Err((key, value, expected)) = config.training.check() {
         return Err(bad_input(format!(

@@ -247,6 +247,10 @@ pub fn hybrid_a_star_with(
     hybrid_a_star_within(checker, goal_distance, start, goal, opts, clock, None)
 }
 
+/// How far a search confined to a 64² region may leave it, in cells: a 4×2 car's half diagonal,
+/// rounded up (the region is drawn for the reference point; the footprint reaches past it).
+pub const REGION_GROW: u32 = 3;
+
 /// A row-major set of map cells a search may enter: a region, grown so the car has room.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SearchArea {

@@ -6,7 +6,7 @@ use anyhow::Context;
 use lodestar_planner::RegionCells;
 use lodestar_planner::car::{
     Car, CarPlanResult, CarPlanner, CarQuery, CarRrtOptions, CarSampler, FootprintChecker, HybridAStarOptions,
-    MOTION_RESOLUTION, Motion, Reference, plan_car,
+    MOTION_RESOLUTION, Motion, REGION_GROW, Reference, SearchArea, plan_car,
 };
 use lodestar_world::picture::{BLUE, Canvas, GREEN, GREY, ORANGE, RED};
 use lodestar_world::rng::stream;
@@ -38,14 +38,16 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         }
     };
     let heuristic = a.planner.is_some_and(PlannerKind::heuristic);
-    if a.checkpoint.is_some() {
+    let guided = a.region.is_some() || a.checkpoint.is_some();
+    if heuristic && !guided {
         return Err(bad_input(
-            "--checkpoint: the shipped models predict a point robot's region; for a car give --region FILE",
+            "--planner heuristic-rrt-star and heuristic-informed-rrt-star sample a region: give --region FILE or --checkpoint DIR",
         ));
     }
-    if heuristic != a.region.is_some() {
+    if a.region.is_some() && !heuristic {
         return Err(bad_input(
-            "a car samples a region with --planner heuristic-rrt-star or heuristic-informed-rrt-star and --region FILE, both or neither",
+            "a car samples a given --region FILE with --planner heuristic-rrt-star or heuristic-informed-rrt-star \
+             (with --checkpoint, every car planner uses the predicted region)",
         ));
     }
     let (length, width) = Car::parse_footprint(&a.footprint).map_err(|e| bad_input(format!("--footprint: {e}")))?;
@@ -92,8 +94,35 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&a.goal_bias) || !(0.0..=1.0).contains(&a.mu) {
         return Err(bad_input("--goal-bias and --mu must be in [0, 1]"));
     }
-    let region = a.region.as_deref().map(load_region_png).transpose().map_err(|e| bad_input(e.to_string()))?;
+    // With a checkpoint the query's clock starts before the prediction, so every time printed
+    // counts it; loading the model (once per process in a service) is reported apart.
+    let mut clock = Instant::now();
+    let region = match (&a.region, &a.checkpoint) {
+        (Some(file), _) => Some(load_region_png(file).map_err(|e| bad_input(e.to_string()))?),
+        (None, Some(location)) => {
+            let source = super::super::open_checkpoint(location)?;
+            let load = Instant::now();
+            let predictor = lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
+            let load_seconds = load.elapsed().as_secs_f64();
+            clock = Instant::now();
+            let predicted = predictor.predict_poses(&[(&grid, start, goal)], a.seed)?.remove(0);
+            println!(
+                "region: {} of 64×64 pixels predicted by {} ({} conditioning) in {:.1} ms (model load {:.0} ms, apart)",
+                predicted.mask.count(),
+                source.url.as_deref().unwrap_or(&location.to_string()),
+                predictor.conditioning.name(),
+                clock.elapsed().as_secs_f64() * 1e3,
+                load_seconds * 1e3
+            );
+            Some(predicted.mask)
+        }
+        (None, None) => None,
+    };
     let cells = region.as_ref().map(|r| r.free_cells(&grid)).unwrap_or_default();
+    let area = region.as_ref().map(|_| {
+        let (s, g) = (start.point(), goal.point());
+        SearchArea::grown(&cells, grid.width(), grid.height(), REGION_GROW, s, g)
+    });
     let cells = RegionCells::new(cells, grid.width(), start.point(), goal.point());
     let sampler = if region.is_some() { CarSampler::Region { region: &cells, mu: a.mu } } else { CarSampler::Uniform };
     let defaults = CarRrtOptions::default();
@@ -111,9 +140,10 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             ..defaults
         },
         sampler,
-        area: None,
+        // A predicted region confines Hybrid A* first (the whole map if it misses the way).
+        area: area.as_ref().filter(|_| a.checkpoint.is_some()),
     };
-    let result = plan_car(&grid, &checker, &query, &mut stream(a.seed, &[]), Instant::now());
+    let result = plan_car(&grid, &checker, &query, &mut stream(a.seed, &[]), clock);
     report(planner, &car, &result);
     if let Some(path) = &a.png {
         draw(&grid, region.as_ref(), &car, &result, start, goal, path)?;
