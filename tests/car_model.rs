@@ -34,7 +34,7 @@ fn a_car_pipeline_trains_a_pose_model_and_scores_it_against_the_classical_car_pl
     let o = run(&args);
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("lodestar run (car)"), "{}", text(&o));
-    let ck = work.join("checkpoints/car-test/latest");
+    let ck = lodestar_checkpoint::resolve(&work.join("checkpoints/car-test")).unwrap();
     let meta: serde_json::Value =
         serde_json::from_slice(&std::fs::read(ck.join(lodestar_checkpoint::META)).unwrap()).unwrap();
     assert_eq!(meta["model"]["conditioning"], "pose", "{meta}");

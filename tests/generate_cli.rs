@@ -240,5 +240,5 @@ fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worke
     // The pipeline refuses to train a point model on it, and says what to set instead.
     let o = run(&["run", "--config", config, "--workdir", root.path().join("w").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
-    assert!(text(&o).contains("model.conditioning = \"pose\""), "{}", text(&o));
+    assert!(text(&o).contains("model.conditioning") && text(&o).contains("pose"), "{}", text(&o));
 }

@@ -246,8 +246,21 @@ fn plan_reads_movingai_maps() {
     assert!(text(&o).contains("path found"), "{}", text(&o));
 }
 
+/// The output of a `plan --checkpoint` that succeeded with a non-empty predicted region.
+fn predicted_query(o: &std::process::Output, model: &Path) -> String {
+    let out = text(o);
+    assert!(o.status.success(), "{}: {out}", model.display());
+    let pixels: u32 = out
+        .lines()
+        .find_map(|l| l.strip_prefix("region: ")?.split(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("{}: no region line in {out}", model.display()));
+    assert!(pixels > 0, "{}: an empty region", model.display());
+    out
+}
+
 /// Every model shipped under models/ loads (its meta.json's read-out included), predicts a
-/// non-empty region on a corridors map, and guides heuristic Informed RRT* to a near-optimal path.
+/// non-empty region on a corridors map, and guides heuristic Informed RRT* to a near-optimal path;
+/// a car's model answers a car's query.
 #[test]
 fn every_shipped_model_answers_a_query() {
     let models = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"));
@@ -260,6 +273,16 @@ fn every_shipped_model_answers_a_query() {
     assert!(!shipped.is_empty(), "no model under {}", models.display());
     for model in shipped {
         let model_arg = model.to_str().unwrap();
+        let meta: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(model.join(lodestar_checkpoint::META)).unwrap()).unwrap();
+        if meta["model"]["conditioning"] == "pose" {
+            let gap = gap_map(dir.path());
+            let car = ["plan", "--map", &gap, "--robot", "car", "--checkpoint", model_arg, "--time", "0.5"];
+            let o = lodestar(&[&car[..], &["--start", "20.5,20.5,0", "--goal", "80.5,80.5,1.5"][..]].concat());
+            let out = predicted_query(&o, &model);
+            assert!(out.contains("hybrid-informed: path found"), "{}: {out}", model.display());
+            continue;
+        }
         let guided: [&str; 7] = [
             "--planner",
             "heuristic-informed-rrt-star",
@@ -270,13 +293,7 @@ fn every_shipped_model_answers_a_query() {
             "1",
         ];
         let (o, doc) = plan_json(dir.path(), &map, &s, &g, &guided);
-        let out = text(&o);
-        assert!(o.status.success(), "{}: {out}", model.display());
-        let pixels: u32 = out
-            .lines()
-            .find_map(|l| l.strip_prefix("region: ")?.split(' ').next()?.parse().ok())
-            .unwrap_or_else(|| panic!("{}: no region line in {out}", model.display()));
-        assert!(pixels > 0, "{}: an empty region", model.display());
+        let out = predicted_query(&o, &model);
         assert!(out.contains("path found"), "{}: {out}", model.display());
         let (cost, optimum) = (doc["result"]["cost"].as_f64().unwrap(), doc["optimum"].as_f64().unwrap());
         assert!(cost >= optimum - 1e-9 && cost <= 1.1 * optimum, "{}: cost {cost}, optimum {optimum}", model.display());

@@ -781,7 +781,7 @@ pub fn car_markdown(r: &CarReport) -> String {
     let _ = writeln!(md, "# Car evaluation: {}\n", r.checkpoint);
     let _ = writeln!(
         md,
-        "Step {}, preset `{}`, conditioning `{}`; robot {}×{} ({:?}), radius {}, {:?}; {} seeds a task, {} s \
+        "Step {}, preset `{}`, conditioning `{}`; robot {}×{} ({} reference), radius {}, {}; {} seeds a task, {} s \
          budget, μ = {}. Times are failure-aware medians (a miss is slower than every hit), end to end for the \
          predicted methods (their prediction counted); the best-known cost is the best any run here found.\n",
         r.step.map_or("?".into(), |s| s.to_string()),
@@ -789,9 +789,9 @@ pub fn car_markdown(r: &CarReport) -> String {
         r.conditioning,
         r.car.length,
         r.car.width,
-        r.car.reference,
+        r.car.reference.name(),
         r.car.turning_radius,
-        r.car.motion,
+        r.car.motion.name(),
         r.seeds,
         r.budget_seconds,
         r.mu
@@ -844,7 +844,7 @@ pub fn car_markdown(r: &CarReport) -> String {
                 match m.targets.get(&key_of(*eps)) {
                     Some(t) => {
                         let time = match &t.planner_only_seconds {
-                            Some(p) => format!("{} (planner only {})", ms(&t.seconds), ms(&Some(p.clone()))),
+                            Some(p) => format!("{} (planner only {})", ms(&t.seconds), ms(&Some(*p))),
                             None => ms(&t.seconds),
                         };
                         let ratio = t.against_strongest.map_or("—".to_owned(), |x| format!("{x:.2}"));
