@@ -637,3 +637,50 @@ fn the_guide_python_client_runs_against_a_live_server() {
     assert!(lines[1].starts_with("heuristic-informed-rrt-star ") && lines[1].contains("prediction"), "{out}");
     assert!(lines[2].starts_with("400 `start`"), "{out}");
 }
+
+#[test]
+fn serve_answers_a_cars_query_with_the_car_model_and_refuses_mixed_robots() {
+    let dir = tempfile::tempdir().unwrap();
+    let gap = gap_map(dir.path());
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/car-small");
+    let server = Server::start(&["--map", &format!("gap={gap}"), "--model", &format!("car={model}")]);
+    let car = serde_json::json!({ "length": 4.0, "width": 2.0, "turning_radius": 8.0, "motion": "reeds-shepp" });
+    let query = |extra: serde_json::Value| {
+        let mut q = serde_json::json!({
+            "map": "gap", "robot": car, "start": [20.5, 20.5, 0.0], "goal": [80.5, 80.5, 1.5], "time": 0.3
+        });
+        q.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+        q
+    };
+    for extra in [serde_json::json!({}), serde_json::json!({ "model": "car" })] {
+        let (status, doc) = server.plan(query(extra.clone()));
+        assert_eq!(status, 200, "{extra}: {doc}");
+        assert_eq!(doc["found"], true, "{doc}");
+        assert_eq!(doc["planner"], "hybrid-informed");
+        let poses = doc["poses"].as_array().unwrap();
+        let (first, last) = (&poses[0], poses.last().unwrap());
+        assert_eq!((first[0].as_f64(), first[1].as_f64()), (Some(20.5), Some(20.5)));
+        assert!((last[2].as_f64().unwrap() - 1.5).abs() < 1e-6, "{last}");
+        // The reference point crosses the wall's column only inside the gap.
+        for p in poses.iter().filter(|p| (50.0..51.0).contains(&p[0].as_f64().unwrap())) {
+            assert!((40.0..50.0).contains(&p[1].as_f64().unwrap()), "crosses the wall at {p}");
+        }
+        assert_eq!(doc["predict_seconds"].is_number(), extra.get("model").is_some(), "{doc}");
+    }
+    let refused: [(serde_json::Value, u16, &str); 5] = [
+        (query(serde_json::json!({ "start": [20.5, 20.5] })), 400, "`start`: a car takes [x, y, θ]"),
+        (query(serde_json::json!({ "planner": "exact" })), 400, "`planner`"),
+        (query(serde_json::json!({ "goal": [50.5, 70.5, 0.0] })), 422, "`goal`"),
+        (serde_json::json!({ "map": "gap", "start": [20.5, 20.5, 0.0], "goal": [80.5, 80.5] }), 400, "needs `robot`"),
+        (
+            serde_json::json!({ "map": "gap", "model": "car", "start": [20.5, 20.5], "goal": [80.5, 80.5] }),
+            400,
+            "`model`",
+        ),
+    ];
+    for (q, want, says) in refused {
+        let (status, doc) = server.plan(q.clone());
+        assert_eq!(status, want, "{q}: {doc}");
+        assert!(doc["error"].as_str().unwrap().contains(says), "{q}: {doc}");
+    }
+}

@@ -27,6 +27,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
+mod car;
+
 #[derive(Debug, Args)]
 pub struct ServeArgs {
     /// Address to listen on (port 0: any free port; the chosen address is printed).
@@ -145,9 +147,15 @@ struct Service {
 #[serde(deny_unknown_fields)]
 struct PlanRequest {
     map: String,
-    start: [f64; 2],
-    goal: [f64; 2],
-    /// Default: heuristic-informed-rrt-star with a model, exact without.
+    /// `[x, y]`, or `[x, y, θ]` for a car (θ in radians).
+    start: Vec<f64>,
+    goal: Vec<f64>,
+    /// A car-like robot (footprint, reference, turning radius, motion; fields left out take
+    /// `lodestar plan --robot car`'s defaults): the query plans in SE(2).
+    #[serde(default)]
+    robot: Option<lodestar_planner::car::Car>,
+    /// Default: heuristic-informed-rrt-star with a model, exact without; for a car,
+    /// hybrid-informed.
     #[serde(default)]
     planner: Option<String>,
     #[serde(default)]
@@ -342,7 +350,10 @@ async fn read_body(s: &Service, headers: &HeaderMap, body: Body) -> Result<Bytes
 async fn answer(s: &Arc<Service>, body: Bytes, clock: Instant) -> Result<serde_json::Value, Refusal> {
     let req: PlanRequest =
         serde_json::from_slice(&body).map_err(|e| bad(format!("the request body is not a plan request: {e}")))?;
-    let query = Checked::of(s, req)?;
+    let query = match req.robot {
+        Some(robot) => Query::Car(Box::new(car::CarChecked::of(s, req, robot)?)),
+        None => Query::Point(Box::new(Checked::of(s, req)?)),
+    };
     let wait = Duration::from_secs_f64(s.max_time);
     let permit = tokio::time::timeout(wait, s.permits.acquire())
         .await
@@ -367,6 +378,63 @@ async fn answer(s: &Arc<Service>, body: Bytes, clock: Instant) -> Result<serde_j
     }
 }
 
+/// A checked query of either robot.
+enum Query {
+    Point(Box<Checked>),
+    Car(Box<car::CarChecked>),
+}
+
+impl Query {
+    fn plan(self, s: &Service) -> serde_json::Value {
+        match self {
+            Self::Point(q) => q.plan(s),
+            Self::Car(q) => q.plan(s),
+        }
+    }
+}
+
+/// `[x, y]` of a point query's `field`, or a refusal that says a car's pose needs `robot`.
+fn xy(field: &str, v: &[f64]) -> Result<[f64; 2], Refusal> {
+    match *v {
+        [x, y] => Ok([x, y]),
+        [..] => Err(bad(format!(
+            "`{field}`: a point robot takes [x, y], got {} numbers; a car's [x, y, θ] needs `robot`",
+            v.len()
+        ))),
+    }
+}
+
+/// The map and model a request names, or a 404 that lists what is served.
+fn served<'a>(s: &'a Service, r: &PlanRequest) -> Result<(&'a ServedMap, Option<Arc<RegionPredictor>>), Refusal> {
+    let not_served = |field: &str, name: &str, served: Vec<&String>| {
+        let served: Vec<&str> = served.into_iter().map(String::as_str).collect();
+        let served = if served.is_empty() { "none".to_owned() } else { served.join(", ") };
+        Refusal(StatusCode::NOT_FOUND, format!("`{field}`: {name:?} is not served (served: {served})"))
+    };
+    let map = s.maps.get(&r.map).ok_or_else(|| not_served("map", &r.map, s.maps.keys().collect()))?;
+    let model = match &r.model {
+        None => None,
+        Some(name) => {
+            Some(s.models.get(name).cloned().ok_or_else(|| not_served("model", name, s.models.keys().collect()))?)
+        }
+    };
+    Ok((map, model))
+}
+
+/// The checks of `time` and `mu` both robots share.
+fn check_budget(s: &Service, r: &PlanRequest) -> Result<(), Refusal> {
+    if !(r.time > 0.0 && r.time <= s.max_time) {
+        return Err(bad(format!("`time`: {} is not in (0, {}] seconds", r.time, s.max_time)));
+    }
+    if !(0.0..=1.0).contains(&r.mu) {
+        return Err(bad(format!("`mu`: {} is not a probability in [0, 1]", r.mu)));
+    }
+    if r.target_cost.is_some_and(|c| !(c > 0.0 && c.is_finite())) {
+        return Err(bad("`target_cost`: expected a positive path length in cells"));
+    }
+    Ok(())
+}
+
 /// A request whose every field was checked against the maps and models served.
 struct Checked {
     map: String,
@@ -384,18 +452,10 @@ struct Checked {
 
 impl Checked {
     fn of(s: &Service, r: PlanRequest) -> Result<Self, Refusal> {
-        let not_served = |field: &str, name: &str, served: Vec<&String>| {
-            let served: Vec<&str> = served.into_iter().map(String::as_str).collect();
-            let served = if served.is_empty() { "none".to_owned() } else { served.join(", ") };
-            Refusal(StatusCode::NOT_FOUND, format!("`{field}`: {name:?} is not served (served: {served})"))
-        };
-        let map = s.maps.get(&r.map).ok_or_else(|| not_served("map", &r.map, s.maps.keys().collect()))?;
-        let model = match &r.model {
-            None => None,
-            Some(name) => {
-                Some(s.models.get(name).cloned().ok_or_else(|| not_served("model", name, s.models.keys().collect()))?)
-            }
-        };
+        let (map, model) = served(s, &r)?;
+        if model.as_ref().is_some_and(|m| m.conditioning == lodestar_gan::Conditioning::Pose) {
+            return Err(bad("`model`: a car's model (pose-conditioned): give `robot` and [x, y, θ] poses"));
+        }
         let planner = match &r.planner {
             None if model.is_some() => PointPlanner::HeuristicInformedRrtStar,
             None => PointPlanner::Exact,
@@ -426,22 +486,14 @@ impl Checked {
             }
             Ok(p)
         };
-        let (start, goal) = (point("start", r.start)?, point("goal", r.goal)?);
+        let (start, goal) = (point("start", xy("start", &r.start)?)?, point("goal", xy("goal", &r.goal)?)?);
         if !map.components.connected(start, goal) {
             return Err(Refusal(
                 StatusCode::UNPROCESSABLE_ENTITY,
                 format!("`goal`: no free path joins it to the `start` on {:?}", r.map),
             ));
         }
-        if !(r.time > 0.0 && r.time <= s.max_time) {
-            return Err(bad(format!("`time`: {} is not in (0, {}] seconds", r.time, s.max_time)));
-        }
-        if !(0.0..=1.0).contains(&r.mu) {
-            return Err(bad(format!("`mu`: {} is not a probability in [0, 1]", r.mu)));
-        }
-        if r.target_cost.is_some_and(|c| !(c > 0.0 && c.is_finite())) {
-            return Err(bad("`target_cost`: expected a positive path length in cells"));
-        }
+        check_budget(s, &r)?;
         let max_iterations = r.max_iterations.unwrap_or(10_000_000);
         if max_iterations == 0 || max_iterations > 10_000_000 {
             return Err(bad(format!("`max_iterations`: {max_iterations} is not in 1..=10000000")));
