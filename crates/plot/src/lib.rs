@@ -2,7 +2,8 @@
 //! plots drawn with `plotters` onto a bitmap. The font (DejaVu Sans, `fonts/`) is embedded, so
 //! charts render the same on any machine, with no fontconfig.
 //!
-//! This crate only draws what it is given; it must not compute metrics.
+//! This crate only draws what it is given; it must not compute metrics. Files are written
+//! through `lodestar_world`'s atomic write, the one every other file of the workspace uses.
 
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -173,18 +174,14 @@ pub fn box_plot(
     write_png(path, buf, size)
 }
 
-/// Encodes an RGB buffer as PNG through a temporary name, so a reader never sees a half-written
-/// file.
+/// Encodes an RGB buffer as PNG and writes it with the workspace's one atomic write
+/// (`lodestar_world::atomic_write`: a temporary file, fsync, rename, the folder fsynced), so a
+/// reader never sees a half-written chart and a crash leaves the old one or the new one.
 fn write_png(path: &Path, rgb: Vec<u8>, (w, h): (u32, u32)) -> Result<(), PlotError> {
     let img = image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| err(path, "the drawing buffer has the wrong size"))?;
-    let tmp = temp_name(path);
-    img.save_with_format(&tmp, image::ImageFormat::Png).map_err(|e| err(path, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| err(path, e))
-}
-
-fn temp_name(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.{}.tmp.png", std::process::id()))
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageFormat::Png).map_err(|e| err(path, e))?;
+    lodestar_world::atomic_write(path, png.get_ref()).map_err(|e| err(path, e))
 }
 
 #[cfg(test)]
