@@ -61,6 +61,9 @@ fn a_car_pipeline_trains_a_pose_model_and_scores_it_against_the_classical_car_pl
     }
     assert!(set.connectivity.contains_key(&CarRegion::Predicted) && set.connectivity.contains_key(&CarRegion::Swept));
     assert!(set.overlap.contains_key("swept") && set.overlap.contains_key("band"));
+    // Per family, the tasks add up to the set's.
+    assert_eq!(set.per_family.values().map(|f| f.tasks).sum::<usize>(), set.tasks);
+    assert!(set.per_family.values().all(|f| f.iou_swept.is_some()));
     let p = report.prediction.as_ref().expect("the prediction is timed");
     assert_eq!((p.batch, p.threads, p.queries), (1, 1, set.planning_tasks));
 

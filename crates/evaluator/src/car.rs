@@ -343,6 +343,18 @@ pub struct CarSetReport {
     pub methods: BTreeMap<CarMethod, CarMethodStats>,
     /// Per ε: the classical method (no region) with the lowest failure-aware median time.
     pub strongest: BTreeMap<String, CarMethod>,
+    /// The prediction's connectivity and IoU by map family (imported maps: by file).
+    #[serde(default)]
+    pub per_family: BTreeMap<String, CarFamilyReport>,
+}
+
+/// The prediction on one family's tasks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CarFamilyReport {
+    pub tasks: usize,
+    pub connectivity: CarConnectivity,
+    /// Against the swept union, where the set has it.
+    pub iou_swept: Option<f64>,
 }
 
 /// `car-eval.json`.
@@ -562,6 +574,7 @@ fn car_set_report(
         (CarRegion::Band, set.tasks.iter().map(|t| t.band.as_ref()).collect()),
     ];
     let mut conn = BTreeMap::new();
+    let mut predicted_conn: Vec<(bool, bool, bool)> = Vec::new();
     for (source, masks) in &sources {
         if masks.iter().any(Option::is_none) || masks.is_empty() {
             continue;
@@ -573,13 +586,25 @@ fn car_set_report(
             .enumerate()
             .map(|(i, (task, mask))| car_connectivity(mask.expect("checked"), task, c, &[i as u64, *source as u64]))
             .collect();
-        let n = per_task.len() as f64;
-        let share = |f: fn(&(bool, bool, bool)) -> bool| per_task.iter().filter(|x| f(x)).count() as f64 / n;
-        conn.insert(
-            *source,
-            CarConnectivity { point_paper: share(|x| x.0), point_strict: share(|x| x.1), car: share(|x| x.2) },
-        );
+        conn.insert(*source, connectivity_of(&per_task));
+        if *source == CarRegion::Predicted {
+            predicted_conn = per_task;
+        }
     }
+    let mut families: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (i, t) in set.tasks.iter().enumerate() {
+        families.entry(t.family.clone()).or_default().push(i);
+    }
+    let per_family = families
+        .into_iter()
+        .map(|(family, idx)| {
+            let of: Vec<(bool, bool, bool)> = idx.iter().map(|&i| predicted_conn[i]).collect();
+            let ious: Vec<f64> =
+                idx.iter().filter_map(|&i| set.tasks[i].swept.as_ref().map(|t| predicted[i].mask.iou(t))).collect();
+            let iou_swept = (ious.len() == idx.len()).then(|| ious.iter().sum::<f64>() / ious.len() as f64);
+            (family, CarFamilyReport { tasks: idx.len(), connectivity: connectivity_of(&of), iou_swept })
+        })
+        .collect();
     let mut overlap = BTreeMap::new();
     type Truth = fn(&CarEvalTask) -> Option<&RegionMask>;
     let kinds: [(&str, Truth); 2] = [("swept", |t| t.swept.as_ref()), ("band", |t| t.band.as_ref())];
@@ -740,7 +765,15 @@ fn car_set_report(
         overlap,
         methods: stats,
         strongest,
+        per_family,
     })
+}
+
+/// Shares of (point paper, point strict, car) connectivity over tasks.
+fn connectivity_of(per_task: &[(bool, bool, bool)]) -> CarConnectivity {
+    let n = per_task.len().max(1) as f64;
+    let share = |f: fn(&(bool, bool, bool)) -> bool| per_task.iter().filter(|x| f(x)).count() as f64 / n;
+    CarConnectivity { point_paper: share(|x| x.0), point_strict: share(|x| x.1), car: share(|x| x.2) }
 }
 
 /// (point paper, point strict, car) connectivity of one region for one task.
@@ -823,6 +856,21 @@ pub fn car_markdown(r: &CarReport) -> String {
         }
         for (kind, o) in &s.overlap {
             let _ = writeln!(md, "\nIoU against the {kind}: {:.3} (Dice {:.3})", o.iou, o.dice);
+        }
+        if !s.per_family.is_empty() {
+            let _ =
+                writeln!(md, "\n| family | tasks | car connectivity | point connectivity (strict) | IoU vs swept |");
+            let _ = writeln!(md, "|---|---|---|---|---|");
+            for (family, f) in &s.per_family {
+                let _ = writeln!(
+                    md,
+                    "| {family} | {} | {:.1}% | {:.1}% | {} |",
+                    f.tasks,
+                    100.0 * f.connectivity.car,
+                    100.0 * f.connectivity.point_strict,
+                    f.iou_swept.map_or("–".to_owned(), |v| format!("{v:.3}"))
+                );
+            }
         }
         let _ = writeln!(md);
         let mut header = "| method | runs | solved | first path (ms) |".to_owned();
