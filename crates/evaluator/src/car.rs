@@ -142,19 +142,7 @@ pub fn car_set_from_maps(
     delta: f64,
     seed: u64,
 ) -> Result<CarEvalSet, EvalError> {
-    let io = |e: std::io::Error| EvalError::Io { path: dir.to_owned(), source: e };
-    let mut files: Vec<_> = std::fs::read_dir(dir)
-        .map_err(io)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| matches!(p.extension().and_then(|e| e.to_str()), Some("map" | "png" | "yaml" | "yml")))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(EvalError::Input {
-            path: dir.to_owned(),
-            message: "no .map, .png or .yaml map in the folder".into(),
-        });
-    }
+    let files = crate::tasks::map_files(dir)?;
     let gt = CarGroundTruthOptions { runs: 10, max_iterations: 5000, ..CarGroundTruthOptions::default() };
     let mut digest_input = format!("car-maps:{car:?}:{per_map}:{delta}:{seed}").into_bytes();
     let mut maps = Vec::new();
@@ -444,18 +432,7 @@ pub fn evaluate_car(sets: &[CarEvalSet], opts: &CarEvalOptions) -> Result<CarRep
         let report = car_set_report(set, &predicted, &planning, &latency, c)?;
         reports.push(report);
     }
-    latencies.sort_by(f64::total_cmp);
-    let at = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize];
-    let prediction = (!latencies.is_empty()).then(|| PredictionLatency {
-        preset: predictor.preset().name().to_owned(),
-        queries: latencies.len(),
-        threads: 1,
-        batch: 1,
-        load_seconds,
-        p50_seconds: at(0.5),
-        p99_seconds: at(0.99),
-        mean_seconds: latencies.iter().sum::<f64>() / latencies.len() as f64,
-    });
+    let prediction = PredictionLatency::of(predictor.preset(), latencies, load_seconds);
     let report = CarReport {
         format_version: 1,
         checkpoint: opts.label.clone().unwrap_or_else(|| opts.checkpoint.display().to_string()),

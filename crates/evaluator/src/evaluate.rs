@@ -200,6 +200,27 @@ pub struct PredictionLatency {
     pub mean_seconds: f64,
 }
 
+impl PredictionLatency {
+    /// The figures of single predictions (batch 1, one thread), `None` without any.
+    pub fn of(preset: lodestar_gan::Preset, mut latencies: Vec<f64>, load_seconds: f64) -> Option<Self> {
+        if latencies.is_empty() {
+            return None;
+        }
+        latencies.sort_by(f64::total_cmp);
+        let at = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize];
+        Some(Self {
+            preset: preset.name().to_owned(),
+            queries: latencies.len(),
+            threads: 1,
+            batch: 1,
+            load_seconds,
+            p50_seconds: at(0.5),
+            p99_seconds: at(0.99),
+            mean_seconds: latencies.iter().sum::<f64>() / latencies.len() as f64,
+        })
+    }
+}
+
 impl SetReport {
     /// A method's figures to (1 + `eps`)·c*.
     pub fn near(&self, method: Method, eps: f64) -> Option<&NearOptimal> {
@@ -669,18 +690,7 @@ pub fn evaluate(sets: &[EvalSet], opts: &EvalOptions) -> Result<EvalReport, Eval
         predictions.push(predicted);
     }
     clock.insert("total_seconds".into(), started.elapsed().as_secs_f64());
-    latencies.sort_by(f64::total_cmp);
-    let at = |q: f64| latencies[((latencies.len() - 1) as f64 * q).round() as usize];
-    let prediction = (!latencies.is_empty()).then(|| PredictionLatency {
-        preset: predictor.preset().name().to_owned(),
-        queries: latencies.len(),
-        threads: 1,
-        batch: 1,
-        load_seconds,
-        p50_seconds: at(0.5),
-        p99_seconds: at(0.99),
-        mean_seconds: latencies.iter().sum::<f64>() / latencies.len() as f64,
-    });
+    let prediction = PredictionLatency::of(predictor.preset(), latencies, load_seconds);
     if let Some(p) = &prediction {
         tracing::info!(
             p50_ms = p.p50_seconds * 1e3,

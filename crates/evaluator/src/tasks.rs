@@ -111,13 +111,8 @@ pub(crate) fn choose_samples(dataset: &Dataset, max: usize, seed: u64) -> Vec<(u
 }
 
 /// Tasks drawn on every map of a folder (sorted by file name), `per_map` each, with a fixed seed.
-pub fn from_maps(
-    name: &str,
-    dir: &Path,
-    per_map: u32,
-    min_distance_share: f64,
-    seed: u64,
-) -> Result<EvalSet, EvalError> {
+/// The map files of a folder (`.map`, `.png`, `.yaml`), sorted; none is an error naming it.
+pub(crate) fn map_files(dir: &Path) -> Result<Vec<std::path::PathBuf>, EvalError> {
     let io = |e: std::io::Error| EvalError::Io { path: dir.to_owned(), source: e };
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .map_err(io)?
@@ -131,6 +126,17 @@ pub fn from_maps(
             message: "no .map, .png or .yaml map in the folder".into(),
         });
     }
+    Ok(files)
+}
+
+pub fn from_maps(
+    name: &str,
+    dir: &Path,
+    per_map: u32,
+    min_distance_share: f64,
+    seed: u64,
+) -> Result<EvalSet, EvalError> {
+    let files = map_files(dir)?;
     let families = read_families(dir)?;
     let mut tasks = Vec::new();
     let mut digest_input = Vec::new();

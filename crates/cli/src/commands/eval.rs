@@ -12,6 +12,7 @@ use lodestar_evaluator::{
 use lodestar_generate::Dest;
 use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
+use lodestar_shards::SharedStore;
 
 use super::{CheckpointSource, open_checkpoint};
 use std::path::{Path, PathBuf};
@@ -56,26 +57,41 @@ pub struct EvalArgs {
     pub force: bool,
 }
 
+/// The sets of the arguments: the dataset, then each unseen set, a dataset where its location
+/// is a URL or holds a manifest, else a folder of maps (`maps` sees the sets made before it).
+fn sets_of<S>(
+    data: &str,
+    unseen: &[String],
+    dataset: impl Fn(&str, SharedStore) -> anyhow::Result<S>,
+    mut maps: impl FnMut(&str, &Path, &[S]) -> anyhow::Result<S>,
+) -> anyhow::Result<Vec<S>> {
+    let open =
+        |name: &str, loc: &str| dataset(name, Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared());
+    let mut sets = vec![open("test", data)?];
+    for (i, loc) in unseen.iter().enumerate() {
+        let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
+        let set = if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
+            open(&name, loc)?
+        } else {
+            maps(&name, Path::new(loc), &sets)?
+        };
+        sets.push(set);
+    }
+    Ok(sets)
+}
+
 /// The evaluation sets of the arguments: the dataset, then each unseen set.
 pub fn eval_sets(
     data: &str,
     unseen: &[String],
     c: &lodestar_evaluator::EvaluationConfig,
 ) -> anyhow::Result<Vec<EvalSet>> {
-    let dataset = |name: &str, loc: &str| -> anyhow::Result<EvalSet> {
-        let store = Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared();
-        Ok(from_dataset(name, store, c.max_tasks, c.seed)?)
-    };
-    let mut sets = vec![dataset("test", data)?];
-    for (i, loc) in unseen.iter().enumerate() {
-        let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
-        if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
-            sets.push(dataset(&name, loc)?);
-        } else {
-            sets.push(from_maps(&name, Path::new(loc), c.tasks_per_map, c.min_distance_share, c.seed)?);
-        }
-    }
-    Ok(sets)
+    sets_of(
+        data,
+        unseen,
+        |name, store| Ok(from_dataset(name, store, c.max_tasks, c.seed)?),
+        |name, dir, _| Ok(from_maps(name, dir, c.tasks_per_map, c.min_distance_share, c.seed)?),
+    )
 }
 
 /// The car evaluation sets of the arguments: the car dataset, then each unseen set (a car
@@ -87,26 +103,20 @@ pub fn car_eval_sets(
     c: &lodestar_evaluator::EvaluationConfig,
     meta: &lodestar_gan::ModelMeta,
 ) -> anyhow::Result<Vec<CarEvalSet>> {
-    let dataset = |name: &str, loc: &str| -> anyhow::Result<CarEvalSet> {
-        let store = Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared();
-        Ok(car_set_from_dataset(name, store, c.max_tasks, c.seed)?)
-    };
-    let mut sets = vec![dataset("test", data)?];
-    for (i, loc) in unseen.iter().enumerate() {
-        let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
-        if is_url(loc) || Path::new(loc).join("manifest.json").is_file() {
-            sets.push(dataset(&name, loc)?);
-        } else {
+    let delta = meta.config.pointer("/generation/near_optimal_delta").and_then(|v| v.as_f64()).unwrap_or(0.1);
+    sets_of(
+        data,
+        unseen,
+        |name, store| Ok(car_set_from_dataset(name, store, c.max_tasks, c.seed)?),
+        |name, dir, before| {
             let car = match meta.config.pointer("/generation/car") {
                 Some(v) => serde_json::from_value(v.clone())
                     .map_err(|e| bad_input(format!("the checkpoint's meta.json: `config.generation.car`: {e}")))?,
-                None => sets[0].car,
+                None => before[0].car,
             };
-            let delta = meta.config.pointer("/generation/near_optimal_delta").and_then(|v| v.as_f64()).unwrap_or(0.1);
-            sets.push(car_set_from_maps(&name, Path::new(loc), car, 1, delta, c.seed)?);
-        }
-    }
-    Ok(sets)
+            Ok(car_set_from_maps(name, dir, car, 1, delta, c.seed)?)
+        },
+    )
 }
 
 /// Where a checkpoint's leaderboard line goes by default: a run's step (`RUNS/RUN/step-NNNNNN`)
