@@ -9,8 +9,48 @@
 //! covers the whole swept area. A motion it accepts never overlaps an obstacle cell.
 
 use super::robot::{Car, RobotError};
-use super::steer::SteerPath;
+use super::steer::{LocalPose, SteerPath, Turn};
 use lodestar_world::{Grid, Point, Pose};
+
+/// A lattice search's motion (one arc or line of a fixed signed length) with its poses known
+/// relative to its start: its end and the poses [`FootprintChecker::path_free`] checks, in that
+/// order. Placing them at a start takes one sine and cosine, where the motion's own
+/// [`SteerPath::pose_at`] takes a few per pose; the poses are bit for bit the same.
+#[derive(Debug, Clone)]
+pub struct Primitive {
+    turn: Turn,
+    length: f64,
+    radius: f64,
+    end: LocalPose,
+    checks: Vec<LocalPose>,
+}
+
+impl Primitive {
+    /// The motion `SteerPath::single(_, checker's radius, turn, length)`, checked at the
+    /// checker's resolution.
+    pub fn new(checker: &FootprintChecker, turn: Turn, length: f64) -> Self {
+        let radius = checker.car.turning_radius;
+        let path = SteerPath::single(Pose::new(0.0, 0.0, 0.0), radius, turn, length);
+        // As path_prefix_free walks it: the end first, then from the start.
+        let l = path.length();
+        let n = (l / checker.resolution).ceil().max(1.0) as usize;
+        let checks =
+            std::iter::once(path.local_at(l)).chain((0..n).map(|i| path.local_at(l * i as f64 / n as f64))).collect();
+        Self { turn, length, radius, end: path.local_at(path.length()), checks }
+    }
+
+    /// Where the motion from `start` ends ([`SteerPath::end`]); `turned` is
+    /// `start.theta.sin_cos()`, computed once for all the primitives from a start.
+    #[inline]
+    pub fn end_from(&self, start: Pose, turned: (f64, f64)) -> Pose {
+        self.end.place_turned(start, turned)
+    }
+
+    /// The motion from `start`.
+    pub fn motion_from(&self, start: Pose) -> SteerPath {
+        SteerPath::single(start, self.radius, self.turn, self.length)
+    }
+}
 
 /// Checks a car's footprint against a grid.
 #[derive(Debug, Clone)]
@@ -117,6 +157,12 @@ impl FootprintChecker {
     /// Whether the whole motion along `path` is free (conservatively).
     pub fn path_free(&self, path: &SteerPath) -> bool {
         self.path_prefix_free(path, path.length())
+    }
+
+    /// Whether `primitive` is free from `start` (`turned`: `start.theta.sin_cos()`):
+    /// [`FootprintChecker::path_free`] of its motion there, with the same poses in the same order.
+    pub fn primitive_free(&self, start: Pose, turned: (f64, f64), primitive: &Primitive) -> bool {
+        primitive.checks.iter().all(|local| self.pose_free_grown(local.place_turned(start, turned)))
     }
 
     /// Whether the motion along the first `length` of `path` is free (conservatively).

@@ -8,10 +8,10 @@
 //!
 //! Both are pure functions of their inputs and a seed, whatever the thread count.
 
-use super::footprint::FootprintChecker;
+use super::footprint::{FootprintChecker, Primitive};
 use super::hybrid::{HybridAStarOptions, hybrid_a_star};
 use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star};
-use super::steer::{Motion, SteerPath, Turn};
+use super::steer::{Motion, Turn};
 use super::{CarPath, ShortcutOptions, shortcut};
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, Point, Pose, RegionMask};
@@ -287,6 +287,12 @@ fn cost_field(
     poses.push(source);
     closed.push(false);
     open.push(Open { g: 0.0, node: 0 });
+    // Each motion's poses relative to its start, once: an expansion places them.
+    let primitives: Vec<Primitive> = directions
+        .iter()
+        .flat_map(|&dir| [Turn::Left, Turn::Straight, Turn::Right].map(|turn| (dir, turn)))
+        .map(|(dir, turn)| Primitive::new(checker, turn, sign * dir * opts.step))
+        .collect();
     while let Some(Open { g, node }) = open.pop() {
         let n = node as usize;
         if closed[n] || g > field.g[n] {
@@ -294,39 +300,37 @@ fn cost_field(
         }
         closed[n] = true;
         let pose = poses[n];
-        for &dir in directions {
-            for turn in [Turn::Left, Turn::Straight, Turn::Right] {
-                let motion = SteerPath::single(pose, car.turning_radius, turn, sign * dir * opts.step);
-                let end = motion.end();
-                let ng = g + opts.step;
-                if ng > limit || (limit.is_finite() && ng + other.at(end.point()) > limit) {
-                    continue;
-                }
-                let k = key_of(end);
-                let existing = field.slot[k];
-                if existing != UNSEEN && (closed[existing as usize] || field.g[existing as usize] <= ng) {
-                    continue;
-                }
-                if !checker.path_free(&motion) {
-                    continue;
-                }
-                let id = if existing == UNSEEN {
-                    let id = field.g.len() as u32;
-                    field.slot[k] = id;
-                    field.g.push(ng);
-                    field.key.push(k as u32);
-                    poses.push(end);
-                    closed.push(false);
-                    id
-                } else {
-                    // A cheaper way into a state not yet expanded replaces its pose, as in
-                    // Hybrid A*.
-                    field.g[existing as usize] = ng;
-                    poses[existing as usize] = end;
-                    existing
-                };
-                open.push(Open { g: ng, node: id });
+        let turned = pose.theta.sin_cos();
+        for primitive in &primitives {
+            let end = primitive.end_from(pose, turned);
+            let ng = g + opts.step;
+            if ng > limit || (limit.is_finite() && ng + other.at(end.point()) > limit) {
+                continue;
             }
+            let k = key_of(end);
+            let existing = field.slot[k];
+            if existing != UNSEEN && (closed[existing as usize] || field.g[existing as usize] <= ng) {
+                continue;
+            }
+            if !checker.primitive_free(pose, turned, primitive) {
+                continue;
+            }
+            let id = if existing == UNSEEN {
+                let id = field.g.len() as u32;
+                field.slot[k] = id;
+                field.g.push(ng);
+                field.key.push(k as u32);
+                poses.push(end);
+                closed.push(false);
+                id
+            } else {
+                // A cheaper way into a state not yet expanded replaces its pose, as in
+                // Hybrid A*.
+                field.g[existing as usize] = ng;
+                poses[existing as usize] = end;
+                existing
+            };
+            open.push(Open { g: ng, node: id });
         }
     }
     field

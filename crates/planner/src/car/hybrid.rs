@@ -5,7 +5,7 @@
 //! heuristics, the steering length without obstacles and the point robot's geodesic distance
 //! with obstacles. The first path is then shortcut (see [`super::shortcut`]).
 
-use super::footprint::FootprintChecker;
+use super::footprint::{FootprintChecker, Primitive};
 use super::steer::{Motion, SteerPath, Turn};
 use super::{CarPath, CarPlanResult, ShortcutOptions, shortcut};
 use crate::rrt::Improvement;
@@ -359,7 +359,12 @@ pub fn hybrid_a_star_within(
         Motion::Dubins => &[1.0],
         Motion::ReedsShepp => &[1.0, -1.0],
     };
-    let turns = [Turn::Left, Turn::Straight, Turn::Right];
+    // Each motion's poses relative to its start, once: an expansion places them.
+    let primitives: Vec<Primitive> = directions
+        .iter()
+        .flat_map(|&dir| [Turn::Left, Turn::Straight, Turn::Right].map(|turn| (dir, turn)))
+        .map(|(dir, turn)| Primitive::new(checker, turn, dir * opts.step))
+        .collect();
     let mut expansions = 0u32;
     let mut found: Option<(u32, SteerPath)> = None;
     let out_of_time = |expansions: u32| {
@@ -387,26 +392,25 @@ pub fn hybrid_a_star_within(
                     break;
                 }
             }
-            for &dir in directions {
-                for turn in turns {
-                    let motion = SteerPath::single(n.pose, car.turning_radius, turn, dir * opts.step);
-                    let end = motion.end();
-                    let k = key(end);
-                    let g = n.g + opts.step;
-                    if let Some(&existing) = slot.get(&k)
-                        && (existing & CLOSED != 0 || nodes[existing as usize - 1].g <= g)
-                    {
-                        continue;
-                    }
-                    if area.is_some_and(|a| !a.contains(end.point())) || !checker.path_free(&motion) {
-                        continue;
-                    }
-                    let (hv, to_goal) = heuristic(end);
-                    let id = nodes.len() as u32;
-                    nodes.push(Node { pose: end, g, to_goal, parent: node, motion });
-                    slot.insert(k, id + 1);
-                    open.push(Open { f: g + opts.heuristic_weight * hv, g, node: id });
+            let turned = n.pose.theta.sin_cos();
+            for primitive in &primitives {
+                let end = primitive.end_from(n.pose, turned);
+                let k = key(end);
+                let g = n.g + opts.step;
+                if let Some(&existing) = slot.get(&k)
+                    && (existing & CLOSED != 0 || nodes[existing as usize - 1].g <= g)
+                {
+                    continue;
                 }
+                if area.is_some_and(|a| !a.contains(end.point())) || !checker.primitive_free(n.pose, turned, primitive)
+                {
+                    continue;
+                }
+                let (hv, to_goal) = heuristic(end);
+                let id = nodes.len() as u32;
+                nodes.push(Node { pose: end, g, to_goal, parent: node, motion: primitive.motion_from(n.pose) });
+                slot.insert(k, id + 1);
+                open.push(Open { f: g + opts.heuristic_weight * hv, g, node: id });
             }
         }
     }

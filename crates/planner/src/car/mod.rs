@@ -11,7 +11,7 @@ pub mod robot;
 pub mod rrt;
 pub mod steer;
 
-pub use footprint::{FootprintChecker, MOTION_RESOLUTION};
+pub use footprint::{FootprintChecker, MOTION_RESOLUTION, Primitive};
 pub use ground_truth::{
     CarBand, CarBandOptions, CarGroundTruth, CarGroundTruthOptions, car_ground_truth, car_ground_truth_tasks,
     car_near_optimal_band, car_near_optimal_bands, car_upper_bound,
@@ -23,7 +23,7 @@ pub use hybrid::{
 pub use query::{CarPlanner, CarQuery, plan_car};
 pub use robot::{Car, Reference, RobotError};
 pub use rrt::{CarRrtOptions, CarSampler, car_rrt_star, car_rrt_star_timed};
-pub use steer::{Motion, SteerPath, Turn, dubins, reeds_shepp};
+pub use steer::{LocalPose, Motion, SteerPath, Turn, dubins, longer_than, reeds_shepp};
 
 use crate::rrt::Improvement;
 use lodestar_world::Pose;

@@ -8,7 +8,7 @@
 //! admissible).
 
 use super::footprint::FootprintChecker;
-use super::steer::SteerPath;
+use super::steer::{SteerPath, longer_than};
 use super::{CarPath, CarPlanResult};
 use crate::nn::BucketIndex;
 use crate::rrt::Improvement;
@@ -234,7 +234,10 @@ pub fn car_rrt_star_timed(
         let mut nearest = (steer(tree.poses[euclid as usize], sample), euclid);
         tree.index.within_unordered(sample.point(), nearest.0.length().min(opts.range), &mut near);
         for &id in near.iter().take(opts.nearest_candidates as usize) {
-            if id != euclid {
+            // A candidate whose length cannot undercut the best (with a margin for rounding)
+            // cannot win: skip its steering words, the search's main cost.
+            let best = nearest.0.length() * (1.0 + 1e-9) + 1e-9;
+            if id != euclid && !longer_than(tree.poses[id as usize], sample, car.turning_radius, best) {
                 let p = steer(tree.poses[id as usize], sample);
                 if p.length() < nearest.0.length() {
                     nearest = (p, id);

@@ -42,6 +42,16 @@ impl Motion {
     }
 }
 
+/// Whether every forward or forward-and-reverse path from `a` to `b` at turning radius `radius`
+/// is longer than `length`, by two lower bounds: the straight line, and the arc its heading
+/// change takes (arcs alone turn the car, one radian per `radius` travelled). Cheap next to
+/// [`Motion::distance`].
+#[inline]
+pub fn longer_than(a: Pose, b: Pose, radius: f64, length: f64) -> bool {
+    let turn = lodestar_world::normalize_angle(b.theta - a.theta).abs();
+    radius * turn > length || a.point().distance_squared(b.point()) > length * length
+}
+
 /// One piece of a path: a left or right arc of the turning radius, or a straight line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Turn {
@@ -107,6 +117,12 @@ impl SteerPath {
 
     /// The pose after travelling `s` along the path (clamped to `[0, length]`).
     pub fn pose_at(&self, s: f64) -> Pose {
+        self.local_at(s).place(self.start)
+    }
+
+    /// [`SteerPath::pose_at`] in the start's frame. It depends on the pieces alone, so a motion
+    /// primitive's poses can be computed once and placed at every start, bit for bit the same.
+    pub fn local_at(&self, s: f64) -> LocalPose {
         let mut left = (s / self.radius).clamp(0.0, self.normalized);
         // Unit-radius frame at the start: x forward, y to the left.
         let (mut x, mut y, mut phi) = (0.0f64, 0.0f64, 0.0f64);
@@ -133,15 +149,35 @@ impl SteerPath {
                 }
             }
         }
-        let (s0, c0) = self.start.theta.sin_cos();
-        let (x, y) = (x * self.radius, y * self.radius);
-        Pose::new(self.start.x + c0 * x - s0 * y, self.start.y + s0 * x + c0 * y, self.start.theta + phi)
+        LocalPose { x: x * self.radius, y: y * self.radius, phi }
     }
 
     /// Poses every `step` or closer along the path, both ends included.
     pub fn poses(&self, step: f64) -> Vec<Pose> {
         let n = (self.length() / step).ceil().max(1.0) as usize;
         (0..=n).map(|i| self.pose_at(self.length() * i as f64 / n as f64)).collect()
+    }
+}
+
+/// A pose relative to a path's start ([`SteerPath::local_at`]): forward, left, and the turn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalPose {
+    x: f64,
+    y: f64,
+    phi: f64,
+}
+
+impl LocalPose {
+    /// This pose from `start`.
+    #[inline]
+    pub fn place(self, start: Pose) -> Pose {
+        self.place_turned(start, start.theta.sin_cos())
+    }
+
+    /// [`LocalPose::place`] given `start.theta.sin_cos()`, for placing many poses at one start.
+    #[inline]
+    pub fn place_turned(self, start: Pose, (s0, c0): (f64, f64)) -> Pose {
+        Pose::new(start.x + c0 * self.x - s0 * self.y, start.y + s0 * self.x + c0 * self.y, start.theta + self.phi)
     }
 }
 
