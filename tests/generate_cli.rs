@@ -242,3 +242,76 @@ fn a_car_dataset_carries_poses_the_robot_and_both_regions_the_same_for_any_worke
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
     assert!(text(&o).contains("model.conditioning") && text(&o).contains("pose"), "{}", text(&o));
 }
+
+/// A ROS map_server map (PGM + YAML) of a floor: walls on a 40 × 30 grid, each with a door.
+fn ros_floor(dir: &Path) -> lodestar_world::Grid {
+    let img = image::GrayImage::from_fn(150, 130, |x, y| {
+        let wall = (x % 40 < 2 && y % 30 > 9) || (y % 30 < 2 && x % 40 > 12);
+        image::Luma([if wall { 0 } else { 254 }])
+    });
+    img.save(dir.join("floor.pgm")).unwrap();
+    let yaml = "image: floor.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n\
+                occupied_thresh: 0.65\nfree_thresh: 0.196\n";
+    std::fs::write(dir.join("floor.yaml"), yaml).unwrap();
+    lodestar_world::load_map(&dir.join("floor.yaml"), Default::default()).unwrap()
+}
+
+#[test]
+fn crops_of_a_real_map_are_windows_of_it_sealed_by_its_digest() {
+    let root = tempfile::tempdir().unwrap();
+    let maps = root.path().join("maps");
+    std::fs::create_dir(&maps).unwrap();
+    let floor = ros_floor(&maps);
+    // The path is the config file's folder's: the engine's workers run elsewhere.
+    let mut config = crate::common::config_with(
+        TINY,
+        &[("dataset.map_size", "64"), ("generation.min_distance", "20.0"), ("dataset.num_shards", "2")],
+    );
+    config.push_str("\n[dataset.crops]\nmaps = [\"maps/floor.yaml\"]\nshare = 0.75\n");
+    let config_path = root.path().join("crops.toml");
+    std::fs::write(&config_path, config).unwrap();
+    let config = config_path.to_str().unwrap();
+    let (a, b) = (root.path().join("a"), root.path().join("b"));
+    let elsewhere = tempfile::tempdir().unwrap();
+    let o = lodestar()
+        .current_dir(elsewhere.path())
+        .args(["generate", "--config", config, "--out", a.to_str().unwrap(), "--jobs", "1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let o = run(&["generate", "--config", config, "--out", b.to_str().unwrap(), "--jobs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(files(&a), files(&b), "crops depend on the worker count");
+
+    let ds = crate::common::open(&a);
+    let mut samples = ds.read_samples(0).unwrap();
+    samples.extend(ds.read_samples(1).unwrap());
+    let crops: Vec<_> = samples.iter().filter(|s| s.map_family == "crop:floor").collect();
+    assert!(!crops.is_empty() && crops.len() < samples.len(), "share 0.75 of 4 maps: some crops, some families");
+    for s in crops {
+        let found = (0..=150 - 64).any(|x0| (0..=130 - 64).any(|y0| floor.window(x0, y0, 64, 64) == s.grid));
+        assert!(found, "sample {}: the map is no window of floor.yaml", s.ordinal);
+    }
+    // The dataset records the maps' digest, not where this host keeps them.
+    let manifest = std::fs::read_to_string(a.join("manifest.json")).unwrap();
+    let sealed = lodestar_pipeline::Config::load(Some(&config_path)).unwrap();
+    assert_eq!(sealed.dataset.crops.digest.len(), 64);
+    assert!(!manifest.contains("floor.yaml"));
+
+    // An edited source map is another dataset: the committed shards are refused, not mixed in.
+    let mut edited = image::open(maps.join("floor.pgm")).unwrap().to_luma8();
+    edited.put_pixel(20, 5, image::Luma([0]));
+    edited.save(maps.join("floor.pgm")).unwrap();
+    let o = run(&["generate", "--config", config, "--out", a.to_str().unwrap(), "--jobs", "1"]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("another config"), "{}", text(&o));
+    // A source too small for a window names the key and the file.
+    std::fs::write(
+        &config_path,
+        std::fs::read_to_string(&config_path).unwrap().replace("map_size = 64", "map_size = 140"),
+    )
+    .unwrap();
+    let o = run(&["generate", "--config", config, "--out", root.path().join("c").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    assert!(text(&o).contains("dataset.crops.maps") && text(&o).contains("150×130"), "{}", text(&o));
+}

@@ -30,6 +30,45 @@ pub struct DatasetConfig {
     pub families: Vec<MapFamily>,
     /// Map side in cells (the paper: 201).
     pub map_size: u32,
+    /// Windows of real maps for a share of the map slots (none by default; left out of a
+    /// dataset's hash while unused, so datasets without crops keep theirs).
+    #[serde(skip_serializing_if = "CropsConfig::is_unused")]
+    pub crops: CropsConfig,
+}
+
+/// `[dataset.crops]`: windows cut from real maps ([`crate::crops`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CropsConfig {
+    /// The source maps (`.yaml` ROS map_server, `.map` MovingAI, `.png`); relative paths are
+    /// taken from the config file's folder.
+    pub maps: Vec<String>,
+    /// The share of map slots that are crops; the others draw from `dataset.families`.
+    pub share: f64,
+    /// Source cells per dataset cell along a side: a crop is `map_size × downsample` source
+    /// cells, an obstacle wherever any of its source cells is one.
+    pub downsample: u32,
+    /// SHA-256 of the source maps' names and cells: filled in when the config is read (so the
+    /// dataset's hash covers the maps' contents) and checked by every worker. Given, it is checked.
+    pub digest: String,
+}
+
+impl Default for CropsConfig {
+    fn default() -> Self {
+        Self { maps: Vec::new(), share: 0.5, downsample: 1, digest: String::new() }
+    }
+}
+
+impl CropsConfig {
+    /// Whether the table is left at its default (no crops at all).
+    pub fn is_unused(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Whether map slots draw crops.
+    pub fn is_used(&self) -> bool {
+        !self.is_unused()
+    }
 }
 
 /// `[generation]`: how tasks and ground truth are made and stored.
@@ -78,6 +117,7 @@ impl Default for DatasetConfig {
             maps_per_shard: 4,
             families: MapFamily::ALL.to_vec(),
             map_size: lodestar_world::DEFAULT_SIZE,
+            crops: CropsConfig::default(),
         }
     }
 }
@@ -141,6 +181,21 @@ impl GenerationSpec {
         }
         if !(32..=4096).contains(&d.map_size) {
             return Err(("dataset.map_size", d.map_size.to_string(), "32..=4096"));
+        }
+        if d.crops.is_used() {
+            let c = &d.crops;
+            if c.maps.is_empty() || c.maps.len() > 10_000 {
+                return Err(("dataset.crops.maps", format!("{} maps", c.maps.len()), "1..=10000 map files"));
+            }
+            if !(c.share > 0.0 && c.share <= 1.0) {
+                return Err(("dataset.crops.share", c.share.to_string(), "a share in (0, 1]"));
+            }
+            if !(1..=16).contains(&c.downsample) {
+                return Err(("dataset.crops.downsample", c.downsample.to_string(), "1..=16 source cells per cell"));
+            }
+            if !(c.digest.is_empty() || c.digest.len() == 64 && c.digest.bytes().all(|b| b.is_ascii_hexdigit())) {
+                return Err(("dataset.crops.digest", format!("{:?}", c.digest), "64 hex digits, or left out"));
+            }
         }
         if g.min_tasks == 0 || g.min_tasks > g.max_tasks || g.max_tasks > 10_000 {
             return Err((
@@ -209,7 +264,13 @@ impl GenerationSpec {
             keys.remove("robot");
             keys.remove("car");
         }
-        serde_json::to_string(&serde_json::json!({ "dataset": d, "generation": generation }))
+        let mut dataset = serde_json::to_value(d).expect("config serialises");
+        if let Some(crops) = dataset.get_mut("crops").and_then(|c| c.as_object_mut()) {
+            // The digest covers the maps' names and cells; where a host mounts them does not
+            // change the bytes.
+            crops.remove("maps");
+        }
+        serde_json::to_string(&serde_json::json!({ "dataset": dataset, "generation": generation }))
             .expect("config serialises")
     }
 

@@ -1,6 +1,7 @@
 //! One worker, one shard: a pure function of (spec, shard index) that commits atomically.
 
 use crate::config::{GenerationSpec, Robot};
+use crate::crops::{CropError, CropSources};
 use crate::store::Dest;
 use lodestar_planner::car::{
     CarBandOptions, CarGroundTruthOptions, FootprintChecker, MOTION_RESOLUTION, car_ground_truth_tasks,
@@ -13,7 +14,7 @@ use lodestar_shards::{
     shard_file_name,
 };
 use lodestar_world::rng::{StreamRng, stream};
-use lodestar_world::{FamilyMix, Grid, MapFamily, Pose, Task, TaskOptions, sample_tasks};
+use lodestar_world::{FamilyMix, Grid, Pose, Task, TaskOptions, sample_tasks};
 use rand::Rng;
 use rayon::prelude::*;
 use std::path::Path;
@@ -28,13 +29,16 @@ const MAP: u64 = 1;
 const TASKS: u64 = 2;
 const RUNS: u64 = 3;
 const SHORTCUT: u64 = 4;
+const CROP: u64 = 5;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GenerateError {
     #[error("shard index {index} is outside 0..{num_shards}")]
     BadIndex { index: u32, num_shards: u32 },
     #[error("shard {index}, map {map}: no {family} map held its tasks in {MAP_ATTEMPTS} draws: {reason}")]
-    Tasks { index: u32, map: u32, family: MapFamily, reason: String },
+    Tasks { index: u32, map: u32, family: String, reason: String },
+    #[error(transparent)]
+    Crops(#[from] CropError),
     #[error(
         "{location} is already committed by another config (its hash {found}, this config's {expected}); \
          remove it or write to another folder"
@@ -51,7 +55,14 @@ pub enum GenerateError {
 impl GenerateError {
     /// Errors that no retry can fix (the engines are told not to retry them).
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::BadIndex { .. } | Self::Tasks { .. } | Self::OtherConfig { .. } | Self::OtherBytes { .. })
+        matches!(
+            self,
+            Self::BadIndex { .. }
+                | Self::Tasks { .. }
+                | Self::Crops(_)
+                | Self::OtherConfig { .. }
+                | Self::OtherBytes { .. }
+        )
     }
 }
 
@@ -79,13 +90,19 @@ pub enum Outcome {
 /// One map of a shard with its tasks.
 #[derive(Debug, Clone)]
 pub struct ShardMap {
-    pub family: MapFamily,
+    /// A family's name, or `crop:` and the source map's name.
+    pub family: String,
     pub grid: Grid,
     pub tasks: Vec<Task>,
 }
 
 /// Draws map `m` of shard `shard` and its tasks (deterministic in the config).
-pub fn shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<ShardMap, GenerateError> {
+pub fn shard_map(
+    spec: &GenerationSpec,
+    crops: Option<&CropSources>,
+    shard: u32,
+    m: u32,
+) -> Result<ShardMap, GenerateError> {
     let g = &spec.generation;
     let topts = TaskOptions {
         min_tasks: g.min_tasks,
@@ -94,14 +111,15 @@ pub fn shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<ShardMap, 
         max_attempts_per_task: g.max_attempts_per_task,
     };
     let (family, grid, tasks) =
-        draw_map(spec, shard, m, |grid, rng| sample_tasks(grid, &topts, rng).map_err(|e| e.to_string()))?;
+        draw_map(spec, crops, shard, m, |grid, rng| sample_tasks(grid, &topts, rng).map_err(|e| e.to_string()))?;
     Ok(ShardMap { family, grid, tasks })
 }
 
 /// One map of a car dataset with its checker and its start and goal poses.
 #[derive(Debug, Clone)]
 pub struct CarShardMap {
-    pub family: MapFamily,
+    /// As [`ShardMap::family`].
+    pub family: String,
     pub grid: Grid,
     pub checker: FootprintChecker,
     pub tasks: Vec<(Pose, Pose)>,
@@ -109,9 +127,14 @@ pub struct CarShardMap {
 
 /// Draws map `m` of shard `shard` of a car dataset and its tasks: the same maps as a point
 /// dataset of the seed, with poses where the car's grown footprint is free.
-pub fn car_shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<CarShardMap, GenerateError> {
+pub fn car_shard_map(
+    spec: &GenerationSpec,
+    crops: Option<&CropSources>,
+    shard: u32,
+    m: u32,
+) -> Result<CarShardMap, GenerateError> {
     let g = &spec.generation;
-    let (family, grid, (checker, tasks)) = draw_map(spec, shard, m, |grid, rng| {
+    let (family, grid, (checker, tasks)) = draw_map(spec, crops, shard, m, |grid, rng| {
         // The config check made sure the car fits the map.
         let checker = FootprintChecker::new(grid, g.car, MOTION_RESOLUTION).map_err(|e| e.to_string())?;
         let wanted = rng.random_range(g.min_tasks..=g.max_tasks);
@@ -129,27 +152,41 @@ pub fn car_shard_map(spec: &GenerationSpec, shard: u32, m: u32) -> Result<CarSha
     Ok(CarShardMap { family, grid, checker, tasks })
 }
 
-/// The family of map `m` of shard `shard`, then up to [`MAP_ATTEMPTS`] maps of it until `tasks`
-/// (given the map and the attempt's task stream) accepts one; its last refusal names the failure.
+/// The kind of map `m` of shard `shard` (a crop for `dataset.crops.share` of the slots, else a
+/// family), then up to [`MAP_ATTEMPTS`] maps of it until `tasks` (given the map and the
+/// attempt's task stream) accepts one; its last refusal names the failure.
 fn draw_map<T>(
     spec: &GenerationSpec,
+    crops: Option<&CropSources>,
     shard: u32,
     m: u32,
     mut tasks: impl FnMut(&Grid, &mut StreamRng) -> Result<T, String>,
-) -> Result<(MapFamily, Grid, T), GenerateError> {
+) -> Result<(String, Grid, T), GenerateError> {
     let d = &spec.dataset;
-    let mix = FamilyMix(d.families.clone());
-    let family = mix.pick(&mut stream(d.seed, &[shard as u64, m as u64, FAMILY]));
+    let slot = [shard as u64, m as u64];
+    // A stream of its own decides crop or family, so datasets without crops keep their bytes.
+    let source = crops.filter(|c| !c.is_empty()).and_then(|c| {
+        let mut rng = stream(d.seed, &[slot[0], slot[1], CROP]);
+        rng.random_bool(d.crops.share).then(|| (c, rng.random_range(0..c.len())))
+    });
+    let family = FamilyMix(d.families.clone()).pick(&mut stream(d.seed, &[slot[0], slot[1], FAMILY]));
+    let name = match source {
+        Some((c, i)) => c.family(i),
+        None => family.name().to_owned(),
+    };
     let mut reason = String::new();
     for attempt in 0..MAP_ATTEMPTS {
-        let grid =
-            family.generate(d.map_size, d.map_size, &mut stream(d.seed, &[shard as u64, m as u64, MAP, attempt]));
-        match tasks(&grid, &mut stream(d.seed, &[shard as u64, m as u64, TASKS, attempt])) {
-            Ok(t) => return Ok((family, grid, t)),
+        let mut rng = stream(d.seed, &[slot[0], slot[1], MAP, attempt]);
+        let grid = match source {
+            Some((c, i)) => c.window(i, &mut rng),
+            None => family.generate(d.map_size, d.map_size, &mut rng),
+        };
+        match tasks(&grid, &mut stream(d.seed, &[slot[0], slot[1], TASKS, attempt])) {
+            Ok(t) => return Ok((name, grid, t)),
             Err(e) => reason = e,
         }
     }
-    Err(GenerateError::Tasks { index: shard, map: m, family, reason })
+    Err(GenerateError::Tasks { index: shard, map: m, family: name, reason })
 }
 
 /// Whether the store holds a committed shard of this config that verifies.
@@ -245,6 +282,7 @@ fn write_shard(
     mut progress: impl FnMut(u64),
 ) -> Result<(u64, u64), GenerateError> {
     let (d, g) = (&spec.dataset, &spec.generation);
+    let crops = if d.crops.is_used() { Some(CropSources::load_sealed(d)?) } else { None };
     let info = ShardInfo {
         dataset_id: d.name.clone(),
         dataset_seed: d.seed,
@@ -275,12 +313,12 @@ fn write_shard(
     };
     let mut ordinal = 0u64;
     if g.robot == Robot::Car {
-        write_car_maps(spec, index, &params, &mut writer, &mut progress)?;
+        write_car_maps(spec, crops.as_ref(), index, &params, &mut writer, &mut progress)?;
         let done = writer.finish()?;
         return Ok((done.samples, done.bytes));
     }
     for m in 0..d.maps_per_shard {
-        let map = shard_map(spec, index, m)?;
+        let map = shard_map(spec, crops.as_ref(), index, m)?;
         let checker = CollisionChecker::new(&map.grid);
         let pairs: Vec<_> = map.tasks.iter().map(|t| (t.start, t.goal)).collect();
         let truths = ground_truth_tasks(&checker, &pairs, &gt, d.seed, &[index as u64, m as u64, RUNS]);
@@ -299,7 +337,7 @@ fn write_shard(
                 map_index: m,
                 task_index: t as u32,
                 ordinal,
-                map_family: map.family.name().to_owned(),
+                map_family: map.family.clone(),
                 region: truth.region(d.map_size, d.map_size, g.region_size, g.line_width),
                 grid: map.grid.clone(),
                 start: task.start,
@@ -328,6 +366,7 @@ fn write_shard(
 /// `generation.near_optimal`, the band over (x, y, θ).
 fn write_car_maps(
     spec: &GenerationSpec,
+    crops: Option<&CropSources>,
     index: u32,
     params: &GenerationParams,
     writer: &mut ShardWriter,
@@ -345,7 +384,7 @@ fn write_car_maps(
     };
     let mut ordinal = 0u64;
     for m in 0..d.maps_per_shard {
-        let map = car_shard_map(spec, index, m)?;
+        let map = car_shard_map(spec, crops, index, m)?;
         let truths = car_ground_truth_tasks(&map.checker, &map.tasks, &gt, d.seed, &[index as u64, m as u64, RUNS]);
         let mut bands = if g.near_optimal {
             let upper: Vec<Option<f64>> = map
@@ -378,7 +417,7 @@ fn write_car_maps(
                 map_index: m,
                 task_index: t as u32,
                 ordinal,
-                map_family: map.family.name().to_owned(),
+                map_family: map.family.clone(),
                 region: truth.region(&map.checker, g.region_size),
                 grid: map.grid.clone(),
                 start: start.point(),

@@ -36,6 +36,8 @@ pub enum ConfigError {
     Parse { path: String, message: String },
     #[error("{path}: `{key}` = {value}: expected {expected}")]
     Range { path: String, key: &'static str, value: String, expected: &'static str },
+    #[error("{path}: {source}")]
+    Crops { path: String, source: lodestar_generate::CropError },
 }
 
 impl Config {
@@ -44,23 +46,34 @@ impl Config {
         Self::from_toml(DEFAULT_TOML, "pipeline/default.toml (embedded)").expect("the embedded default config is valid")
     }
 
-    /// Reads a config file, or the embedded default for `None`.
+    /// Reads a config file, or the embedded default for `None`. A file's `dataset.crops` maps
+    /// are taken from its folder.
     pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
         match path {
             None => Ok(Self::default_pipeline()),
             Some(p) => {
                 let text = std::fs::read_to_string(p)
                     .map_err(|source| ConfigError::Io { path: p.display().to_string(), source })?;
-                Self::from_toml(&text, &p.display().to_string())
+                let base = p.parent().unwrap_or(Path::new("."));
+                Self::from_toml_in(&text, &p.display().to_string(), base)
             }
         }
     }
 
-    /// Parses and validates TOML; `origin` names it in errors.
+    /// Parses and validates TOML; `origin` names it in errors, and `dataset.crops` maps are taken
+    /// from the working directory.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let config: Config =
+        Self::from_toml_in(text, origin, Path::new("."))
+    }
+
+    /// [`Config::from_toml`] with `dataset.crops` maps taken from `base`: they are read, and the
+    /// config sealed with their digest ([`lodestar_generate::crops::seal`]).
+    pub fn from_toml_in(text: &str, origin: &str, base: &Path) -> Result<Self, ConfigError> {
+        let mut config: Config =
             toml::from_str(text).map_err(|e| ConfigError::Parse { path: origin.to_owned(), message: e.to_string() })?;
         config.validate(origin)?;
+        lodestar_generate::crops::seal(&mut config.dataset, base)
+            .map_err(|source| ConfigError::Crops { path: origin.to_owned(), source })?;
         Ok(config)
     }
 

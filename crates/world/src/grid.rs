@@ -72,6 +72,21 @@ impl Grid {
         self.cells[i] = obstacle;
     }
 
+    /// The `width × height` cells from (x0, y0): a crop of this grid, clipped cells off the map
+    /// being obstacles as they read here.
+    ///
+    /// # Panics
+    /// If either side is zero.
+    pub fn window(&self, x0: u32, y0: u32, width: u32, height: u32) -> Grid {
+        let mut out = Grid::new(width, height);
+        for y in 0..height {
+            for x in 0..width {
+                out.set(x, y, self.is_obstacle(x0 as i64 + x as i64, y0 as i64 + y as i64));
+            }
+        }
+        out
+    }
+
     /// Marks every cell of the half-open rectangle `[x0, x1) × [y0, y1)` (clipped to the map).
     pub fn fill_rect(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, obstacle: bool) {
         let (x0, x1) = (x0.max(0), x1.min(self.width as i64));
@@ -192,6 +207,17 @@ mod tests {
         assert!(g.is_obstacle(3, 0));
         assert!(g.is_obstacle(0, 2));
         assert!(!g.is_obstacle(2, 1));
+    }
+
+    #[test]
+    fn a_window_copies_its_cells_and_walls_off_the_map() {
+        let mut g = Grid::new(4, 3);
+        g.set(2, 1, true);
+        let w = g.window(1, 1, 2, 2);
+        assert_eq!((w.width(), w.height()), (2, 2));
+        assert_eq!(w.cells(), &[false, true, false, false]);
+        let past = g.window(3, 2, 2, 2);
+        assert_eq!(past.cells(), &[false, true, true, true]);
     }
 
     #[test]
