@@ -234,32 +234,76 @@ impl TrainingConfig {
         }
     }
 
-    /// The fields that must match for `--resume`: everything that shapes the trajectory, not
-    /// the run's length or its bookkeeping.
-    pub fn trajectory_json(&self) -> serde_json::Value {
-        let mut v = serde_json::to_value(self).expect("config serialises");
-        let map = v.as_object_mut().expect("object");
-        for free in [
-            "steps",
-            "log_every",
-            "validate_every",
-            "checkpoint_every",
-            "keep_checkpoints",
-            "prefetch",
-            "loader_memory",
-            "loader_threads",
-            "validation_samples",
-            "device",
-        ] {
-            map.remove(free);
+    /// What must match for `--resume`: this config with the fields that do not shape the
+    /// trajectory (the run's length and its bookkeeping) at their defaults. Every field is named
+    /// here, so a new one is classed as one or the other before the crate compiles. Under a
+    /// cosine schedule the length sets the learning rate at every step, so it must match too.
+    pub fn trajectory(&self) -> TrainingConfig {
+        let Self {
+            // Shape the trajectory.
+            seed: _,
+            batch_size: _,
+            n_critic: _,
+            lr_generator: _,
+            lr_discriminator: _,
+            beta1: _,
+            beta2: _,
+            eps: _,
+            lr_schedule,
+            warmup_steps: _,
+            dynamic_k: _,
+            pixel_loss: _,
+            pixel_weight: _,
+            shuffle_window: _,
+            validation_fraction: _,
+            target: _,
+            augment: _,
+            init_from: _,
+            // Free: the length, and how the run is watched, kept and fed.
+            steps,
+            log_every: _,
+            validate_every: _,
+            checkpoint_every: _,
+            keep_checkpoints: _,
+            prefetch: _,
+            loader_memory: _,
+            loader_threads: _,
+            validation_samples: _,
+            device: _,
+        } = self;
+        let free = Self::default();
+        Self {
+            steps: if *lr_schedule == LrSchedule::Cosine { *steps } else { free.steps },
+            log_every: free.log_every,
+            validate_every: free.validate_every,
+            checkpoint_every: free.checkpoint_every,
+            keep_checkpoints: free.keep_checkpoints,
+            prefetch: free.prefetch,
+            loader_memory: free.loader_memory,
+            loader_threads: free.loader_threads,
+            validation_samples: free.validation_samples,
+            device: free.device,
+            ..self.clone()
         }
-        v
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_resume_may_change_the_length_and_bookkeeping_but_not_the_trajectory() {
+        let base = TrainingConfig::default();
+        let longer = TrainingConfig { steps: base.steps * 2, log_every: 7, prefetch: 9, ..base.clone() };
+        assert_eq!(base.trajectory(), longer.trajectory());
+        let faster = TrainingConfig { lr_generator: base.lr_generator * 2.0, ..base.clone() };
+        assert_ne!(base.trajectory(), faster.trajectory());
+        // Under a cosine schedule the length sets every step's learning rate.
+        let cosine = TrainingConfig { lr_schedule: LrSchedule::Cosine, ..base.clone() };
+        let cosine_longer = TrainingConfig { steps: cosine.steps * 2, ..cosine.clone() };
+        assert_ne!(cosine.trajectory(), cosine_longer.trajectory());
+    }
 
     #[test]
     fn a_device_name_is_parsed_once_and_written_back_as_it_was() {

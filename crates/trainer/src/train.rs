@@ -815,7 +815,8 @@ fn check_resumable(
     }
     let (was, now) = (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
     diff("model", &was, &now).map_or(Ok(()), |(f, a, b)| Err(mismatch(f, a, b)))?;
-    let (was, now) = (meta.training.trajectory_json(), opts.training.trajectory_json());
+    let json = |t: &TrainingConfig| serde_json::to_value(t.trajectory()).expect("config serialises");
+    let (was, now) = (json(&meta.training), json(&opts.training));
     diff("training", &was, &now).map_or(Ok(()), |(f, a, b)| Err(mismatch(f, a, b)))?;
     if meta.dataset.manifest_digest != dataset.digest() {
         return Err(mismatch(
