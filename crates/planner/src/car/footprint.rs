@@ -9,7 +9,7 @@
 //! covers the whole swept area. A motion it accepts never overlaps an obstacle cell.
 
 use super::robot::{Car, RobotError};
-use super::steer::{LocalPose, SteerPath, Turn};
+use super::steer::{LocalPose, Motion, SteerPath, Turn};
 use lodestar_world::{Grid, Point, Pose};
 
 /// A lattice search's motion (one arc or line of a fixed signed length) with its poses known
@@ -37,6 +37,20 @@ impl Primitive {
         let checks =
             std::iter::once(path.local_at(l)).chain((0..n).map(|i| path.local_at(l * i as f64 / n as f64))).collect();
         Self { turn, length, radius, end: path.local_at(path.length()), checks }
+    }
+
+    /// A lattice search's motions from any pose: left, straight and right arcs of signed length
+    /// `step`, forward and (for Reeds–Shepp) reverse, in that order.
+    pub fn lattice(checker: &FootprintChecker, step: f64) -> Vec<Primitive> {
+        let directions: &[f64] = match checker.car.motion {
+            Motion::Dubins => &[1.0],
+            Motion::ReedsShepp => &[1.0, -1.0],
+        };
+        directions
+            .iter()
+            .flat_map(|&dir| [Turn::Left, Turn::Straight, Turn::Right].map(|turn| (dir, turn)))
+            .map(|(dir, turn)| Primitive::new(checker, turn, dir * step))
+            .collect()
     }
 
     /// Where the motion from `start` ends ([`SteerPath::end`]); `turned` is

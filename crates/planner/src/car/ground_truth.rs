@@ -11,7 +11,6 @@
 use super::footprint::{FootprintChecker, Primitive};
 use super::hybrid::{HybridAStarOptions, hybrid_a_star};
 use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star};
-use super::steer::{Motion, Turn};
 use super::{CarPath, ShortcutOptions, shortcut};
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, Point, Pose, RegionMask};
@@ -260,7 +259,6 @@ fn cost_field(
     limit: f64,
     opts: &CarBandOptions,
 ) -> Field {
-    let car = *checker.car();
     let (w, h) = (checker.width() as usize, checker.height() as usize);
     let bins = opts.headings.max(1) as usize;
     let bin_width = std::f64::consts::TAU / bins as f64;
@@ -268,10 +266,6 @@ fn cost_field(
         let (x, y) = ((p.x as usize).min(w - 1), (p.y as usize).min(h - 1));
         let b = ((p.theta + std::f64::consts::PI) / bin_width) as usize % bins;
         (y * w + x) * bins + b
-    };
-    let directions: &[f64] = match car.motion {
-        Motion::Dubins => &[1.0],
-        Motion::ReedsShepp => &[1.0, -1.0],
     };
     let mut field = Field { slot: vec![UNSEEN; w * h * bins], g: Vec::new(), key: Vec::new() };
     let mut poses: Vec<Pose> = Vec::new();
@@ -288,11 +282,7 @@ fn cost_field(
     closed.push(false);
     open.push(Open { g: 0.0, node: 0 });
     // Each motion's poses relative to its start, once: an expansion places them.
-    let primitives: Vec<Primitive> = directions
-        .iter()
-        .flat_map(|&dir| [Turn::Left, Turn::Straight, Turn::Right].map(|turn| (dir, turn)))
-        .map(|(dir, turn)| Primitive::new(checker, turn, sign * dir * opts.step))
-        .collect();
+    let primitives = Primitive::lattice(checker, sign * opts.step);
     while let Some(Open { g, node }) = open.pop() {
         let n = node as usize;
         if closed[n] || g > field.g[n] {
@@ -402,7 +392,7 @@ pub fn car_near_optimal_bands(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::car::{Car, MOTION_RESOLUTION, sample_car_tasks};
+    use crate::car::{Car, MOTION_RESOLUTION, Motion, sample_car_tasks};
     use lodestar_world::{Grid, MapFamily};
 
     fn map(seed: u64) -> (Grid, FootprintChecker, Vec<(Pose, Pose)>) {

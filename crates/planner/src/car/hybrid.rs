@@ -6,7 +6,7 @@
 //! with obstacles. The first path is then shortcut (see [`super::shortcut`]).
 
 use super::footprint::{FootprintChecker, Primitive};
-use super::steer::{Motion, SteerPath, Turn};
+use super::steer::{SteerPath, Turn};
 use super::{CarPath, CarPlanResult, ShortcutOptions, shortcut};
 use crate::rrt::Improvement;
 use lodestar_world::{Grid, Point, Pose};
@@ -355,16 +355,8 @@ pub fn hybrid_a_star_within(
     nodes.push(Node { pose: start, g: 0.0, to_goal: to_goal0, parent: NONE, motion: root_motion });
     slot.insert(key(start), 1);
     open.push(Open { f: opts.heuristic_weight * h0, g: 0.0, node: 0 });
-    let directions: &[f64] = match car.motion {
-        Motion::Dubins => &[1.0],
-        Motion::ReedsShepp => &[1.0, -1.0],
-    };
     // Each motion's poses relative to its start, once: an expansion places them.
-    let primitives: Vec<Primitive> = directions
-        .iter()
-        .flat_map(|&dir| [Turn::Left, Turn::Straight, Turn::Right].map(|turn| (dir, turn)))
-        .map(|(dir, turn)| Primitive::new(checker, turn, dir * opts.step))
-        .collect();
+    let primitives = Primitive::lattice(checker, opts.step);
     let mut expansions = 0u32;
     let mut found: Option<(u32, SteerPath)> = None;
     let out_of_time = |expansions: u32| {
