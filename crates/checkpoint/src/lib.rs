@@ -2,10 +2,15 @@
 //! run folder's `step-NNNNNN/` checkpoints and its `latest` and `best` pointers, and how a path a
 //! user gives (a checkpoint, or a run that stands for its latest) resolves to a checkpoint.
 //!
-//! This crate owns those names and the rules for reading the pointers. It must not know what
-//! the files hold: the gan crate reads and writes the networks and the model's part of
-//! `meta.json`, and the trainer writes checkpoints, their pointers and its own state.
+//! This crate owns those names, the rules for reading the pointers, and `meta.json`'s one schema
+//! ([`Meta`], read and checked once). It must not know what the networks' files hold, nor what
+//! the parts of `meta.json` that other crates own mean: the gan crate reads and writes the
+//! networks and checks the model config, and the trainer writes checkpoints, their pointers and
+//! its own state (the training config, the loader's position).
 
+mod meta;
+
+pub use meta::{Checked, DatasetRef, META_FORMAT, Meta, MetaError};
 use std::path::{Path, PathBuf};
 
 /// A checkpoint's metadata: the run, the step, the model and training configs.
@@ -90,6 +95,15 @@ pub fn resolve(dir: &Path) -> Result<PathBuf, LayoutError> {
         return Ok(dir.to_owned());
     }
     Ok(read_pointer(dir, Pointer::Latest)?.unwrap_or_else(|| dir.to_owned()))
+}
+
+impl lodestar_world::Classify for LayoutError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        match self {
+            Self::BadPointer { .. } => lodestar_world::ErrorKind::BadInput,
+            Self::Io { .. } => lodestar_world::ErrorKind::Failed,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,76 +1,79 @@
-//! Exit codes, decided in one place.
+//! Exit codes, decided in one place from the one error kind every library error reports
+//! (`lodestar_world::{ErrorKind, Classify}`).
 //!
 //! | code | meaning |
 //! |---|---|
 //! | 0 | success |
-//! | 1 | the job failed (I/O, a bad shard, an unreachable goal, …); retrying may help |
+//! | 1 | the job failed (I/O, an unreachable goal, …); retrying may help |
 //! | 2 | command-line usage error (clap) |
 //! | 3 | bad input: a config, map or argument that will never work; do not retry |
-//! | 4 | verification found bad data (`shards verify`) |
+//! | 4 | the data fails verification (`shards verify`, a corrupt shard or manifest) |
 //! | 75 | temporary: another process holds the work (`retrain` while a cycle runs), or `train` stopped on SIGUSR1/SIGTERM with a checkpoint (EX_TEMPFAIL: run again, with `--resume`) |
 
-/// An error whose input is wrong for good: engines should not retry it.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct BadInput(pub String);
+use lodestar_world::{Classify, ErrorKind};
 
-/// Verification found problems; the report was already printed.
+/// The command's own error of a kind (a bad argument, a failed verification whose report was
+/// already printed), beside the library errors that report theirs.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct VerifyFailed(pub String);
+#[error("{message}")]
+pub struct Marked {
+    pub kind: ErrorKind,
+    pub message: String,
+}
 
-/// Someone else is doing the work right now; running again later is the answer.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct TempFail(pub String);
+impl Classify for Marked {
+    fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
 
 pub const BAD_INPUT: u8 = 3;
 pub const VERIFY_FAILED: u8 = 4;
 /// sysexits.h's EX_TEMPFAIL, which cron wrappers and schedulers read as "try again later".
 pub const TEMP_FAIL: u8 = 75;
 
-/// The code the first error of the chain that knows asks for: the command's own markers, then
-/// the library errors through their `is_bad_data`/`is_bad_input` (and retrain's `is_temporary`).
-pub fn code_of(err: &anyhow::Error) -> u8 {
-    err.chain().find_map(code_of_one).unwrap_or(1)
+/// The exit code of an error kind.
+pub fn code_of_kind(kind: ErrorKind) -> u8 {
+    match kind {
+        ErrorKind::Failed => 1,
+        ErrorKind::BadInput => BAD_INPUT,
+        ErrorKind::BadData => VERIFY_FAILED,
+        ErrorKind::Temporary => TEMP_FAIL,
+    }
 }
 
-fn code_of_one(e: &(dyn std::error::Error + 'static)) -> Option<u8> {
-    let code = |bad_data: bool, bad_input: bool| {
-        if bad_data {
-            VERIFY_FAILED
-        } else if bad_input {
-            BAD_INPUT
-        } else {
-            1
-        }
+/// The code of the first error of the chain that reports its kind (the outermost library error
+/// decides, as it knows what its sources meant to it); 1 when none does.
+pub fn code_of(err: &anyhow::Error) -> u8 {
+    err.chain().find_map(kind_of).map_or(1, code_of_kind)
+}
+
+/// Every error type of the libraries and of the commands, each reporting its kind.
+/// `tests/architecture.rs` checks that every library error type is named here.
+macro_rules! kind_of {
+    ($e:ident: $($t:ty),* $(,)?) => {
+        $(if let Some(e) = $e.downcast_ref::<$t>() {
+            return Some(Classify::kind(e));
+        })*
     };
-    if e.is::<BadInput>() {
-        Some(BAD_INPUT)
-    } else if e.is::<VerifyFailed>() {
-        Some(VERIFY_FAILED)
-    } else if e.is::<TempFail>() {
-        Some(TEMP_FAIL)
-    } else if let Some(e) = e.downcast_ref::<lodestar_pipeline::PipelineError>() {
-        Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
-    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::TrainError>() {
-        Some(if e.is_temporary() { TEMP_FAIL } else { code(e.is_bad_data(), e.is_bad_input()) })
-    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::RemoteError>() {
-        Some(code(false, e.is_bad_input()))
-    } else if let Some(e) = e.downcast_ref::<lodestar_trainer::LoaderError>() {
-        Some(code(e.is_bad_data(), e.is_bad_input()))
-    } else if let Some(e) = e.downcast_ref::<lodestar_shards::DatasetError>() {
-        Some(code(e.is_bad_data(), e.is_bad_input()))
-    } else if e.is::<lodestar_gan::CheckpointError>() {
-        // A checkpoint that does not load will not load on a retry either.
-        Some(BAD_INPUT)
-    } else if let Some(e) = e.downcast_ref::<lodestar_evaluator::EvalError>() {
-        Some(code(e.is_bad_data(), e.is_bad_input()))
-    } else if let Some(e) = e.downcast_ref::<lodestar_generate::GenerateError>() {
-        Some(code(false, e.is_bad_input()))
-    } else {
-        e.downcast_ref::<lodestar_generate::PoolError>().map(|e| code(false, e.is_bad_input()))
-    }
+}
+
+fn kind_of(e: &(dyn std::error::Error + 'static)) -> Option<ErrorKind> {
+    kind_of!(e: Marked,
+        lodestar_world::MapError, lodestar_world::TaskError,
+        lodestar_checkpoint::LayoutError, lodestar_checkpoint::MetaError,
+        lodestar_planner::OptimumTooCostly, lodestar_planner::car::RobotError,
+        lodestar_shards::SampleError, lodestar_shards::ShardError, lodestar_shards::ManifestError,
+        lodestar_shards::DatasetError,
+        lodestar_gan::CheckpointError, lodestar_plot::PlotError,
+        lodestar_generate::store::StoreError, lodestar_generate::CropError, lodestar_generate::GenerateError,
+        lodestar_generate::PoolError,
+        lodestar_trainer::RunDirError, lodestar_trainer::RemoteError, lodestar_trainer::LoaderError,
+        lodestar_trainer::TrainError,
+        lodestar_evaluator::EvalError,
+        lodestar_pipeline::ConfigError, lodestar_pipeline::PipelineError,
+    );
+    None
 }
 
 /// The error's message with its causes, each cause left out when the message before already
@@ -89,7 +92,38 @@ pub fn message_of(err: &anyhow::Error) -> String {
     out
 }
 
-/// Shorthand for a [`BadInput`] error.
+/// The command's own bad-input error: its argument or input can never work.
 pub fn bad_input(msg: impl Into<String>) -> anyhow::Error {
-    BadInput(msg.into()).into()
+    Marked { kind: ErrorKind::BadInput, message: msg.into() }.into()
+}
+
+/// The command's own verification failure, its report already printed.
+pub fn verify_failed(msg: impl Into<String>) -> anyhow::Error {
+    Marked { kind: ErrorKind::BadData, message: msg.into() }.into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use anyhow::Context;
+
+    #[test]
+    fn the_outermost_error_that_knows_its_kind_picks_the_code() {
+        // No library error in the chain: the job failed.
+        assert_eq!(code_of(&anyhow::anyhow!("no route")), 1);
+        // A library error under the command's context keeps its kind.
+        let map = lodestar_world::MapError::Empty { path: "m.png".into() };
+        assert_eq!(code_of(&Err::<(), _>(map).context("loading the map").unwrap_err()), BAD_INPUT);
+        // A wrapping error asks its source: the trainer's stop is temporary from `retrain` too.
+        let stopped = lodestar_trainer::TrainError::Stopped { run: "r".into(), step: 4 };
+        assert_eq!(code_of(&lodestar_pipeline::PipelineError::from(stopped).into()), TEMP_FAIL);
+        // A corrupt shard inside a dataset is bad data; a bad manifest is bad input.
+        let corrupt = lodestar_shards::DatasetError::Corrupt { location: "d".into(), message: "crc".into() };
+        assert_eq!(code_of(&corrupt.into()), VERIFY_FAILED);
+        let manifest = lodestar_shards::ManifestError::Invalid { location: "d".into(), message: "json".into() };
+        assert_eq!(code_of(&lodestar_shards::DatasetError::Manifest(manifest).into()), BAD_INPUT);
+        // The command's own markers.
+        assert_eq!(code_of(&verify_failed("2 bad shards")), VERIFY_FAILED);
+        assert_eq!(code_of(&bad_input("--size 3")), BAD_INPUT);
+    }
 }

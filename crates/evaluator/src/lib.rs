@@ -44,18 +44,15 @@ pub enum EvalError {
     Candle(#[from] candle_core::Error),
 }
 
-impl EvalError {
-    /// An evaluation set fails verification.
-    pub fn is_bad_data(&self) -> bool {
-        matches!(self, Self::Dataset(d) if d.is_bad_data())
-    }
-
-    /// A checkpoint, map or set that can never be evaluated: do not retry.
-    pub fn is_bad_input(&self) -> bool {
+impl lodestar_world::Classify for EvalError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
         match self {
-            Self::Dataset(d) => !d.is_bad_data(),
-            Self::Checkpoint(_) | Self::Input { .. } => true,
-            _ => false,
+            // An evaluation set that fails verification is bad data; any other set that cannot be
+            // read, like a checkpoint or map that can never be evaluated, is bad input.
+            Self::Dataset(d) if d.kind() == ErrorKind::BadData => ErrorKind::BadData,
+            Self::Dataset(_) | Self::Checkpoint(_) | Self::Input { .. } => ErrorKind::BadInput,
+            Self::Io { .. } | Self::Plot { .. } | Self::Candle(_) => ErrorKind::Failed,
         }
     }
 }

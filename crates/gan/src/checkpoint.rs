@@ -23,43 +23,20 @@ pub enum CheckpointError {
     Dtype { path: PathBuf, name: String, found: String },
     #[error("{path}: {source}")]
     Candle { path: PathBuf, source: candle_core::Error },
-    #[error("{path}: {message}")]
-    Meta { path: PathBuf, message: String },
+    #[error(transparent)]
+    Meta(#[from] lodestar_checkpoint::MetaError),
 }
 
-/// What inference and reports read of a checkpoint's `meta.json` (the trainer writes the whole
-/// file; the rest of it, the optimiser and loader state, is the trainer's business): the model
-/// config the generator was trained with, the run and step, and the training and pipeline
-/// configs as raw JSON for callers that want a key of them (the evaluator's region target).
-#[derive(Debug, Clone, serde::Deserialize)]
-pub struct ModelMeta {
-    pub run: String,
-    pub step: u64,
-    pub model: crate::ModelConfig,
-    #[serde(default)]
-    pub training: serde_json::Value,
-    #[serde(default)]
-    pub config: serde_json::Value,
-}
+/// What inference and reports read of a checkpoint's `meta.json`: the model config the generator
+/// was trained with, checked; the training config, the loader's position and the pipeline config
+/// stay raw JSON for callers that want a key of them (the evaluator's region target). The trainer
+/// reads the same file with those parts typed.
+pub type ModelMeta = lodestar_checkpoint::Meta<crate::ModelConfig>;
 
-impl ModelMeta {
-    /// `dir/meta.json`, or `None` for a folder without one (a bare generator). A file that does
-    /// not parse, or whose model config breaks a bound, is an error: inference uses these values
-    /// as given (a point radius of 3·10⁶ once looped for minutes).
-    pub fn load(dir: &Path) -> Result<Option<Self>, CheckpointError> {
-        let path = dir.join(lodestar_checkpoint::META);
-        let bytes = match std::fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(source) => return Err(CheckpointError::Io { path, source }),
-        };
-        let meta: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| CheckpointError::Meta { path: path.clone(), message: e.to_string() })?;
-        meta.model.check().map_err(|(key, value, expected)| CheckpointError::Meta {
-            path,
-            message: format!("`{key}` = {value}: expected {expected}"),
-        })?;
-        Ok(Some(meta))
+impl lodestar_checkpoint::Checked for crate::ModelConfig {
+    fn check(&self) -> Result<(), String> {
+        crate::ModelConfig::check(self)
+            .map_err(|(key, value, expected)| format!("`{key}` = {value}: expected {expected}"))
     }
 }
 
@@ -140,6 +117,13 @@ pub fn load(vars: &VarMap, path: &Path, preset: Preset) -> Result<BTreeMap<Strin
         var.set(&t).map_err(|source| CheckpointError::Candle { path: path.to_owned(), source })?;
     }
     Ok(metadata)
+}
+
+impl lodestar_world::Classify for CheckpointError {
+    /// A checkpoint that does not load will not load on a retry either.
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadInput
+    }
 }
 
 #[cfg(test)]

@@ -69,7 +69,7 @@ impl RegionPredictor {
             meta: None,
         };
         // The checkpoint says how its generator is read: threshold, point radius, repair.
-        if let Some(meta) = crate::checkpoint::ModelMeta::load(dir)? {
+        if let Some(meta) = crate::checkpoint::ModelMeta::load_if_present(dir)? {
             if meta.model.preset != preset {
                 return Err(CheckpointError::Preset {
                     path: dir.join(lodestar_checkpoint::META),

@@ -147,6 +147,13 @@ fn source_name(path: &Path) -> String {
     path.file_stem().and_then(|s| s.to_str()).unwrap_or("map").to_owned()
 }
 
+impl lodestar_world::Classify for CropError {
+    /// The maps a config names, or their digest: the same on every retry.
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -52,17 +52,17 @@ pub enum GenerateError {
     Shard(#[from] ShardError),
 }
 
-impl GenerateError {
-    /// Errors that no retry can fix (the engines are told not to retry them).
-    pub fn is_bad_input(&self) -> bool {
-        matches!(
-            self,
+impl lodestar_world::Classify for GenerateError {
+    /// Errors that no retry can fix are bad input (the engines are told not to retry them).
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        match self {
             Self::BadIndex { .. }
-                | Self::Tasks { .. }
-                | Self::Crops(_)
-                | Self::OtherConfig { .. }
-                | Self::OtherBytes { .. }
-        )
+            | Self::Tasks { .. }
+            | Self::Crops(_)
+            | Self::OtherConfig { .. }
+            | Self::OtherBytes { .. } => lodestar_world::ErrorKind::BadInput,
+            Self::Io { .. } | Self::Shard(_) => lodestar_world::ErrorKind::Failed,
+        }
     }
 }
 

@@ -51,10 +51,13 @@ pub enum PoolError {
     Manifest(#[from] lodestar_shards::ManifestError),
 }
 
-impl PoolError {
-    /// Every shard that failed failed for good (a config no worker can use): do not retry.
-    pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Failed { permanent: true, .. })
+impl lodestar_world::Classify for PoolError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        match self {
+            // Every shard that failed failed for good (a config no worker can use): do not retry.
+            Self::Failed { permanent: true, .. } => lodestar_world::ErrorKind::BadInput,
+            _ => lodestar_world::ErrorKind::Failed,
+        }
     }
 }
 

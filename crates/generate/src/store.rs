@@ -258,6 +258,12 @@ impl DatasetStore for ObjectDir {
     }
 }
 
+impl lodestar_world::Classify for StoreError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -128,6 +128,12 @@ impl Config {
     }
 }
 
+impl lodestar_world::Classify for ConfigError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

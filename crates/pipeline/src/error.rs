@@ -50,32 +50,23 @@ boxed_from!(Train: lodestar_trainer::TrainError, Dataset: lodestar_shards::Datas
     RunDir: lodestar_trainer::RunDirError, Eval: lodestar_evaluator::EvalError,
     Generate: lodestar_generate::PoolError, Manifest: lodestar_shards::ManifestError);
 
-impl PipelineError {
-    /// Another cycle holds the lock: running again later is the answer.
-    pub fn is_temporary(&self) -> bool {
-        matches!(self, Self::Locked { .. })
-    }
-
-    /// A stage's data fails verification.
-    pub fn is_bad_data(&self) -> bool {
+impl lodestar_world::Classify for PipelineError {
+    /// A stage's error is what the stage's own command exits with; the cycle's lock is temporary
+    /// (another cycle holds it: running again later is the answer).
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
         match self {
-            Self::Train(e) => e.is_bad_data(),
-            Self::Dataset(e) => e.is_bad_data(),
-            Self::Eval(e) => e.is_bad_data(),
-            _ => false,
-        }
-    }
-
-    /// A stage's input can never work; the same errors the stage's own command exits 3 for.
-    pub fn is_bad_input(&self) -> bool {
-        match self {
-            Self::State { .. } | Self::Device { .. } | Self::CarNotTrainable { .. } | Self::PointModelForCar => true,
-            Self::Generate(e) => e.is_bad_input(),
-            Self::Train(e) => e.is_bad_input(),
-            Self::Dataset(e) => e.is_bad_input(),
-            Self::Eval(e) => e.is_bad_input(),
-            Self::RunDir(e) => matches!(**e, lodestar_trainer::RunDirError::BadName(_)),
-            _ => false,
+            Self::Locked { .. } => ErrorKind::Temporary,
+            Self::State { .. } | Self::Device { .. } | Self::CarNotTrainable { .. } | Self::PointModelForCar => {
+                ErrorKind::BadInput
+            }
+            Self::Io { .. } => ErrorKind::Failed,
+            Self::Generate(e) => e.kind(),
+            Self::Manifest(e) => e.kind(),
+            Self::Train(e) => e.kind(),
+            Self::Dataset(e) => e.kind(),
+            Self::RunDir(e) => e.kind(),
+            Self::Eval(e) => e.kind(),
         }
     }
 }

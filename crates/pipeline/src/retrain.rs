@@ -205,7 +205,7 @@ pub fn retrain_cycle(opts: &RetrainOptions) -> Result<CycleOutcome, PipelineErro
         }
         _ => {
             let start = match &best_dir {
-                Some(d) => lodestar_trainer::CheckpointMeta::load(d)?.step,
+                Some(d) => lodestar_trainer::CheckpointMeta::load(d).map_err(lodestar_trainer::TrainError::from)?.step,
                 None => 0,
             };
             let mut train_opts = train_options(c, &r.run, &checkpoints, best_dir.is_none(), false)?;

@@ -89,6 +89,13 @@ pub struct OptimumTooCostly {
     pub limit: u64,
 }
 
+impl lodestar_world::Classify for OptimumTooCostly {
+    /// The map is too hard for the budget, not wrong: another planner answers it.
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::Failed
+    }
+}
+
 /// Work units per probe of [`probed_blocked`] (a cell lookup at a scattered address).
 pub const PROBE_WORK: u64 = 4;
 

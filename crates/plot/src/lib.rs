@@ -16,6 +16,13 @@ pub struct PlotError {
     pub message: String,
 }
 
+impl lodestar_world::Classify for PlotError {
+    /// A picture that could not be drawn or written: the data behind it is fine.
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::Failed
+    }
+}
+
 const FONT: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
 
 fn register_font() {

@@ -25,15 +25,16 @@ pub enum DatasetError {
     Invalid { location: String, field: &'static str, message: String },
 }
 
-impl DatasetError {
-    /// The data fails verification: reading it again will not help.
-    pub fn is_bad_data(&self) -> bool {
-        matches!(self, Self::Corrupt { .. } | Self::Shard(_))
-    }
-
-    /// The dataset can never be read as asked (a bad manifest or field): do not retry.
-    pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Invalid { .. } | Self::Manifest(_))
+impl lodestar_world::Classify for DatasetError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
+        match self {
+            // The data fails verification: reading it again will not help.
+            Self::Corrupt { .. } | Self::Shard(_) => ErrorKind::BadData,
+            // The dataset can never be read as asked (a bad manifest or field): do not retry.
+            Self::Invalid { .. } | Self::Manifest(_) => ErrorKind::BadInput,
+            Self::Io { .. } => ErrorKind::Failed,
+        }
     }
 }
 

@@ -43,3 +43,21 @@ impl ShardError {
         Self::Mcap { shard: shard.to_owned(), source }
     }
 }
+
+impl lodestar_world::Classify for SampleError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadData
+    }
+}
+
+impl lodestar_world::Classify for ShardError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
+        match self {
+            Self::Io { .. } => ErrorKind::Failed,
+            // The writer's own misuse, not the data's.
+            Self::OutOfOrder { .. } => ErrorKind::Failed,
+            _ => ErrorKind::BadData,
+        }
+    }
+}

@@ -434,3 +434,15 @@ pub fn verify_store(store: &dyn DatasetStore) -> DatasetReport {
     report.shards.sort_by_key(|s| parse_shard_file_name(&s.file));
     report
 }
+
+impl lodestar_world::Classify for ManifestError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
+        match self {
+            // A dataset still being written is complete once its shards are.
+            Self::Io { .. } | Self::Incomplete { .. } | Self::Empty { .. } => ErrorKind::Failed,
+            Self::Invalid { .. } | Self::Inconsistent { .. } => ErrorKind::BadData,
+            Self::Shard(e) => lodestar_world::Classify::kind(e),
+        }
+    }
+}

@@ -288,6 +288,12 @@ impl TrainingConfig {
     }
 }
 
+impl lodestar_checkpoint::Checked for TrainingConfig {
+    fn check(&self) -> Result<(), String> {
+        TrainingConfig::check(self).map_err(|(key, value, expected)| format!("`{key}` = {value}: expected {expected}"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,8 +12,10 @@ pub mod metrics;
 pub mod optim;
 pub mod remote;
 pub mod run_dir;
+mod start;
 pub mod tensorboard;
 pub mod train;
+mod validate;
 
 pub use config::{DeviceName, LrSchedule, TrainingConfig};
 pub use loader::{Batch, Loader, LoaderError, LoaderOptions, Position, Split, epoch_plan};
@@ -21,6 +23,5 @@ pub use metrics::{MetricsLog, Record, TrainRecord, ValRecord, predictions_sheet}
 pub use optim::Adam;
 pub use remote::{RemoteError, RemoteRun, fetch_checkpoint};
 pub use run_dir::{RunDir, RunDirError, parse_step_name, step_name};
-pub use train::{
-    CheckpointMeta, DatasetRef, TrainError, TrainOptions, TrainSummary, Validation, open_device, train, validate,
-};
+pub use train::{CheckpointMeta, TrainError, TrainOptions, TrainSummary, open_device, train};
+pub use validate::{Validation, validate};

@@ -32,19 +32,13 @@ pub enum LoaderError {
     NoTrainingSamples { location: String },
 }
 
-impl LoaderError {
-    /// The data fails verification: reading it again will not help.
-    pub fn is_bad_data(&self) -> bool {
-        matches!(self, Self::Dataset(d) if d.is_bad_data())
-    }
-
-    /// The dataset or its settings can never work (a bad manifest or field, no training
-    /// sample): do not retry.
-    pub fn is_bad_input(&self) -> bool {
+impl lodestar_world::Classify for LoaderError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
         match self {
-            Self::Dataset(d) => d.is_bad_input(),
-            Self::Invalid { .. } | Self::NoTrainingSamples { .. } => true,
-            Self::Io { .. } => false,
+            Self::Dataset(d) => d.kind(),
+            // Settings that can never work (a bad field, no training sample): do not retry.
+            Self::Invalid { .. } | Self::NoTrainingSamples { .. } => lodestar_world::ErrorKind::BadInput,
+            Self::Io { .. } => lodestar_world::ErrorKind::Failed,
         }
     }
 }

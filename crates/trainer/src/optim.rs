@@ -2,8 +2,13 @@
 //! private: exact resume needs them saved and restored. The update is Candle's `AdamW` with
 //! weight decay 0: `θ ← θ − lr · m̂ / (√v̂ + ε)`.
 
+use crate::config::TrainingConfig;
+use crate::train::TrainError;
+use candle_core::Device;
 use candle_core::{Result, Tensor, Var};
+use lodestar_gan::{Gan, named_trainable};
 use std::collections::HashMap;
+use std::path::Path;
 
 /// Adam over named variables, with its moments and step count.
 #[derive(Debug)]
@@ -85,6 +90,51 @@ impl Adam {
             }
         }
         self.step = step;
+        Ok(())
+    }
+}
+
+/// The Adam optimisers of the three networks, saved to and restored from one safetensors file
+/// with their step counts.
+pub(crate) struct Optimisers {
+    pub(crate) g: Adam,
+    pub(crate) m: Adam,
+    pub(crate) p: Adam,
+}
+
+impl Optimisers {
+    pub(crate) fn new(gan: &Gan, t: &TrainingConfig) -> candle_core::Result<Self> {
+        let adam = |vars| Adam::new(named_trainable(vars), t.beta1, t.beta2, t.eps);
+        Ok(Self { g: adam(&gan.generator.vars)?, m: adam(&gan.d_map.vars)?, p: adam(&gan.d_point.vars)? })
+    }
+
+    pub(crate) fn save(&self, path: &Path) -> std::result::Result<(), String> {
+        let mut named = self.g.state("generator");
+        named.extend(self.m.state("d_map"));
+        named.extend(self.p.state("d_point"));
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        let meta = HashMap::from([
+            ("generator_step".to_owned(), self.g.step_count().to_string()),
+            ("d_map_step".to_owned(), self.m.step_count().to_string()),
+            ("d_point_step".to_owned(), self.p.step_count().to_string()),
+        ]);
+        let bytes = safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
+            .map_err(|e| e.to_string())?;
+        let bytes = lodestar_gan::checkpoint::canonical_header(bytes);
+        lodestar_world::atomic_write(path, &bytes).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    pub(crate) fn load(
+        &mut self,
+        path: &Path,
+        steps: [u64; 3],
+        device: &Device,
+    ) -> std::result::Result<(), TrainError> {
+        let meta_err = |message: String| TrainError::Meta { path: path.to_owned(), message };
+        let tensors = candle_core::safetensors::load(path, device).map_err(|e| meta_err(e.to_string()))?;
+        self.g.restore("generator", &tensors, steps[0]).map_err(meta_err)?;
+        self.m.restore("d_map", &tensors, steps[1]).map_err(meta_err)?;
+        self.p.restore("d_point", &tensors, steps[2]).map_err(meta_err)?;
         Ok(())
     }
 }

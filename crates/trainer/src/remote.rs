@@ -38,9 +38,12 @@ pub enum RemoteError {
     NotACheckpoint { location: String },
 }
 
-impl RemoteError {
-    pub fn is_bad_input(&self) -> bool {
-        !matches!(self, Self::Io { .. })
+impl lodestar_world::Classify for RemoteError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        match self {
+            Self::Io { .. } => lodestar_world::ErrorKind::Failed,
+            _ => lodestar_world::ErrorKind::BadInput,
+        }
     }
 }
 

@@ -217,6 +217,16 @@ pub(crate) fn fault_point(point: &str, step: u64) {
 #[inline(always)]
 pub(crate) fn fault_point(_point: &str, _step: u64) {}
 
+impl lodestar_world::Classify for RunDirError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        match self {
+            Self::BadName(_) => lodestar_world::ErrorKind::BadInput,
+            Self::Layout(e) => e.kind(),
+            Self::Io { .. } | Self::Locked { .. } => lodestar_world::ErrorKind::Failed,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

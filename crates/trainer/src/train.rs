@@ -2,21 +2,20 @@
 //! the dynamic weighting, Adam per network, validation IoU, checkpoints, metrics.
 
 use crate::config::{DeviceName, TrainingConfig};
-use crate::loader::{Batch, Item, Loader, LoaderError, LoaderOptions, Position, Split, assemble, validation_items};
-use crate::metrics::{MetricsLog, TrainRecord, ValRecord, predictions_sheet};
-use crate::optim::Adam;
+use crate::loader::{Batch, Item, Loader, LoaderError, LoaderOptions, Position, Split, validation_items};
+use crate::metrics::{MetricsLog, TrainRecord};
+use crate::optim::Optimisers;
 use crate::remote::{RemoteError, RemoteRun};
 use crate::run_dir::{RunDir, RunDirError, fault_point, step_name};
+use crate::start::{StartMode, check_resumable, same_model, start_mode};
 use crate::tensorboard::wall_time;
+use crate::validate::{validate, validation_record};
 use candle_core::{Device, Tensor};
-use lodestar_checkpoint::{META, OPTIMIZER};
-use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss, named_trainable};
+use lodestar_checkpoint::{DatasetRef, META, META_FORMAT, OPTIMIZER};
+use lodestar_gan::{Gan, ModelConfig, discriminator_loss, dynamic_weights, generator_loss};
 use lodestar_shards::Dataset;
-use lodestar_world::RegionMask;
-use lodestar_world::raster::MODEL_SIZE;
-use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use serde::Serialize;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -35,6 +34,8 @@ pub enum TrainError {
     CheckpointWrite { path: PathBuf, message: String },
     #[error("{path}: {message}")]
     Meta { path: PathBuf, message: String },
+    #[error(transparent)]
+    MetaFile(#[from] lodestar_checkpoint::MetaError),
     #[error(
         "{path}: `{field}` differs from this run's checkpoint (checkpoint {found}, now {expected}); resume with the same settings or start another --run"
     )]
@@ -55,82 +56,33 @@ pub enum TrainError {
     Candle(#[from] candle_core::Error),
 }
 
-impl TrainError {
-    /// Stopped on request with a checkpoint: running again (with `--resume`) continues.
-    pub fn is_temporary(&self) -> bool {
-        matches!(self, Self::Stopped { .. })
-    }
-
-    /// The dataset fails verification.
-    pub fn is_bad_data(&self) -> bool {
-        matches!(self, Self::Loader(l) if l.is_bad_data())
-    }
-
-    /// Settings, names or checkpoints that no retry can fix.
-    pub fn is_bad_input(&self) -> bool {
+impl lodestar_world::Classify for TrainError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        use lodestar_world::ErrorKind;
         match self {
-            Self::Loader(l) => l.is_bad_input(),
-            Self::Mismatch { .. } | Self::FineTuneMismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => true,
-            Self::RunDir(r) => {
-                matches!(
-                    r,
-                    RunDirError::BadName(_) | RunDirError::Layout(lodestar_checkpoint::LayoutError::BadPointer { .. })
-                )
+            // Stopped on request with a checkpoint: running again (with `--resume`) continues.
+            Self::Stopped { .. } => ErrorKind::Temporary,
+            Self::Loader(e) => e.kind(),
+            Self::RunDir(e) => e.kind(),
+            Self::Remote(e) => e.kind(),
+            Self::MetaFile(e) => e.kind(),
+            // Settings, names or checkpoints that no retry can fix.
+            Self::Mismatch { .. } | Self::FineTuneMismatch { .. } | Self::Exists { .. } | Self::Meta { .. } => {
+                ErrorKind::BadInput
             }
-            Self::Remote(r) => r.is_bad_input(),
-            _ => false,
+            // Loading and writing weights both end here; a write may succeed on a retry.
+            Self::Checkpoint(_)
+            | Self::CheckpointWrite { .. }
+            | Self::NonFinite { .. }
+            | Self::Io { .. }
+            | Self::Candle(_) => ErrorKind::Failed,
         }
     }
 }
 
-/// `meta.json` of a checkpoint.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct CheckpointMeta {
-    pub format_version: u32,
-    pub run: String,
-    pub step: u64,
-    /// The loader's position after the last batch this checkpoint has seen.
-    pub position: Position,
-    pub seed: u64,
-    /// The trainer draws all randomness from counters (seed, epoch, cursor), so the position is
-    /// the whole RNG state.
-    pub rng: String,
-    pub model: ModelConfig,
-    pub training: TrainingConfig,
-    /// The effective pipeline config and its hash.
-    pub config: serde_json::Value,
-    pub config_hash: String,
-    pub dataset: DatasetRef,
-    /// Adam steps of (generator, d_map, d_point).
-    pub optimizer_steps: [u64; 3],
-    pub metrics: serde_json::Value,
-}
-
-/// Which dataset a checkpoint was trained on.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DatasetRef {
-    pub id: String,
-    pub manifest_digest: String,
-    pub total_samples: u64,
-}
-
-pub const META_FORMAT: u32 = 1;
-
-impl CheckpointMeta {
-    pub fn load(dir: &Path) -> Result<Self, TrainError> {
-        let path = dir.join(META);
-        let bytes = std::fs::read(&path).map_err(|source| TrainError::Io { path: path.clone(), source })?;
-        let meta: Self = serde_json::from_slice(&bytes)
-            .map_err(|e| TrainError::Meta { path: path.clone(), message: e.to_string() })?;
-        // Inference uses these as given (a point radius of 3·10⁶ once looped for minutes): the
-        // config's bounds hold for a checkpoint's copy too.
-        meta.model.check().map_err(|(key, value, expected)| TrainError::Meta {
-            path,
-            message: format!("`{key}` = {value}: expected {expected}"),
-        })?;
-        Ok(meta)
-    }
-}
+/// `meta.json` of a checkpoint, with the trainer's parts typed (the schema is the checkpoint
+/// crate's, one for every reader).
+pub type CheckpointMeta = lodestar_checkpoint::Meta<ModelConfig, TrainingConfig, Position>;
 
 /// What a run is and where it goes.
 #[derive(Debug, Clone)]
@@ -191,81 +143,6 @@ pub fn open_device(name: DeviceName) -> Result<Device, String> {
             }
         }
     }
-}
-
-struct Optimisers {
-    g: Adam,
-    m: Adam,
-    p: Adam,
-}
-
-impl Optimisers {
-    fn new(gan: &Gan, t: &TrainingConfig) -> candle_core::Result<Self> {
-        let adam = |vars| Adam::new(named_trainable(vars), t.beta1, t.beta2, t.eps);
-        Ok(Self { g: adam(&gan.generator.vars)?, m: adam(&gan.d_map.vars)?, p: adam(&gan.d_point.vars)? })
-    }
-
-    fn save(&self, path: &Path) -> Result<(), String> {
-        let mut named = self.g.state("generator");
-        named.extend(self.m.state("d_map"));
-        named.extend(self.p.state("d_point"));
-        named.sort_by(|a, b| a.0.cmp(&b.0));
-        let meta = HashMap::from([
-            ("generator_step".to_owned(), self.g.step_count().to_string()),
-            ("d_map_step".to_owned(), self.m.step_count().to_string()),
-            ("d_point_step".to_owned(), self.p.step_count().to_string()),
-        ]);
-        let bytes = safetensors::serialize(named.iter().map(|(n, t)| (n.as_str(), t)), Some(meta))
-            .map_err(|e| e.to_string())?;
-        let bytes = lodestar_gan::checkpoint::canonical_header(bytes);
-        lodestar_world::atomic_write(path, &bytes).map_err(|e| format!("{}: {e}", path.display()))
-    }
-
-    fn load(&mut self, path: &Path, steps: [u64; 3], device: &Device) -> Result<(), TrainError> {
-        let meta_err = |message: String| TrainError::Meta { path: path.to_owned(), message };
-        let tensors = candle_core::safetensors::load(path, device).map_err(|e| meta_err(e.to_string()))?;
-        self.g.restore("generator", &tensors, steps[0]).map_err(meta_err)?;
-        self.m.restore("d_map", &tensors, steps[1]).map_err(meta_err)?;
-        self.p.restore("d_point", &tensors, steps[2]).map_err(meta_err)?;
-        Ok(())
-    }
-}
-
-/// A validation pass: mean IoU and Dice of the generator's thresholded predictions on held-out
-/// items, and the first predictions for the sheet.
-#[derive(Debug, Clone)]
-pub struct Validation {
-    pub iou: f64,
-    pub dice: f64,
-    pub examples: Vec<RegionMask>,
-}
-
-/// How many predictions a validation keeps for its sheet.
-const SHEET_ROWS: usize = 6;
-
-/// Validates the generator on held-out items.
-pub fn validate(gan: &Gan, items: &[Item], model: &ModelConfig, device: &Device) -> Result<Validation, TrainError> {
-    if items.is_empty() {
-        return Ok(Validation { iou: f64::NAN, dice: f64::NAN, examples: Vec::new() });
-    }
-    let s = MODEL_SIZE as usize;
-    let (mut iou, mut dice, mut examples) = (0.0, 0.0, Vec::new());
-    for chunk in items.chunks(32) {
-        let b = assemble(chunk, model.point_radius, Position::default(), 0);
-        let [map, point, noise, _] = b.tensors(device)?;
-        let out = gan.generator.model.infer(&map, &point, &noise)?;
-        let out = out.flatten_all()?.to_device(&Device::Cpu)?.to_vec1::<f32>()?;
-        for (i, item) in chunk.iter().enumerate() {
-            let pred =
-                RegionMask::from_model_image(&out[i * 3 * s * s..(i + 1) * 3 * s * s], MODEL_SIZE, model.threshold);
-            iou += pred.iou(&item.region);
-            dice += pred.dice(&item.region);
-            if examples.len() < SHEET_ROWS {
-                examples.push(pred);
-            }
-        }
-    }
-    Ok(Validation { iou: iou / items.len() as f64, dice: dice / items.len() as f64, examples })
 }
 
 fn scalar(t: &Tensor) -> candle_core::Result<f64> {
@@ -356,39 +233,6 @@ struct Trainer<'a> {
     bar: indicatif::ProgressBar,
 }
 
-/// How a run starts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum StartMode<'p> {
-    /// A new run with freshly initialised networks.
-    Fresh,
-    /// A new run from `training.init_from`'s weights (a fine-tune).
-    FineTune(&'p Path),
-    /// The weights, optimiser and step of another checkpoint (`TrainOptions::warm_start`, the
-    /// retrain cycle's); later checkpoints of the run are replaced as training reaches them.
-    WarmStart(&'p Path),
-    /// `--resume`: the run's own latest checkpoint, trajectory and all.
-    Resume(&'p Path),
-    /// The run has checkpoints and nothing asked to resume it: refused.
-    Exists(&'p Path),
-}
-
-/// The start a run's options and its `latest` checkpoint call for: a warm start whatever the run
-/// holds; else the run's own checkpoints, resumed or refused; else a fine-tune or a fresh start.
-fn start_mode<'p>(
-    warm_start: Option<&'p Path>,
-    init_from: Option<&'p Path>,
-    latest: Option<&'p Path>,
-    resume: bool,
-) -> StartMode<'p> {
-    match (warm_start, latest, init_from) {
-        (Some(dir), _, _) => StartMode::WarmStart(dir),
-        (None, Some(dir), _) if resume => StartMode::Resume(dir),
-        (None, Some(dir), _) => StartMode::Exists(dir),
-        (None, None, Some(dir)) => StartMode::FineTune(dir),
-        (None, None, None) => StartMode::Fresh,
-    }
-}
-
 impl<'a> Trainer<'a> {
     /// Opens the run and restores its state: a warm start (`opts.warm_start`), a fine-tune from
     /// `training.init_from`'s weights, a resume from `latest`, or a fresh start (which is
@@ -413,36 +257,10 @@ impl<'a> Trainer<'a> {
         let mut optim = Optimisers::new(&gan, t)?;
         let mut position = Position::default();
         let mut step = 0u64;
-        // A warm start needs the same network and inputs; the read-out (threshold, repair) is
-        // the new run's own. A fine-tune may also change what the condition image shows (a
-        // point model's weights start a pose model: the same layers, new marks to learn).
-        let network = |m: &ModelConfig, fine_tune: bool| {
-            let mut v = serde_json::to_value(m).expect("ser");
-            if let Some(o) = v.as_object_mut() {
-                o.remove("threshold");
-                o.remove("repair");
-                if fine_tune {
-                    o.remove("conditioning");
-                }
-            }
-            v
-        };
-        let same_model = |dir: &Path, meta: &CheckpointMeta, fine_tune: bool| {
-            let (was, now) = (network(&meta.model, fine_tune), network(&opts.model, fine_tune));
-            match diff("model", &was, &now) {
-                Some((field, found, expected)) if fine_tune => {
-                    Err(TrainError::FineTuneMismatch { path: dir.join(META), field, found, expected })
-                }
-                Some((field, found, expected)) => {
-                    Err(TrainError::Mismatch { path: dir.join(META), field, found, expected })
-                }
-                None => Ok(()),
-            }
-        };
         match start_mode(opts.warm_start.as_deref(), t.init_from.as_deref(), latest.as_deref(), opts.resume) {
             StartMode::WarmStart(dir) => {
                 let meta = CheckpointMeta::load(dir)?;
-                same_model(dir, &meta, false)?;
+                same_model(dir, &meta, &opts.model, false)?;
                 gan.load(dir)?;
                 optim.load(&dir.join(OPTIMIZER), meta.optimizer_steps, device)?;
                 step = meta.step;
@@ -452,7 +270,7 @@ impl<'a> Trainer<'a> {
                 // The weights only (a shipped model has no optimiser moments), and the run counts
                 // its own steps from 0.
                 let meta = CheckpointMeta::load(dir)?;
-                same_model(dir, &meta, true)?;
+                same_model(dir, &meta, &opts.model, true)?;
                 gan.load(dir)?;
                 tracing::info!(checkpoint = %dir.display(), from_step = meta.step, "fine-tuning on {}", dataset.location());
             }
@@ -755,12 +573,6 @@ impl<'a> Trainer<'a> {
     }
 }
 
-/// A validation's metrics line and predictions sheet.
-fn validation_record(step: u64, v: &Validation, items: &[Item]) -> (ValRecord, image::RgbImage) {
-    let record = ValRecord { step, wall_time: wall_time(), iou: v.iou, dice: v.dice, samples: items.len() };
-    (record, predictions_sheet(items, &v.examples))
-}
-
 /// Trains (or resumes) a run on a dataset.
 pub fn train(dataset: Arc<Dataset>, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
     let t = &opts.training;
@@ -796,50 +608,6 @@ fn non_finite(step: u64, what: &'static str, value: f64, last_good: &Option<Stri
     TrainError::NonFinite { step, what, value, last_good: last_good.clone().unwrap_or_else(|| "none yet".into()) }
 }
 
-/// Refuses to resume with settings that would change the trajectory, naming the first field.
-fn check_resumable(
-    meta: &CheckpointMeta,
-    dir: &Path,
-    opts: &TrainOptions,
-    dataset: &Dataset,
-) -> Result<(), TrainError> {
-    let path = dir.join(META);
-    let mismatch = |field: String, found: String, expected: String| TrainError::Mismatch {
-        path: path.clone(),
-        field,
-        found,
-        expected,
-    };
-    if meta.format_version != META_FORMAT {
-        return Err(mismatch("format_version".into(), meta.format_version.to_string(), META_FORMAT.to_string()));
-    }
-    let (was, now) = (serde_json::to_value(&meta.model).expect("ser"), serde_json::to_value(&opts.model).expect("ser"));
-    diff("model", &was, &now).map_or(Ok(()), |(f, a, b)| Err(mismatch(f, a, b)))?;
-    let json = |t: &TrainingConfig| serde_json::to_value(t.trajectory()).expect("config serialises");
-    let (was, now) = (json(&meta.training), json(&opts.training));
-    diff("training", &was, &now).map_or(Ok(()), |(f, a, b)| Err(mismatch(f, a, b)))?;
-    if meta.dataset.manifest_digest != dataset.digest() {
-        return Err(mismatch(
-            "dataset.manifest_digest".into(),
-            meta.dataset.manifest_digest.clone(),
-            format!("{} ({})", dataset.digest(), dataset.location()),
-        ));
-    }
-    Ok(())
-}
-
-/// The first differing key of two JSON objects, as `section.key`.
-fn diff(section: &str, a: &serde_json::Value, b: &serde_json::Value) -> Option<(String, String, String)> {
-    let (a, b) = (a.as_object()?, b.as_object()?);
-    let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
-    keys.sort();
-    keys.dedup();
-    keys.into_iter().find_map(|k| {
-        let (x, y) = (a.get(k).cloned().unwrap_or_default(), b.get(k).cloned().unwrap_or_default());
-        (x != y).then(|| (format!("{section}.{k}"), x.to_string(), y.to_string()))
-    })
-}
-
 fn progress_bar(show: bool, start: u64, total: u64) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
@@ -851,32 +619,4 @@ fn progress_bar(show: bool, start: u64, total: u64) -> indicatif::ProgressBar {
     );
     bar.set_position(start);
     bar
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_start_follows_the_options_and_the_run() {
-        let (warm, init, latest) = (Path::new("warm"), Path::new("init"), Path::new("run/step-000004"));
-        // A warm start wins, whatever the run holds or asks for.
-        for run_latest in [None, Some(latest)] {
-            for resume in [false, true] {
-                for init_from in [None, Some(init)] {
-                    assert_eq!(start_mode(Some(warm), init_from, run_latest, resume), StartMode::WarmStart(warm));
-                }
-            }
-        }
-        // A run with checkpoints resumes only when asked to, whatever `init_from` says.
-        for init_from in [None, Some(init)] {
-            assert_eq!(start_mode(None, init_from, Some(latest), true), StartMode::Resume(latest));
-            assert_eq!(start_mode(None, init_from, Some(latest), false), StartMode::Exists(latest));
-        }
-        // A new run, with `--resume` or without, fine-tunes `init_from` or starts fresh.
-        for resume in [false, true] {
-            assert_eq!(start_mode(None, Some(init), None, resume), StartMode::FineTune(init));
-            assert_eq!(start_mode(None, None, None, resume), StartMode::Fresh);
-        }
-    }
 }

@@ -379,6 +379,13 @@ pub fn resize(grid: &Grid, width: u32, height: u32, rule: ResizeRule) -> Grid {
     out
 }
 
+impl crate::Classify for MapError {
+    /// A map the user named: reading it again gives the same answer.
+    fn kind(&self) -> crate::ErrorKind {
+        crate::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,6 +5,7 @@
 //! This crate owns geometry and pictures of the world. It must not plan paths and must not know
 //! about shard files or models.
 
+pub mod error_kind;
 pub mod families;
 pub mod geometry;
 pub mod grid;
@@ -15,6 +16,7 @@ pub mod repair;
 pub mod rng;
 pub mod tasks;
 
+pub use error_kind::{Classify, ErrorKind};
 pub use families::{FamilyMix, MapFamily};
 pub use geometry::{Point, Pose, normalize_angle};
 pub use grid::{Components, DEFAULT_SIZE, Grid};

@@ -84,6 +84,13 @@ pub fn sample_tasks(grid: &Grid, opts: &TaskOptions, rng: &mut impl Rng) -> Resu
     Ok(tasks)
 }
 
+impl crate::Classify for TaskError {
+    /// The map or the task settings cannot give the tasks asked for.
+    fn kind(&self) -> crate::ErrorKind {
+        crate::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -65,8 +65,7 @@ fn sets_of<S>(
     dataset: impl Fn(&str, SharedStore) -> anyhow::Result<S>,
     mut maps: impl FnMut(&str, &Path, &[S]) -> anyhow::Result<S>,
 ) -> anyhow::Result<Vec<S>> {
-    let open =
-        |name: &str, loc: &str| dataset(name, Dest::parse(loc).map_err(|e| bad_input(e.to_string()))?.into_shared());
+    let open = |name: &str, loc: &str| dataset(name, Dest::parse(loc)?.into_shared());
     let mut sets = vec![open("test", data)?];
     for (i, loc) in unseen.iter().enumerate() {
         let name = if unseen.len() == 1 { "unseen".to_owned() } else { format!("unseen{}", i + 1) };
@@ -133,7 +132,7 @@ fn default_leaderboard(source: &CheckpointSource, out: &Path) -> PathBuf {
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?.evaluation;
+    let mut config = Config::load(a.config.as_deref())?.evaluation;
     config.runs = a.runs.unwrap_or(config.runs);
     config.rrt_star_tasks = a.rrt_star_tasks.unwrap_or(config.rrt_star_tasks);
     config.max_tasks = a.max_tasks.unwrap_or(config.max_tasks);
@@ -170,7 +169,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let out = match &source.url {
             None => ck.join("eval"),
             Some(_) => {
-                let meta = lodestar_gan::ModelMeta::load(ck).map_err(|e| bad_input(e.to_string()))?;
+                let meta = lodestar_gan::ModelMeta::load_if_present(ck)?;
                 let name = meta.map_or_else(|| "checkpoint".to_owned(), |m| format!("{}-{}", m.run, step_name(m.step)));
                 PathBuf::from("eval").join(name)
             }
@@ -185,7 +184,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             label: source.url.clone(),
         };
         let shown = source.url.clone().unwrap_or_else(|| ck.display().to_string());
-        let meta = lodestar_gan::ModelMeta::load(ck).map_err(|e| bad_input(e.to_string()))?;
+        let meta = lodestar_gan::ModelMeta::load_if_present(ck)?;
         if let Some(meta) = meta.filter(|m| m.model.conditioning == lodestar_gan::Conditioning::Pose) {
             let sets = car_eval_sets(&a.data, &a.data_unseen, &config, &meta)?;
             let opts = CarEvalOptions {

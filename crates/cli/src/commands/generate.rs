@@ -69,7 +69,7 @@ fn shard_index(arg: Option<&str>, jobs: Option<usize>) -> anyhow::Result<Option<
 }
 
 pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
-    let mut config = Config::load(a.config.as_deref()).map_err(|e| bad_input(e.to_string()))?;
+    let mut config = Config::load(a.config.as_deref())?;
     if a.eval_set {
         config.dataset.seed = lodestar_pipeline::retrain::eval_seed(config.dataset.seed);
         config.dataset.num_shards = config.evaluation.eval_shards;
@@ -81,8 +81,8 @@ pub fn run(a: GenerateArgs) -> anyhow::Result<()> {
         config.dataset.seed = s;
     }
     let text = toml::to_string(&config)?;
-    config = Config::from_toml(&text, "the config with its overrides").map_err(|e| bad_input(e.to_string()))?;
-    let dest = Dest::parse(&a.out).map_err(|e| bad_input(e.to_string()))?;
+    config = Config::from_toml(&text, "the config with its overrides")?;
+    let dest = Dest::parse(&a.out)?;
     match shard_index(a.shard_index.as_deref(), a.jobs)? {
         Some(index) => {
             let progress = a.worker_progress;

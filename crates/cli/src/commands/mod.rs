@@ -40,7 +40,7 @@ pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource
     if !lodestar_generate::store::is_url(location) {
         return Ok(CheckpointSource { dir: local_checkpoint(Path::new(location))?, url: None, _fetched: None });
     }
-    let dest = lodestar_generate::Dest::parse(location).map_err(|e| bad_input(e.to_string()))?;
+    let dest = lodestar_generate::Dest::parse(location)?;
     let tmp = tempfile::Builder::new().prefix("lodestar-checkpoint-").tempdir()?;
     let step = lodestar_trainer::fetch_checkpoint(dest.store(), tmp.path())?;
     let url = if step.is_empty() { dest.store().locate("") } else { dest.store().locate(&step) };
@@ -51,17 +51,14 @@ pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource
 /// A local checkpoint folder. A run's folder (no `meta.json`, a `latest` pointer) stands for the
 /// checkpoint `latest` names, as a run's URL does ([`lodestar_checkpoint::resolve`]).
 fn local_checkpoint(dir: &Path) -> anyhow::Result<PathBuf> {
-    lodestar_checkpoint::resolve(dir).map_err(|e| match e {
-        e @ lodestar_checkpoint::LayoutError::BadPointer { .. } => bad_input(e.to_string()),
-        e => e.into(),
-    })
+    Ok(lodestar_checkpoint::resolve(dir)?)
 }
 
 /// Loads a config (the embedded default for `None`) and resolves its paths once: a relative
 /// `training.init_from` is looked up in the current directory, then in the source tree, so the
 /// embedded default's shipped model is found from anywhere on the machine that built lodestar.
 pub(crate) fn load_config(path: Option<&Path>) -> anyhow::Result<Config> {
-    let mut config = Config::load(path).map_err(|e| bad_input(e.to_string()))?;
+    let mut config = Config::load(path)?;
     if let Some(init) = config.training.init_from.take() {
         let candidates: Vec<PathBuf> = if init.is_absolute() {
             vec![init.clone()]

@@ -217,7 +217,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
             "--planner exact takes no --region or --checkpoint: drop them, or pick heuristic-informed-rrt-star",
         ));
     }
-    let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
+    let grid = load_map(&a.map, PngImport { threshold: a.threshold })?;
     let checker = CollisionChecker::new(&grid);
     check_point(&grid, &checker, start, "start", &a.map)?;
     check_point(&grid, &checker, goal, "goal", &a.map)?;
@@ -281,7 +281,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         (plan_point(&checker, &query, &mut rng), None)
     } else {
         let region = match (&a.region, &a.checkpoint) {
-            (Some(path), _) => Guide::Given(load_region_png(path).map_err(|e| bad_input(e.to_string()))?),
+            (Some(path), _) => Guide::Given(load_region_png(path)?),
             (None, Some(location)) => Guide::Predicted(super::open_checkpoint(location)?),
             (None, None) if planner.heuristic() => {
                 return Err(bad_input(format!("--planner {} needs --region FILE or --checkpoint DIR", planner.name())));
@@ -352,7 +352,7 @@ fn predict_region(
     seed: u64,
 ) -> anyhow::Result<(RegionMask, Vec<u32>, f64)> {
     let clock = std::time::Instant::now();
-    let predictor = lodestar_gan::RegionPredictor::load(dir).map_err(|e| bad_input(e.to_string()))?;
+    let predictor = lodestar_gan::RegionPredictor::load(dir)?;
     if predictor.conditioning == lodestar_gan::Conditioning::Pose {
         return Err(bad_input(format!(
             "--checkpoint {}: a car's model (model.conditioning = \"pose\"): plan with --robot car and X,Y,θ poses",

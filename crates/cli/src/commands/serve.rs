@@ -223,7 +223,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
     }
     let mut maps = BTreeMap::new();
     for (name, file) in named {
-        let grid = load_map(&file, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
+        let grid = load_map(&file, PngImport { threshold: a.threshold })?;
         let cells = grid.width() as u64 * grid.height() as u64;
         if cells > a.max_map_cells {
             return Err(bad_input(format!(
@@ -247,7 +247,7 @@ pub fn run(a: ServeArgs) -> anyhow::Result<()> {
             .filter(|(n, f)| !n.is_empty() && !f.is_empty())
             .ok_or_else(|| bad_input(format!("--model {m:?}: expected NAME=DIR")))?;
         let source = super::open_checkpoint(location)?;
-        let predictor = RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
+        let predictor = RegionPredictor::load(&source.dir)?;
         models.insert(name.to_owned(), Arc::new(predictor));
     }
     let workers =

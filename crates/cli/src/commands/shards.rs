@@ -1,6 +1,6 @@
 //! `lodestar shards inspect|verify|export|index`: look into datasets and check them.
 
-use crate::exit::{VerifyFailed, bad_input};
+use crate::exit::{bad_input, verify_failed};
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use lodestar_generate::store::is_url;
@@ -51,7 +51,7 @@ pub fn run(cmd: ShardsCommand) -> anyhow::Result<()> {
         ShardsCommand::Verify { dir } => verify(&dir),
         ShardsCommand::Export(a) => export(&a),
         ShardsCommand::Index { dir } => {
-            let dest = Dest::parse(&dir).map_err(|e| bad_input(e.to_string()))?;
+            let dest = Dest::parse(&dir)?;
             let manifest = Manifest::build_in(dest.store())?;
             // The manifest job runs after every worker: what killed workers left can go.
             if let Some(local) = dest.local() {
@@ -76,7 +76,7 @@ fn open_shard(location: &str) -> anyhow::Result<ShardReader> {
         .rsplit_once('/')
         .filter(|(_, name)| !name.is_empty())
         .ok_or_else(|| bad_input(format!("{}: expected the URL of a shard object", redact(location))))?;
-    let dest = Dest::parse(parent).map_err(|e| bad_input(e.to_string()))?;
+    let dest = Dest::parse(parent)?;
     let store = dest.store();
     let bytes = store.read(name).with_context(|| store.locate(name))?;
     let bytes = bytes.ok_or_else(|| bad_input(format!("{}: no such object", store.locate(name))))?;
@@ -107,7 +107,7 @@ fn inspect(path: &str) -> anyhow::Result<()> {
     let files: Vec<String> = if is_shard(path) {
         vec![path.to_owned()]
     } else if is_url(path) {
-        let dest = Dest::parse(path).map_err(|e| bad_input(e.to_string()))?;
+        let dest = Dest::parse(path)?;
         print_manifest(Manifest::load_from(dest.store()))?;
         let base = path.trim_end_matches('/');
         shard_names(dest.store())?.into_values().map(|n| format!("{base}/{n}")).collect()
@@ -154,7 +154,7 @@ fn inspect(path: &str) -> anyhow::Result<()> {
 }
 
 fn verify(dir: &str) -> anyhow::Result<()> {
-    let dest = Dest::parse(dir).map_err(|e| bad_input(e.to_string()))?;
+    let dest = Dest::parse(dir)?;
     let report = verify_store(dest.store());
     for p in &report.problems {
         println!("dataset: {p}");
@@ -169,8 +169,7 @@ fn verify(dir: &str) -> anyhow::Result<()> {
         Ok(())
     } else {
         let bad = report.bad_shards().count();
-        Err(VerifyFailed(format!("{}: {bad} bad shards, {} dataset problems", redact(dir), report.problems.len()))
-            .into())
+        Err(verify_failed(format!("{}: {bad} bad shards, {} dataset problems", redact(dir), report.problems.len())))
     }
 }
 

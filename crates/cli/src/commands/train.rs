@@ -63,7 +63,7 @@ pub fn effective_config(args: &TrainArgs) -> anyhow::Result<Config> {
         // The embedded default fine-tunes a shipped model; a preset other than its network
         // cannot load those weights, so `--preset` asks for a fresh network instead.
         if let Some(dir) = t.init_from.clone() {
-            let meta = lodestar_gan::ModelMeta::load(&dir).map_err(|e| bad_input(e.to_string()))?;
+            let meta = lodestar_gan::ModelMeta::load_if_present(&dir)?;
             if let Some(from) = meta.filter(|m| m.model.preset != p) {
                 tracing::warn!(
                     init_from = %dir.display(),
@@ -125,7 +125,7 @@ pub fn train_run(args: &TrainArgs) -> anyhow::Result<lodestar_trainer::TrainSumm
     // A run in an object store is trained in a staging folder that lives as long as the run.
     let (staging, remote) = if is_url(&args.checkpoints) {
         let url = format!("{}/{}", args.checkpoints.trim_end_matches('/'), args.run);
-        let store = Dest::parse(&url).map_err(|e| bad_input(e.to_string()))?.into_shared();
+        let store = Dest::parse(&url)?.into_shared();
         (Some(tempfile::Builder::new().prefix("lodestar-staging-").tempdir()?), Some(RemoteRun::new(store)))
     } else {
         (None, None)

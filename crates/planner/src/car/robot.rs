@@ -119,6 +119,12 @@ impl Car {
     }
 }
 
+impl lodestar_world::Classify for RobotError {
+    fn kind(&self) -> lodestar_world::ErrorKind {
+        lodestar_world::ErrorKind::BadInput
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

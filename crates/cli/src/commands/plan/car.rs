@@ -65,7 +65,7 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
         },
     };
     let (start, goal) = (pose_of(a.start, "start")?, pose_of(a.goal, "goal")?);
-    let grid = load_map(&a.map, PngImport { threshold: a.threshold }).map_err(|e| bad_input(e.to_string()))?;
+    let grid = load_map(&a.map, PngImport { threshold: a.threshold })?;
     let checker = FootprintChecker::new(&grid, car, MOTION_RESOLUTION)
         .map_err(|e| bad_input(format!("--footprint/--turning-radius on {}: {e}", a.map.display())))?;
     for (flag, pose) in [("start", start), ("goal", goal)] {
@@ -98,11 +98,11 @@ pub fn run(a: PlanArgs) -> anyhow::Result<()> {
     // counts it; loading the model (once per process in a service) is reported apart.
     let mut clock = Instant::now();
     let region = match (&a.region, &a.checkpoint) {
-        (Some(file), _) => Some(load_region_png(file).map_err(|e| bad_input(e.to_string()))?),
+        (Some(file), _) => Some(load_region_png(file)?),
         (None, Some(location)) => {
             let source = super::super::open_checkpoint(location)?;
             let load = Instant::now();
-            let predictor = lodestar_gan::RegionPredictor::load(&source.dir).map_err(|e| bad_input(e.to_string()))?;
+            let predictor = lodestar_gan::RegionPredictor::load(&source.dir)?;
             let load_seconds = load.elapsed().as_secs_f64();
             clock = Instant::now();
             let predicted = predictor.predict_poses(&[(&grid, start, goal)], a.seed)?.remove(0);
