@@ -6,8 +6,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-20}
+t0=$SECONDS
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
 targets="shard_reader manifest sample_decoder map_movingai map_ros_yaml map_png region_png"
+# --build-only: install cargo-fuzz and build every target, run nothing (CI does this beside its
+# compiles, so the run that follows starts at once: `cargo fuzz run` finds them up to date).
+if [ "${1:-}" = --build-only ]; then
+    RUSTC_BOOTSTRAP=1 cargo fuzz build -s none
+    echo "cargo-fuzz and the fuzz targets built in $((SECONDS - t0)) s"
+    exit 0
+fi
 for target in $targets; do mkdir -p "fuzz/corpus/$target"; done
 # Seed corpus: a real shard and manifest written by the test suite's generator, and the
 # committed seeds (fixtures and regression inputs) of every target.
