@@ -68,7 +68,7 @@ fn moto() -> Moto {
 }
 
 /// The store at `url`, as the test (not the binary) sees it.
-fn store_at(m: &Moto, url: &str) -> lodestar_generate::Dest {
+fn store_at(m: &Moto, url: &str) -> lodestar_store::Dest {
     let options = [
         ("aws_access_key_id", "testing"),
         ("aws_secret_access_key", "testing"),
@@ -77,7 +77,7 @@ fn store_at(m: &Moto, url: &str) -> lodestar_generate::Dest {
         ("aws_allow_http", "true"),
     ]
     .map(|(k, v)| (k.to_owned(), v.to_owned()));
-    lodestar_generate::Dest::parse_with(url, options).unwrap()
+    lodestar_store::Dest::parse_with(url, options).unwrap()
 }
 
 fn lodestar(m: &Moto) -> Command {
@@ -115,7 +115,7 @@ fn s3_dataset_matches_local_and_create_only_puts_pick_one_winner() {
         assert_eq!(remote, std::fs::read(local.path().join(name)).unwrap(), "{name} differs");
     }
     // A create-only put on an existing shard is refused (moto answers 412).
-    let lodestar_generate::Dest::Object(dir) = &store else { panic!("not an object store") };
+    let lodestar_store::Dest::Object(dir) = &store else { panic!("not an object store") };
     assert_eq!(dir.put_create("shard-00000.mcap", b"junk").unwrap(), Created::AlreadyExists);
     assert_eq!(dir.put_create("scratch.bin", b"a").unwrap(), Created::Created);
 

@@ -66,7 +66,7 @@ fn kind_of(e: &(dyn std::error::Error + 'static)) -> Option<ErrorKind> {
         lodestar_shards::SampleError, lodestar_shards::ShardError, lodestar_shards::ManifestError,
         lodestar_shards::DatasetError,
         lodestar_gan::CheckpointError, lodestar_plot::PlotError,
-        lodestar_generate::store::StoreError, lodestar_generate::CropError, lodestar_generate::GenerateError,
+        lodestar_store::StoreError, lodestar_generate::CropError, lodestar_generate::GenerateError,
         lodestar_generate::PoolError,
         lodestar_trainer::RunDirError, lodestar_trainer::RemoteError, lodestar_trainer::LoaderError,
         lodestar_trainer::TrainError,

@@ -2,7 +2,6 @@
 
 use crate::config::{GenerationSpec, Robot};
 use crate::crops::{CropError, CropSources};
-use crate::store::Dest;
 use lodestar_planner::car::{
     CarBandOptions, CarGroundTruthOptions, FootprintChecker, MOTION_RESOLUTION, car_ground_truth_tasks,
     car_near_optimal_bands, car_upper_bound, sample_car_tasks,
@@ -13,6 +12,7 @@ use lodestar_shards::{
     GenerationParams, NearOptimalRegion, Sample, ShardError, ShardInfo, ShardOptions, ShardReader, ShardWriter,
     shard_file_name,
 };
+use lodestar_store::Dest;
 use lodestar_world::rng::{StreamRng, stream};
 use lodestar_world::{FamilyMix, Grid, Pose, Task, TaskOptions, sample_tasks};
 use rand::Rng;

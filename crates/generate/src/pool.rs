@@ -87,7 +87,7 @@ pub struct Generated {
 /// `retrain` make a dataset on one machine. `opts.out` must name `dest`.
 pub fn generate_dataset(
     spec: &GenerationSpec,
-    dest: &crate::store::Dest,
+    dest: &lodestar_store::Dest,
     opts: PoolOptions,
 ) -> Result<Generated, PoolError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -193,7 +193,7 @@ async fn run_worker(
 /// (outside any async runtime, since object stores block on their own).
 pub async fn run_local(spec: &GenerationSpec, opts: PoolOptions) -> Result<PoolReport, PoolError> {
     let clock = Instant::now();
-    if !crate::store::is_url(&opts.out) {
+    if !lodestar_store::is_url(&opts.out) {
         let dir = Path::new(&opts.out);
         std::fs::create_dir_all(dir).map_err(|source| PoolError::Io { location: opts.out.clone(), source })?;
         remove_stale_temp_files(dir);

@@ -3,10 +3,11 @@
 //! time spent waiting for data per preset, and evaluation wall time per 100 tasks.
 //! `LODESTAR_BENCH_PRESETS=tiny,small` picks presets; `LODESTAR_BENCH_STEPS` the steps timed.
 
-use lodestar_generate::{Dest, generate_shard};
+use lodestar_generate::generate_shard;
 use lodestar_pipeline::Config;
 use lodestar_shards::{Dataset, SharedStore};
 use lodestar_shards::{LocalDir, Manifest};
+use lodestar_store::Dest;
 use lodestar_trainer::{Loader, LoaderOptions, Position, Split, train};
 use std::sync::Arc;
 use std::time::Instant;

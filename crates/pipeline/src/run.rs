@@ -11,8 +11,9 @@ use lodestar_evaluator::{
     CarEvalOptions, CarReport, EvalReport, car_set_from_dataset, evaluate_car_unless_done, evaluate_unless_done,
     from_dataset,
 };
-use lodestar_generate::{Dest, Generated};
+use lodestar_generate::Generated;
 use lodestar_shards::{Dataset, LocalDir, SharedStore};
+use lodestar_store::Dest;
 use lodestar_trainer::TrainSummary;
 use std::path::PathBuf;
 use std::sync::Arc;

@@ -5,7 +5,8 @@
 use crate::config::Config;
 use crate::error::PipelineError;
 use lodestar_evaluator::EvalOptions;
-use lodestar_generate::{Dest, Generated, GenerationSpec, PoolOptions};
+use lodestar_generate::{Generated, GenerationSpec, PoolOptions};
+use lodestar_store::Dest;
 use lodestar_trainer::TrainOptions;
 use std::path::{Path, PathBuf};
 

@@ -1,6 +1,6 @@
 //! Where a dataset's (or a run's) files live. The manifest, verification and the trainer's
 //! checkpoint mirror work on this trait, so the same code serves a local folder or an object
-//! store (the object-store implementation lives in the generate crate, which owns network I/O).
+//! store (the object-store implementation lives in `lodestar-store`, which owns network I/O).
 //!
 //! Names are relative to the store's root and may hold `/` (`step-000010/meta.json`).
 

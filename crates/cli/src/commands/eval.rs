@@ -9,10 +9,9 @@ use lodestar_evaluator::{
     CarEvalOptions, CarEvalSet, CarReport, EvalOptions, EvalSet, Method, car_set_from_dataset, car_set_from_maps,
     evaluate, evaluate_car, evaluate_unless_done, from_dataset, from_maps,
 };
-use lodestar_generate::Dest;
-use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
 use lodestar_shards::SharedStore;
+use lodestar_store::{Dest, is_url};
 
 use super::{CheckpointSource, open_checkpoint};
 use std::path::{Path, PathBuf};

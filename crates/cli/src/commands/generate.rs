@@ -2,8 +2,9 @@
 
 use crate::exit::bad_input;
 use clap::Args;
-use lodestar_generate::{Dest, Generated, Outcome, generate_shard};
+use lodestar_generate::{Generated, Outcome, generate_shard};
 use lodestar_pipeline::{Config, Engine, generate_dataset};
+use lodestar_store::Dest;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 

@@ -37,10 +37,10 @@ pub(crate) struct CheckpointSource {
 }
 
 pub(crate) fn open_checkpoint(location: &str) -> anyhow::Result<CheckpointSource> {
-    if !lodestar_generate::store::is_url(location) {
+    if !lodestar_store::is_url(location) {
         return Ok(CheckpointSource { dir: local_checkpoint(Path::new(location))?, url: None, _fetched: None });
     }
-    let dest = lodestar_generate::Dest::parse(location)?;
+    let dest = lodestar_store::Dest::parse(location)?;
     let tmp = tempfile::Builder::new().prefix("lodestar-checkpoint-").tempdir()?;
     let step = lodestar_trainer::fetch_checkpoint(dest.store(), tmp.path())?;
     let url = if step.is_empty() { dest.store().locate("") } else { dest.store().locate(&step) };

@@ -3,9 +3,8 @@
 use crate::exit::{bad_input, verify_failed};
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use lodestar_generate::store::is_url;
-use lodestar_generate::{Dest, redact};
 use lodestar_shards::{Manifest, ShardReader, list_shards, shard_names, verify_store};
+use lodestar_store::{Dest, is_url, redact};
 use lodestar_world::picture::{Canvas, GREEN, ORANGE};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

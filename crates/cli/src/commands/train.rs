@@ -3,11 +3,10 @@
 use crate::exit::bad_input;
 use clap::Args;
 use lodestar_gan::Preset;
-use lodestar_generate::Dest;
-use lodestar_generate::store::is_url;
 use lodestar_pipeline::Config;
 use lodestar_pipeline::train_options;
 use lodestar_shards::Dataset;
+use lodestar_store::{Dest, is_url};
 use lodestar_trainer::{RemoteRun, train};
 use std::io::IsTerminal;
 use std::path::PathBuf;

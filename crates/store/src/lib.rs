@@ -1,6 +1,12 @@
-//! Where datasets live: a local folder or an object store (`s3://`, `gs://`, `az://`, …) through
-//! the `object_store` crate. Credentials come from the environment (the stores' usual `AWS_*`,
-//! `GOOGLE_*`, `AZURE_*` variables) and never appear in locations, logs or errors.
+//! Where datasets and checkpoints live: a location ([`Dest`]: a local folder, or an object store
+//! (`s3://`, `gs://`, `az://`, …) through the `object_store` crate) behind the shards crate's
+//! `DatasetStore`, and redaction. Credentials come from the environment (the stores' usual
+//! `AWS_*`, `GOOGLE_*`, `AZURE_*` variables) and never appear in locations, logs or errors.
+//!
+//! This crate owns locations, the object-store client and scrubbing secrets from what they
+//! print. Generation writes shards through it, and the trainer's runs and the CLI's checkpoint
+//! fetches reach stores through it. It must not know what the objects hold (shards,
+//! manifests, checkpoints).
 
 use lodestar_shards::{Created, DatasetStore, LocalDir};
 use object_store::path::Path as ObjectPath;
