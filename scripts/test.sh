@@ -8,13 +8,21 @@ cd "$(dirname "$0")/.."
 venv=${LODESTAR_TEST_VENV:-.venv}
 pins=scripts/test-requirements.txt
 stamp="$venv/.pins-$(sha256sum "$pins" | cut -c1-16)"
-if [ ! -e "$stamp" ]; then
+make_venv() {
+    [ ! -e "$stamp" ] || return 0
     echo "== making $venv with the pinned test packages ($pins)"
     python3 -m venv "$venv" || { echo "python3 -m venv failed: install python3-venv (Debian) and retry"; exit 1; }
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$pins"
     touch "$stamp"
-fi
-PATH="$(cd "$venv" && pwd)/bin:$PATH"
+}
+# --venv-only: make the venv and stop (CI makes it beside the test build). A build alone
+# (`--no-run`) needs no Python.
+case " $* " in
+    " --venv-only ") make_venv; exit 0 ;;
+    *" --no-run "*) ;;
+    *) make_venv ;;
+esac
+[ ! -d "$venv" ] || PATH="$(cd "$venv" && pwd)/bin:$PATH"
 export PATH
 # fault-injection: the crash tests kill the binary mid-checkpoint through LODESTAR_FAULT.
 exec cargo test --workspace --features lodestar-cli/fault-injection "$@"
