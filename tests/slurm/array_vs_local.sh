@@ -6,7 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 root=$(pwd)
 work=$(mktemp -d /tmp/lodestar-slurm.XXXXXX)
-trap 'bash tests/slurm/local-cluster.sh down >/dev/null 2>&1 || true' EXIT
+# By absolute path: the script changes into $work below, and the daemons must stop whatever the exit.
+trap 'bash "$root/tests/slurm/local-cluster.sh" down >/dev/null 2>&1 || true' EXIT
 
 # LODESTAR names a built binary (CI passes the test build's, which saves a release build of the
 # whole workspace); without it, build one.
