@@ -6,14 +6,21 @@ use std::process::Command;
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let git = root.join(".git");
-    // Rebuild when HEAD moves: HEAD itself, the branch it names, and packed refs.
+    // Rebuild when HEAD moves: HEAD itself, packed refs, the branch it names and the folder of
+    // that branch's ref (which a commit on a packed branch writes a loose ref into). Only paths
+    // that exist: cargo counts a missing one as changed, which rebuilt the binary on every
+    // cargo command.
     if git.is_dir() {
-        println!("cargo:rerun-if-changed={}", git.join("HEAD").display());
-        println!("cargo:rerun-if-changed={}", git.join("packed-refs").display());
+        let mut watch = vec![git.join("HEAD"), git.join("packed-refs")];
         if let Ok(head) = std::fs::read_to_string(git.join("HEAD"))
             && let Some(branch) = head.trim().strip_prefix("ref: ")
         {
-            println!("cargo:rerun-if-changed={}", git.join(branch).display());
+            let branch = git.join(branch);
+            watch.extend(branch.parent().map(Path::to_path_buf));
+            watch.push(branch);
+        }
+        for path in watch.iter().filter(|p| p.exists()) {
+            println!("cargo:rerun-if-changed={}", path.display());
         }
     }
     // A build without .git (a container build) can say its commit through the environment.
