@@ -15,8 +15,6 @@
 #   - the healed host's late task changes no object (create-only puts: it loses cleanly);
 #   - with the host back, a second array over the same destination changes nothing.
 #   LODESTAR=/path/to/lodestar bash tests/cluster/run.sh   (a binary inside the repository)
-#   … run.sh --images-only   builds the images and stops (CI builds them ahead, beside the tests;
-#   the run after finds Docker's layers cached)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 binary=$(realpath "${LODESTAR:?LODESTAR names the host-built lodestar binary}")
@@ -60,7 +58,6 @@ python3 -m pip install --quiet --disable-pip-version-check --target "$ctx/moto" 
     "$moto_pin" flask==3.1.3 flask-cors==6.0.5 >"$work/pip.log" 2>&1 || { cat "$work/pip.log"; fail "pip install moto"; }
 docker build -q --network host -t lodestar-cluster:test "$ctx" >/dev/null
 log "images built"
-[ "${1:-}" != --images-only ] || exit 0
 
 # ---- the cluster
 "${compose[@]}" up -d >/dev/null 2>&1
