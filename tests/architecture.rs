@@ -73,35 +73,41 @@ fn the_crate_graph_is_the_drawn_one_and_has_no_upward_edge() {
     }
 }
 
-/// `(crate folder, type name)` of every error type the library crates define with thiserror.
-fn library_error_types() -> Vec<(String, String)> {
+/// `(crate folder, source text)` of every source file of the library crates (the binary's crate,
+/// tests and benches left out).
+fn library_sources() -> Vec<(String, String)> {
     let crates = concat!(env!("CARGO_MANIFEST_DIR"), "/../../crates");
     let mut found = Vec::new();
     let mut stack = vec![std::path::PathBuf::from(crates)];
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            let in_library = !path.starts_with(format!("{crates}/cli"));
-            if path.is_dir() && !path.ends_with("tests") && !path.ends_with("benches") && in_library {
+            if path.starts_with(format!("{crates}/cli")) {
+                continue;
+            }
+            if path.is_dir() && !path.ends_with("tests") && !path.ends_with("benches") {
                 stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "rs") && in_library {
-                let text = std::fs::read_to_string(&path).unwrap();
-                let mut lines = text.lines();
-                while let Some(line) = lines.next() {
-                    if !(line.starts_with("#[derive(") && line.contains("thiserror::Error")) {
-                        continue;
-                    }
-                    let item = lines.find(|l| !l.starts_with("#[")).unwrap_or_default();
-                    let name = item.split_whitespace().nth(2).unwrap_or_default();
-                    let name = name.split(['{', '(', '<', ';']).next().unwrap();
-                    let krate = path.strip_prefix(crates).unwrap().iter().next().unwrap();
-                    found.push((krate.to_string_lossy().into_owned(), name.to_owned()));
-                }
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                let krate = path.strip_prefix(crates).unwrap().iter().next().unwrap().to_string_lossy().into_owned();
+                found.push((krate, std::fs::read_to_string(&path).unwrap()));
             }
         }
     }
-    found.sort();
     found
+}
+
+/// The type names a source defines with `#[derive(… thiserror::Error …)]`.
+fn error_types(text: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    let mut lines = text.lines();
+    while let Some(line) = lines.next() {
+        if line.starts_with("#[derive(") && line.contains("thiserror::Error") {
+            let item = lines.find(|l| !l.starts_with("#[")).unwrap_or_default();
+            let name = item.split_whitespace().nth(2).unwrap_or_default();
+            names.push(name.split(['{', '(', '<', ';']).next().unwrap().to_owned());
+        }
+    }
+    names
 }
 
 /// Exit codes come from one error kind: every library error reports its `ErrorKind`
@@ -109,16 +115,17 @@ fn library_error_types() -> Vec<(String, String)> {
 /// error type falls through to exit 1 unclassified.
 #[test]
 fn every_library_error_reports_its_kind_and_the_binary_knows_it() {
-    let crates = concat!(env!("CARGO_MANIFEST_DIR"), "/../../crates");
-    let exit = std::fs::read_to_string(format!("{crates}/cli/src/exit.rs")).unwrap();
-    let types = library_error_types();
+    let exit = include_str!("../crates/cli/src/exit.rs");
+    let sources = library_sources();
+    let types: Vec<(&str, String)> = sources
+        .iter()
+        .flat_map(|(krate, text)| error_types(text).into_iter().map(move |n| (krate.as_str(), n)))
+        .collect();
     assert!(types.len() >= 20, "found only {types:?}");
     for (krate, name) in &types {
-        let sources = std::process::Command::new("grep")
-            .args(["-rl", &format!("Classify for {name} {{"), &format!("{crates}/{krate}/src")])
-            .output()
-            .unwrap();
-        assert!(!sources.stdout.is_empty(), "crates/{krate}: {name} does not implement Classify");
+        let implemented = format!("Classify for {name} {{");
+        let classified = sources.iter().any(|(k, text)| k == krate && text.contains(&implemented));
+        assert!(classified, "crates/{krate}: {name} does not implement Classify");
         let named = exit.contains(&format!("::{name},")) || exit.contains(&format!("::{name}\n"));
         assert!(named, "crates/cli/src/exit.rs does not list {name} (crates/{krate})");
     }
