@@ -60,15 +60,8 @@ fn main() {
                 digest.write(&band.cells.iter().map(|&c| c as u8).collect::<Vec<_>>());
                 // The error: the lattice's cost against the best-known one, and how much of the
                 // best-known path's reference cells the band holds.
-                let hybrid = anytime_hybrid_a_star(
-                    &grid,
-                    &checker,
-                    s,
-                    g,
-                    &HybridAStarOptions::default(),
-                    &ANYTIME_WEIGHTS,
-                    Instant::now(),
-                );
+                let anytime = AnytimeHybrid::new(s, g, HybridAStarOptions::default());
+                let hybrid = anytime_hybrid_a_star(&grid, &checker, &anytime, Instant::now());
                 let best = [hybrid.cost, upper].into_iter().flatten().fold(f64::INFINITY, f64::min);
                 if best.is_finite() && band.lattice_cost.is_finite() {
                     ratio.push(band.lattice_cost / best);

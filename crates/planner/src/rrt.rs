@@ -311,7 +311,6 @@ pub fn rrt(
 }
 
 /// [`rrt`] in a reused workspace (which must come from a map of the same size).
-#[allow(clippy::too_many_arguments)]
 pub fn rrt_in(
     workspace: &mut RrtWorkspace,
     checker: &CollisionChecker,

@@ -10,7 +10,7 @@
 
 use super::footprint::{FootprintChecker, Primitive};
 use super::hybrid::{HybridAStarOptions, hybrid_a_star};
-use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star};
+use super::rrt::{CarRrtOptions, CarRrtRun, car_rrt_star};
 use super::{CarPath, ShortcutOptions, shortcut};
 use lodestar_world::rng::stream;
 use lodestar_world::{Grid, Point, Pose, RegionMask};
@@ -133,7 +133,7 @@ pub fn car_ground_truth(
     let mut paths = Vec::with_capacity(opts.runs as usize);
     for r in 0..opts.runs {
         *path.last_mut().expect("pushed") = r as u64;
-        let run = car_rrt_star(checker, start, goal, &rrt, &CarSampler::Uniform, None, &mut stream(seed, &path));
+        let run = car_rrt_star(checker, &CarRrtRun::new(start, goal, rrt), &mut stream(seed, &path));
         paths.extend(run.path);
     }
     let failures = opts.runs - paths.len() as u32;

@@ -449,6 +449,35 @@ pub fn hybrid_a_star_within(
     }
 }
 
+/// What one [`anytime_hybrid_a_star`] run searches: a struct, so that call sites name each
+/// setting.
+#[derive(Debug, Clone, Copy)]
+pub struct AnytimeHybrid<'a> {
+    pub start: Pose,
+    pub goal: Pose,
+    pub opts: HybridAStarOptions,
+    /// The heuristic weights, searched in this order.
+    pub weights: &'a [f64],
+    /// Where every search is confined when given; if the first (fastest) search finds no path
+    /// there, the searches go on over the whole map.
+    pub area: Option<&'a SearchArea>,
+}
+
+impl<'a> AnytimeHybrid<'a> {
+    /// [`ANYTIME_WEIGHTS`] over the whole map.
+    pub fn new(start: Pose, goal: Pose, opts: HybridAStarOptions) -> Self {
+        Self { start, goal, opts, weights: &ANYTIME_WEIGHTS, area: None }
+    }
+
+    pub fn weights(self, weights: &'a [f64]) -> Self {
+        Self { weights, ..self }
+    }
+
+    pub fn area(self, area: Option<&'a SearchArea>) -> Self {
+        Self { area, ..self }
+    }
+}
+
 /// Hybrid A* as an anytime planner: searches with falling heuristic weights (each an ordinary
 /// Hybrid A* run, sharing one goal-distance field), keeping the best shortcut path, until the
 /// weights run out or the time limit. The first weight gives a fast first path, the last (1) a
@@ -456,28 +485,10 @@ pub fn hybrid_a_star_within(
 pub fn anytime_hybrid_a_star(
     grid: &Grid,
     checker: &FootprintChecker,
-    start: Pose,
-    goal: Pose,
-    opts: &HybridAStarOptions,
-    weights: &[f64],
+    run: &AnytimeHybrid<'_>,
     clock: Instant,
 ) -> CarPlanResult {
-    anytime_hybrid_a_star_within(grid, checker, start, goal, opts, weights, clock, None)
-}
-
-/// [`anytime_hybrid_a_star`] with every search confined to `area` when one is given; if the
-/// first (fastest) search finds no path there, the searches go on over the whole map.
-#[allow(clippy::too_many_arguments)]
-pub fn anytime_hybrid_a_star_within(
-    grid: &Grid,
-    checker: &FootprintChecker,
-    start: Pose,
-    goal: Pose,
-    opts: &HybridAStarOptions,
-    weights: &[f64],
-    clock: Instant,
-    mut area: Option<&SearchArea>,
-) -> CarPlanResult {
+    let AnytimeHybrid { start, goal, ref opts, weights, mut area } = *run;
     let goal_distance = GoalDistance::for_car(grid, checker, goal.point());
     let mut best: Option<CarPlanResult> = None;
     let (mut iterations, mut nodes) = (0, 0);
@@ -553,7 +564,12 @@ mod tests {
         let blocked = SearchArea::grown(&line, 80, 80, 3, start.point(), goal.point());
         let confined = hybrid_a_star_within(&checker, &goal_distance, start, goal, &opts, clock, Some(&blocked));
         assert!(!confined.solved(), "the area holds no way round the wall");
-        let run = anytime_hybrid_a_star_within(&grid, &checker, start, goal, &opts, &[1.5], clock, Some(&blocked));
+        let run = anytime_hybrid_a_star(
+            &grid,
+            &checker,
+            &AnytimeHybrid::new(start, goal, opts).weights(&[1.5]).area(Some(&blocked)),
+            clock,
+        );
         assert!(run.solved(), "the anytime form searches the whole map once the area fails");
         // The whole map as the area is the unconfined search.
         let all: Vec<u32> = (0..80 * 80).collect();

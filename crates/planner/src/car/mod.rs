@@ -17,12 +17,12 @@ pub use ground_truth::{
     car_near_optimal_band, car_near_optimal_bands, car_upper_bound,
 };
 pub use hybrid::{
-    ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, REGION_GROW, SearchArea, anytime_hybrid_a_star,
-    anytime_hybrid_a_star_within, hybrid_a_star, hybrid_a_star_with, hybrid_a_star_within,
+    ANYTIME_WEIGHTS, AnytimeHybrid, GoalDistance, HybridAStarOptions, REGION_GROW, SearchArea, anytime_hybrid_a_star,
+    hybrid_a_star, hybrid_a_star_with, hybrid_a_star_within,
 };
 pub use query::{CarPlanner, CarQuery, plan_car};
 pub use robot::{Car, Reference, RobotError};
-pub use rrt::{CarRrtOptions, CarSampler, car_rrt_star, car_rrt_star_timed};
+pub use rrt::{CarRrtOptions, CarRrtRun, CarSampler, car_rrt_star, car_rrt_star_timed};
 pub use steer::{LocalPose, Motion, SteerPath, Turn, dubins, longer_than, reeds_shepp};
 
 use crate::rrt::Improvement;

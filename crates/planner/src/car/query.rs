@@ -4,9 +4,9 @@
 use super::CarPlanResult;
 use super::footprint::FootprintChecker;
 use super::hybrid::{
-    ANYTIME_WEIGHTS, GoalDistance, HybridAStarOptions, SearchArea, anytime_hybrid_a_star_within, hybrid_a_star_within,
+    AnytimeHybrid, GoalDistance, HybridAStarOptions, SearchArea, anytime_hybrid_a_star, hybrid_a_star_within,
 };
-use super::rrt::{CarRrtOptions, CarSampler, car_rrt_star_timed};
+use super::rrt::{CarRrtOptions, CarRrtRun, CarSampler, car_rrt_star_timed};
 use lodestar_world::{Grid, Pose};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -74,9 +74,9 @@ pub fn plan_car(
     let hybrid = HybridAStarOptions { time_limit: Some(q.budget), ..q.hybrid };
     let rrt = CarRrtOptions { time_limit: Some(q.budget), ..q.rrt };
     let anytime =
-        || anytime_hybrid_a_star_within(grid, checker, q.start, q.goal, &hybrid, &ANYTIME_WEIGHTS, clock, q.area);
+        || anytime_hybrid_a_star(grid, checker, &AnytimeHybrid::new(q.start, q.goal, hybrid).area(q.area), clock);
     let rrt_star = |opts: &CarRrtOptions, seed, rng: &mut _| {
-        car_rrt_star_timed(checker, q.start, q.goal, opts, &q.sampler, seed, rng, clock)
+        car_rrt_star_timed(checker, &CarRrtRun::new(q.start, q.goal, *opts).sampler(q.sampler).seed(seed), rng, clock)
     };
     match q.planner {
         CarPlanner::HybridAStar => {

@@ -94,32 +94,47 @@ impl Tree {
     }
 }
 
+/// What one [`car_rrt_star`] run plans and how: a struct, so that call sites name each setting
+/// (as [`crate::RrtStarRun`] does for a point).
+#[derive(Debug, Clone, Copy)]
+pub struct CarRrtRun<'a> {
+    pub start: Pose,
+    pub goal: Pose,
+    pub opts: CarRrtOptions,
+    pub sampler: CarSampler<'a>,
+    /// A free path from `start` to `goal` that joins the tree first (e.g. Hybrid A*'s).
+    pub seed: Option<&'a CarPath>,
+}
+
+impl<'a> CarRrtRun<'a> {
+    /// Uniform, unseeded RRT* from `start` to `goal` with `opts`.
+    pub fn new(start: Pose, goal: Pose, opts: CarRrtOptions) -> Self {
+        Self { start, goal, opts, sampler: CarSampler::Uniform, seed: None }
+    }
+
+    pub fn sampler(self, sampler: CarSampler<'a>) -> Self {
+        Self { sampler, ..self }
+    }
+
+    pub fn seed(self, seed: Option<&'a CarPath>) -> Self {
+        Self { seed, ..self }
+    }
+}
+
 /// RRT* (with `informed`, Informed RRT*) for a car, to the iteration cap, the time limit or
-/// `stop_at_cost`. `seed`, a free path from `start` to `goal`, joins the tree first.
-pub fn car_rrt_star(
-    checker: &FootprintChecker,
-    start: Pose,
-    goal: Pose,
-    opts: &CarRrtOptions,
-    sampler: &CarSampler<'_>,
-    seed: Option<&CarPath>,
-    rng: &mut impl Rng,
-) -> CarPlanResult {
-    car_rrt_star_timed(checker, start, goal, opts, sampler, seed, rng, Instant::now())
+/// `stop_at_cost`. The run's `seed` joins the tree first.
+pub fn car_rrt_star(checker: &FootprintChecker, run: &CarRrtRun<'_>, rng: &mut impl Rng) -> CarPlanResult {
+    car_rrt_star_timed(checker, run, rng, Instant::now())
 }
 
 /// [`car_rrt_star`] with its clock started by the caller (so a seed's search time counts).
-#[allow(clippy::too_many_arguments)]
 pub fn car_rrt_star_timed(
     checker: &FootprintChecker,
-    start: Pose,
-    goal: Pose,
-    opts: &CarRrtOptions,
-    sampler: &CarSampler<'_>,
-    seed: Option<&CarPath>,
+    run: &CarRrtRun<'_>,
     rng: &mut impl Rng,
     clock: Instant,
 ) -> CarPlanResult {
+    let CarRrtRun { start, goal, ref opts, ref sampler, seed } = *run;
     let car = *checker.car();
     let steer = |a: Pose, b: Pose| car.motion.path(a, b, car.turning_radius);
     let (w, h) = (checker.width() as f64, checker.height() as f64);

@@ -106,14 +106,11 @@ fn car_planners_find_valid_paths_on_every_family() {
             for (start, goal) in tasks {
                 let hybrid = hybrid_a_star(&grid, &checker, start, goal, &HybridAStarOptions::default());
                 let opts = CarRrtOptions { time_limit: None, max_iterations: 3000, ..CarRrtOptions::default() };
-                let rrt = car_rrt_star(&checker, start, goal, &opts, &CarSampler::Uniform, None, &mut stream(3, &[]));
+                let rrt = car_rrt_star(&checker, &CarRrtRun::new(start, goal, opts), &mut stream(3, &[]));
                 let seeded = car_rrt_star(
                     &checker,
-                    start,
-                    goal,
-                    &CarRrtOptions { max_iterations: 500, ..opts },
-                    &CarSampler::Uniform,
-                    hybrid.path.as_ref(),
+                    &CarRrtRun::new(start, goal, CarRrtOptions { max_iterations: 500, ..opts })
+                        .seed(hybrid.path.as_ref()),
                     &mut stream(3, &[]),
                 );
                 for (name, result) in [("hybrid A*", &hybrid), ("RRT*", &rrt), ("seeded RRT*", &seeded)] {
@@ -147,7 +144,7 @@ fn car_runs_are_reproducible() {
     let checker = FootprintChecker::new(&grid, Car::default(), MOTION_RESOLUTION).unwrap();
     let (start, goal) = sample_car_tasks(&grid, &checker, 1, 40.0, &mut stream(5, &[]))[0];
     let opts = CarRrtOptions { time_limit: None, max_iterations: 2000, ..CarRrtOptions::default() };
-    let run = || car_rrt_star(&checker, start, goal, &opts, &CarSampler::Uniform, None, &mut stream(6, &[]));
+    let run = || car_rrt_star(&checker, &CarRrtRun::new(start, goal, opts), &mut stream(6, &[]));
     let (a, b) = (run(), run());
     assert_eq!(a.cost, b.cost);
     assert_eq!(a.nodes, b.nodes);
