@@ -14,12 +14,10 @@
 #   - no object under a final name is ever partial (a watcher opens each one as it appears);
 #   - the healed host's late task changes no object (create-only puts: it loses cleanly);
 #   - with the host back, a second array over the same destination changes nothing.
-#   LODESTAR=/path/to/lodestar bash tests/cluster/run.sh   (a binary inside the repository)
+#   LODESTAR=/path/to/lodestar bash tests/cluster/run.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 binary=$(realpath "${LODESTAR:?LODESTAR names the host-built lodestar binary}")
-rel=$(realpath --relative-to=. "$binary")
-case "$rel" in ../*) echo "$binary is outside the build context"; exit 1 ;; esac
 project=lodestar-cluster-$$
 compose=(docker-compose -p "$project" -f tests/cluster/compose.yaml)
 num_shards=$(sed -n 's/^num_shards *= *\([0-9]*\)/\1/p' tests/cluster/cluster.toml)
@@ -44,19 +42,19 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# ---- images: lodestar:latest with the host's binary, then the hosts' image on top
-bash scripts/base-image.sh lodestar-base:bookworm
-docker build -q --build-arg BASE=lodestar-base:bookworm --target prebuilt \
-    --build-arg BINARY="$rel" -t lodestar:latest . >/dev/null
+# ---- images: the hosts' image (Slurm, munge, moto; CI builds it beside the compiles), then the
+# host's binary and the cluster's configs on top
+hosts=$(bash tests/cluster/hosts-image.sh)
 ctx=$work/context
 mkdir -p "$ctx"
 cp tests/cluster/{Dockerfile,entrypoint.sh,slurm.conf,cluster.toml} "$ctx/"
 cp -r pipeline/slurm "$ctx/slurm"
-# moto's S3 server for Debian's python3 (3.11, as here): the pinned version, S3 only.
-moto_pin=$(grep -m1 '^moto' scripts/test-requirements.txt | sed 's/\[server\]/[s3]/')
-python3 -m pip install --quiet --disable-pip-version-check --target "$ctx/moto" \
-    "$moto_pin" flask==3.1.3 flask-cors==6.0.5 >"$work/pip.log" 2>&1 || { cat "$work/pip.log"; fail "pip install moto"; }
-docker build -q --network host -t lodestar-cluster:test "$ctx" >/dev/null
+cp "$binary" "$ctx/lodestar"
+docker build -q --build-arg HOSTS="$hosts" -t lodestar-cluster:test "$ctx" >/dev/null
+# The host's S3 client (boto3) is the image's own moto install.
+cid=$(docker create "$hosts")
+docker cp -q "$cid:/opt/moto" "$work/moto"
+docker rm "$cid" >/dev/null
 log "images built"
 
 # ---- the cluster
@@ -81,9 +79,9 @@ log "cluster up: $(on ctl sinfo -h -N -o '%N %T' | tr '\n' ' ')"
 # The host's view of the store (the same credentials the hosts have).
 export AWS_ACCESS_KEY_ID=testing AWS_SECRET_ACCESS_KEY=testing-secret-never-printed \
     AWS_REGION=us-east-1 AWS_ENDPOINT=$endpoint AWS_ALLOW_HTTP=true LODESTAR_LOG=warn
-# "KEY LASTMODIFIED ETAG" per object under the phase's dataset prefix (boto3 from the moto
-# install).
-s3() { PYTHONPATH=$ctx/moto python3 tests/cluster/s3.py "$@"; }
+# "KEY LASTMODIFIED ETAG" per object under the phase's dataset prefix (boto3 from the image's
+# moto install, copied out above).
+s3() { PYTHONPATH=$work/moto python3 tests/cluster/s3.py "$@"; }
 listing() { s3 list "$prefix/"; }
 
 # ---- the reference: the local engine on the host, same config

@@ -4,9 +4,14 @@
 //! (tests/python/gan_bench.py). `LODESTAR_BENCH_PRESETS=tiny,small,paper` picks presets; prints
 //! samples/s, the Candle/PyTorch ratio, and each side's peak resident memory (Linux: the kernel's
 //! high-water mark, reset before each preset).
+//!
+//! Then the generator's latency as a planning query pays it: batch 1 on a one-thread pool, at
+//! each width of `LODESTAR_BENCH_LATENCY_WIDTHS` (multiples of 4; default 4,8,16: below `tiny`, `tiny`,
+//! `small`), with its parameter count: which width issue 27's ≤ 2 ms a query allows.
 
-use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use lodestar_gan::init::SeededVarMap;
 use lodestar_gan::*;
 use std::time::Instant;
 
@@ -117,6 +122,36 @@ fn torch_times(preset: Preset, reps: Reps) -> Option<(f64, f64, f64)> {
     (v.len() == 3).then(|| (v[0], v[1], v[2]))
 }
 
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// The generator alone at `width`, seeded weights, batch 1 on a one-thread pool: (parameters,
+/// p50 ms, p99 ms) over `reps` inferences after one untimed one. `width` is a multiple of 4 (the
+/// first stage takes the three inputs' w/4 + w/4 + w/2 channels as its w).
+fn batch1_latency(width: usize, reps: usize) -> (usize, f64, f64) {
+    let dev = Device::Cpu;
+    let vars = VarMap::new();
+    let vb = VarBuilder::from_backend(Box::new(SeededVarMap::new(vars.clone(), 0, 0)), DType::F32, dev.clone());
+    let generator = Generator::new(width, vb).unwrap();
+    let t = |c: usize| Tensor::rand(-1f32, 1.0, (1, c, 64, 64), &dev).unwrap();
+    let (map, point, noise) = (t(3), t(3), t(1));
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut times = pool.install(|| {
+        let run = || generator.infer(&map, &point, &noise).unwrap().flatten_all().unwrap().sum_all().unwrap();
+        run();
+        (0..reps)
+            .map(|_| {
+                let clock = Instant::now();
+                std::hint::black_box(run().to_scalar::<f32>().unwrap());
+                clock.elapsed().as_secs_f64() * 1e3
+            })
+            .collect::<Vec<_>>()
+    });
+    (parameter_count(&vars), percentile(&mut times.clone(), 0.5), percentile(&mut times, 0.99))
+}
+
 // Measured with the allocator the `lodestar` binary ships with.
 lodestar_kernels::shipped_allocator!();
 
@@ -132,7 +167,8 @@ fn main() {
         "| preset | candle inference | torch inference | ratio | candle step | torch step | ratio | candle peak RSS | torch peak RSS |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
-    for name in presets.split(',') {
+    // An empty list skips this table (the latency table below still runs).
+    for name in presets.split(',').filter(|n| !n.trim().is_empty()) {
         let preset: Preset = name.trim().parse().expect("preset");
         // Odd, so the median is a measured rep.
         let reps = if preset == Preset::Paper { Reps { infer: 11, step: 3 } } else { Reps { infer: 21, step: 5 } };
@@ -157,5 +193,15 @@ fn main() {
                 println!("| {preset} | {} | (torch unavailable) | | {} | | | {candle_rss} | |", sps_infer(ci), sps(cs))
             }
         }
+    }
+    let widths = std::env::var("LODESTAR_BENCH_LATENCY_WIDTHS").unwrap_or_else(|_| "4,8,16".into());
+    println!();
+    println!("generator alone, batch 1, one thread, 64×64; 101 inferences (target: ≤ 2 ms a query, issue 27)");
+    println!("| width h | parameters | p50 | p99 |");
+    println!("|---|---|---|---|");
+    for w in widths.split(',') {
+        let width: usize = w.trim().parse().expect("a width");
+        let (params, p50, p99) = batch1_latency(width, 101);
+        println!("| {width} | {params} | {p50:.2} ms | {p99:.2} ms |");
     }
 }
