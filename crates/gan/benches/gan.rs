@@ -22,9 +22,10 @@ fn inputs(dev: &Device) -> [Tensor; 4] {
     [t(3), t(3), t(1), t(3)]
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The `q` quantile of `v` (the nearest rank); q = 0.5 of an odd count is its median.
+fn percentile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 fn candle_times(preset: Preset, Reps { infer: infer_reps, step: reps }: Reps) -> (f64, f64) {
@@ -85,7 +86,7 @@ fn candle_times(preset: Preset, Reps { infer: infer_reps, step: reps }: Reps) ->
         opt_g.backward_step(&gl.total).unwrap();
         step.push(t.elapsed().as_secs_f64());
     }
-    (median(infer), median(step))
+    (percentile(&mut infer, 0.5), percentile(&mut step, 0.5))
 }
 
 /// Resets the process's peak-RSS mark (Linux `clear_refs` 5); false where unsupported.
@@ -120,11 +121,6 @@ fn torch_times(preset: Preset, reps: Reps) -> Option<(f64, f64, f64)> {
     let line = text.lines().find(|l| l.starts_with("torch "))?;
     let v: Vec<f64> = line.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
     (v.len() == 3).then(|| (v[0], v[1], v[2]))
-}
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 /// The generator alone at `width`, seeded weights, batch 1 on a one-thread pool: (parameters,
