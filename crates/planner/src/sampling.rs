@@ -38,7 +38,9 @@ impl RegionCells {
             centre.distance(start) + centre.distance(goal) - SQRT_2
         };
         let mut keyed: Vec<(f64, u32)> = cells.into_iter().map(|c| (key(c), c)).collect();
-        keyed.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        // (key, cell) is a total order, so the unstable sort gives the stable one's layout,
+        // sooner: on a full-size MovingAI map this sort is most of a prediction's post-processing.
+        keyed.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let (keys, cells) = keyed.into_iter().unzip();
         Self { width, start, goal, cells, keys }
     }

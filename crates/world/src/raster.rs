@@ -97,12 +97,16 @@ impl RegionMask {
     /// samples from. Map cell (x, y) is in the region if the mask cell over it is.
     pub fn to_map_cells(&self, grid: &Grid) -> Vec<bool> {
         let (w, h) = (grid.width(), grid.height());
+        // The mask column over each map column, computed once rather than per cell.
+        let columns: Vec<usize> = (0..w).map(|x| (x as u64 * self.size as u64 / w as u64) as usize).collect();
+        let obstacle = grid.cells();
         let mut out = vec![false; w as usize * h as usize];
-        for y in 0..h {
-            let my = (y as u64 * self.size as u64 / h as u64) as u32;
-            for x in 0..w {
-                let mx = (x as u64 * self.size as u64 / w as u64) as u32;
-                out[(y * w + x) as usize] = self.get(mx, my) && !grid.is_obstacle(x as i64, y as i64);
+        for (y, row) in out.chunks_exact_mut(w as usize).enumerate() {
+            let my = (y as u64 * self.size as u64 / h as u64) as usize;
+            let bits = &self.bits[my * self.size as usize..][..self.size as usize];
+            let blocked_row = &obstacle[y * w as usize..][..w as usize];
+            for ((cell, &mx), &blocked) in row.iter_mut().zip(&columns).zip(blocked_row) {
+                *cell = bits[mx] && !blocked;
             }
         }
         out
@@ -111,7 +115,26 @@ impl RegionMask {
     /// Row-major indices of the free map cells in the region ([`RegionMask::to_map_cells`]'s
     /// true cells): what a heuristic planner samples from.
     pub fn free_cells(&self, grid: &Grid) -> Vec<u32> {
-        self.to_map_cells(grid).iter().enumerate().filter(|(_, inside)| **inside).map(|(i, _)| i as u32).collect()
+        // Walks only the map columns under the mask's set pixels (a region is a small part of a
+        // full-size map), in row-major order: the same cells as filtering `to_map_cells`.
+        let (w, h, size) = (grid.width() as u64, grid.height() as u64, self.size as u64);
+        // Map columns x with x·size/w = mx are first_column[mx]..first_column[mx + 1].
+        let first_column: Vec<usize> = (0..=size).map(|mx| (mx * w).div_ceil(size).min(w) as usize).collect();
+        let obstacle = grid.cells();
+        let mut out = Vec::new();
+        for y in 0..h as usize {
+            let my = (y as u64 * size / h) as usize;
+            let bits = &self.bits[my * size as usize..][..size as usize];
+            let row = y * w as usize;
+            for (mx, _) in bits.iter().enumerate().filter(|(_, b)| **b) {
+                for x in first_column[mx]..first_column[mx + 1] {
+                    if !obstacle[row + x] {
+                        out.push((row + x) as u32);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Intersection over union with another mask of the same size (1.0 when both are empty).
@@ -277,6 +300,26 @@ pub fn region_image(region: &RegionMask) -> ModelImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn free_cells_are_the_free_map_cells_under_the_mask_in_row_major_order() {
+        use rand::Rng;
+        let mut rng = crate::rng::stream(3, &[]);
+        // Maps smaller, equal to and larger than the mask, and sides the mask does not divide.
+        for (w, h) in [(30, 50), (64, 64), (201, 201), (517, 300), (65, 1)] {
+            let mut grid = Grid::new(w, h);
+            for y in 0..h {
+                for x in 0..w {
+                    grid.set(x, y, rng.random_bool(0.3));
+                }
+            }
+            let bits = (0..64 * 64).map(|_| rng.random_bool(0.2)).collect();
+            let mask = RegionMask::from_bits(64, bits).unwrap();
+            let by_filter: Vec<u32> =
+                mask.to_map_cells(&grid).iter().enumerate().filter(|(_, b)| **b).map(|(i, _)| i as u32).collect();
+            assert_eq!(mask.free_cells(&grid), by_filter, "{w}×{h}");
+        }
+    }
 
     #[test]
     fn the_eight_symmetries_are_distinct_pixel_permutations_and_compose_back() {

@@ -46,12 +46,13 @@ pub fn connect_region(region: &RegionMask, grid: &Grid, start: Point, goal: Poin
     let mut inside = region.to_map_cells(grid);
     inside[s] = true;
     inside[g] = true;
+    let obstacle = grid.cells();
     let neighbours = |i: usize| {
         let (x, y) = (i % w, i / w);
         [(x > 0).then(|| i - 1), (x + 1 < w).then(|| i + 1), (y > 0).then(|| i - w), (y + 1 < h).then(|| i + w)]
             .into_iter()
             .flatten()
-            .filter(|&n| !grid.is_obstacle((n % w) as i64, (n / w) as i64))
+            .filter(|&n| !obstacle[n])
     };
     // 0-1 BFS from the start: entering a region cell costs 0, any other free cell 1.
     let mut cost = vec![u32::MAX; w * h];
