@@ -5,9 +5,12 @@
 //! samples/s, the Candle/PyTorch ratio, and each side's peak resident memory (Linux: the kernel's
 //! high-water mark, reset before each preset).
 //!
-//! Then the generator's latency as a planning query pays it: batch 1 on a one-thread pool, at
-//! each width of `LODESTAR_BENCH_LATENCY_WIDTHS` (multiples of 4; default 4,8,16: below `tiny`, `tiny`,
-//! `small`), with its parameter count: which width issue 27's ≤ 2 ms a query allows.
+//! Then the generator's latency as a planning query pays it: batch 1 on a one-thread pool, for
+//! PathGAN's generator at each width of `LODESTAR_BENCH_LATENCY_WIDTHS` (multiples of 4; default
+//! 4,8,16: below `tiny`, `tiny`, `small`) and the fast generator at each of
+//! `LODESTAR_BENCH_FAST_WIDTHS` (even; default 8, the `fast` preset), with parameter counts.
+//! The whole query of a trained checkpoint (images, network, threshold, repair, the region's
+//! cells) is `examples/predict_latency.rs`.
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -123,27 +126,32 @@ fn torch_times(preset: Preset, reps: Reps) -> Option<(f64, f64, f64)> {
     (v.len() == 3).then(|| (v[0], v[1], v[2]))
 }
 
-/// The generator alone at `width`, seeded weights, batch 1 on a one-thread pool: (parameters,
-/// p50 ms, p99 ms) over `reps` inferences after one untimed one. `width` is a multiple of 4 (the
-/// first stage takes the three inputs' w/4 + w/4 + w/2 channels as its w).
-fn batch1_latency(width: usize, reps: usize) -> (usize, f64, f64) {
-    let dev = Device::Cpu;
-    let vars = VarMap::new();
-    let vb = VarBuilder::from_backend(Box::new(SeededVarMap::new(vars.clone(), 0, 0)), DType::F32, dev.clone());
-    let generator = Generator::new(width, vb).unwrap();
-    let t = |c: usize| Tensor::rand(-1f32, 1.0, (1, c, 64, 64), &dev).unwrap();
-    let (map, point, noise) = (t(3), t(3), t(1));
+/// Milliseconds of each of `reps` calls of `run` on a one-thread pool, after one untimed call.
+fn one_thread_times<T>(reps: usize, mut run: impl FnMut() -> T + Send) -> Vec<f64> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let mut times = pool.install(|| {
-        let run = || generator.infer(&map, &point, &noise).unwrap().flatten_all().unwrap().sum_all().unwrap();
-        run();
+    pool.install(|| {
+        std::hint::black_box(run());
         (0..reps)
             .map(|_| {
                 let clock = Instant::now();
-                std::hint::black_box(run().to_scalar::<f32>().unwrap());
+                std::hint::black_box(run());
                 clock.elapsed().as_secs_f64() * 1e3
             })
-            .collect::<Vec<_>>()
+            .collect()
+    })
+}
+
+/// A generator alone (the fast one or PathGAN's) at `width`, seeded weights, batch 1 on a
+/// one-thread pool: (parameters, p50 ms, p99 ms) over `reps` inferences.
+fn batch1_latency(fast: bool, width: usize, reps: usize) -> (usize, f64, f64) {
+    let dev = Device::Cpu;
+    let vars = VarMap::new();
+    let vb = VarBuilder::from_backend(Box::new(SeededVarMap::new(vars.clone(), 0, 0)), DType::F32, dev.clone());
+    let generator = if fast { Generator::fast(width, vb) } else { Generator::new(width, vb) }.unwrap();
+    let t = |c: usize| Tensor::rand(-1f32, 1.0, (1, c, 64, 64), &dev).unwrap();
+    let (map, point, noise) = (t(3), t(3), t(1));
+    let mut times = one_thread_times(reps, || {
+        generator.infer(&map, &point, &noise).unwrap().flatten_all().unwrap().sum_all().unwrap().to_scalar::<f32>()
     });
     (parameter_count(&vars), percentile(&mut times.clone(), 0.5), percentile(&mut times, 0.99))
 }
@@ -174,7 +182,9 @@ fn main() {
         let candle_rss = rss(peak_rss_mb().filter(|_| measured_rss));
         let sps = |t: f64| format!("{:.2} s ({:.1}/s)", t, BATCH as f64 / t);
         let sps_infer = |t: f64| format!("{:.3} s ({:.1}/s)", t, BATCH as f64 / t);
-        match torch_times(preset, reps) {
+        // tests/python/gan_bench.py builds PathGAN's generator only.
+        let torch = if preset == Preset::Fast { None } else { torch_times(preset, reps) };
+        match torch {
             Some((ti, ts, trss)) => println!(
                 "| {preset} | {} | {} | {:.2} | {} | {} | {:.2} | {candle_rss} | {} |",
                 sps_infer(ci),
@@ -186,18 +196,26 @@ fn main() {
                 rss(Some(trss)),
             ),
             None => {
-                println!("| {preset} | {} | (torch unavailable) | | {} | | | {candle_rss} | |", sps_infer(ci), sps(cs))
+                let why = if preset == Preset::Fast { "(no PyTorch twin)" } else { "(torch unavailable)" };
+                println!("| {preset} | {} | {why} | | {} | | | {candle_rss} | |", sps_infer(ci), sps(cs))
             }
         }
     }
-    let widths = std::env::var("LODESTAR_BENCH_LATENCY_WIDTHS").unwrap_or_else(|_| "4,8,16".into());
+    let list = |key: &str, default: &str| -> Vec<String> {
+        let value = std::env::var(key).unwrap_or_else(|_| default.into());
+        value.split(',').map(|w| w.trim().to_owned()).filter(|w| !w.is_empty()).collect()
+    };
     println!();
     println!("generator alone, batch 1, one thread, 64×64; 101 inferences (target: ≤ 2 ms a query, issue 27)");
-    println!("| width h | parameters | p50 | p99 |");
-    println!("|---|---|---|---|");
-    for w in widths.split(',') {
-        let width: usize = w.trim().parse().expect("a width");
-        let (params, p50, p99) = batch1_latency(width, 101);
-        println!("| {width} | {params} | {p50:.2} ms | {p99:.2} ms |");
+    println!("| generator | width | parameters | p50 | p99 |");
+    println!("|---|---|---|---|---|");
+    for (name, key, default) in
+        [("PathGAN", "LODESTAR_BENCH_LATENCY_WIDTHS", "4,8,16"), ("fast", "LODESTAR_BENCH_FAST_WIDTHS", "8")]
+    {
+        for w in list(key, default) {
+            let width: usize = w.parse().expect("a width");
+            let (params, p50, p99) = batch1_latency(name == "fast", width, 101);
+            println!("| {name} | {width} | {params} | {p50:.2} ms | {p99:.2} ms |");
+        }
     }
 }

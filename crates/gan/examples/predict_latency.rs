@@ -4,7 +4,10 @@
 //! network, threshold and repair, the region's map cells).
 //!
 //! `cargo run --release -p lodestar-gan --example predict_latency -- [CHECKPOINT_DIR]
-//! [--queries N]` (default `models/near-optimal-tight-small`, 100 queries).
+//! [--queries N] [--maps DIR]` (default `models/near-optimal-tight-small`, 100 queries). With
+//! `--maps`, the queries are on the maps of DIR at full size instead (`.map`, `.png`, `.yaml`;
+//! e.g. `../shared/maps/movingai`), a seeded task on each in turn: the map's size is the
+//! post-processing's cost.
 
 use lodestar_gan::RegionPredictor;
 use lodestar_world::rng::stream;
@@ -19,19 +22,34 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let dir = args
-        .iter()
-        .find(|a| !a.starts_with("--") && a.parse::<usize>().is_err())
-        .map_or_else(|| PathBuf::from("models/near-optimal-tight-small"), PathBuf::from);
-    let queries: usize = args.windows(2).find(|w| w[0] == "--queries").map_or(100, |w| w[1].parse().expect("a count"));
+    // The one argument that is neither a flag nor a flag's value.
+    let dir = (0..args.len())
+        .find(|&i| !args[i].starts_with("--") && (i == 0 || !args[i - 1].starts_with("--")))
+        .map_or_else(|| PathBuf::from("models/near-optimal-tight-small"), |i| PathBuf::from(&args[i]));
+    let flag = |name: &str| args.windows(2).find(|w| w[0] == name).map(|w| w[1].clone());
+    let queries: usize = flag("--queries").map_or(100, |n| n.parse().expect("a count"));
+    let maps: Option<Vec<lodestar_world::Grid>> = flag("--maps").map(|dir| {
+        let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{dir}: {e}"))
+            .map(|e| e.expect("a folder entry").path())
+            .filter(|p| p.extension().is_some_and(|x| x == "map" || x == "png" || x == "yaml"))
+            .collect();
+        paths.sort();
+        let load = |p: &PathBuf| {
+            lodestar_world::io::load_map(p, Default::default()).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        };
+        paths.iter().map(load).collect()
+    });
     let clock = Instant::now();
     let predictor = RegionPredictor::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
     let load = clock.elapsed().as_secs_f64();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a one-thread pool");
     let mut cases = Vec::new();
     for i in 0..queries as u64 {
-        let family = MapFamily::ALL[i as usize % MapFamily::ALL.len()];
-        let grid = family.generate(201, 201, &mut stream(77, &[i]));
+        let grid = match &maps {
+            Some(maps) => maps[i as usize % maps.len()].clone(),
+            None => MapFamily::ALL[i as usize % MapFamily::ALL.len()].generate(201, 201, &mut stream(77, &[i])),
+        };
         let opts = TaskOptions { min_tasks: 1, max_tasks: 1, ..TaskOptions::default() };
         if let Some(t) = sample_tasks(&grid, &opts, &mut stream(77, &[i, 1])).ok().and_then(|t| t.into_iter().next()) {
             cases.push((grid, t.start, t.goal));
@@ -60,11 +78,12 @@ fn main() {
     let mut unrepaired = time_all(&bare);
     let ms = |v: f64| v * 1e3;
     println!(
-        "{} ({}): load {:.1} ms; batch 1, one thread, {} queries on 201×201 maps: p50 {:.2} ms, p99 {:.2} ms",
+        "{} ({}): load {:.1} ms; batch 1, one thread, {} queries on {}: p50 {:.2} ms, p99 {:.2} ms",
         dir.display(),
         bare.preset().name(),
         ms(load),
         whole.len(),
+        flag("--maps").map_or_else(|| "201×201 maps".to_owned(), |dir| format!("the maps of {dir}")),
         ms(percentile(&mut whole.clone(), 0.5)),
         ms(percentile(&mut whole, 0.99)),
     );

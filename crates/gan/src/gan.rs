@@ -76,7 +76,13 @@ impl Gan {
         let (pv, pvb) = build(2);
         Ok(Self {
             preset,
-            generator: Net { model: Generator::new(w, gvb)?, vars: gv },
+            generator: Net {
+                model: match preset {
+                    Preset::Fast => Generator::fast(w, gvb)?,
+                    _ => Generator::new(w, gvb)?,
+                },
+                vars: gv,
+            },
             d_map: Net { model: Discriminator::new(DiscriminatorKind::Map, w, mvb)?, vars: mv },
             d_point: Net { model: Discriminator::new(DiscriminatorKind::Point, w, pvb)?, vars: pv },
         })

@@ -239,17 +239,28 @@ impl Module for SelfAttention {
     }
 }
 
-/// An optional halving convolution (Conv k4 s2 → BN → ReLU), then two residual blocks.
+/// An optional halving convolution (Conv k4 s2 → BN → ReLU), then residual blocks (two in
+/// PathGAN's generator).
 #[derive(Debug, Clone)]
 pub struct DownStage {
     down: Option<(Conv, BatchNorm)>,
-    res: [ResBlock; 2],
+    res: Vec<ResBlock>,
+}
+
+/// `blocks` residual blocks of `c` channels, keyed `res0`, `res1`, ….
+fn res_blocks(c: usize, blocks: usize, vb: &VarBuilder) -> Result<Vec<ResBlock>> {
+    (0..blocks).map(|i| ResBlock::new(c, vb.pp(format!("res{i}")))).collect()
 }
 
 impl DownStage {
+    /// PathGAN's stage: two residual blocks.
     pub fn new(c_in: usize, c_out: usize, halve: bool, vb: VarBuilder) -> Result<Self> {
+        Self::with_blocks(c_in, c_out, halve, 2, vb)
+    }
+
+    pub fn with_blocks(c_in: usize, c_out: usize, halve: bool, blocks: usize, vb: VarBuilder) -> Result<Self> {
         let down = if halve { Some((conv4s2(c_in, c_out, vb.pp("conv"))?, bn(c_out, vb.pp("bn"))?)) } else { None };
-        Ok(Self { down, res: [ResBlock::new(c_out, vb.pp("res0"))?, ResBlock::new(c_out, vb.pp("res1"))?] })
+        Ok(Self { down, res: res_blocks(c_out, blocks, &vb)? })
     }
 }
 
@@ -280,42 +291,61 @@ impl DownStage {
     }
 }
 
-/// A doubling transposed convolution (ConvT k4 s2 → BN → ReLU), then two residual blocks.
+/// A doubling transposed convolution (ConvT k4 s2 → BN → ReLU), optionally plus a skip input
+/// (the fast generator's U-Net sum), then residual blocks (two in PathGAN's generator).
 #[derive(Debug, Clone)]
 pub struct UpStage {
     up: Conv,
     bn: BatchNorm,
-    res: [ResBlock; 2],
+    res: Vec<ResBlock>,
 }
 
 impl UpStage {
+    /// PathGAN's stage: two residual blocks.
     pub fn new(c_in: usize, c_out: usize, vb: VarBuilder) -> Result<Self> {
+        Self::with_blocks(c_in, c_out, 2, vb)
+    }
+
+    pub fn with_blocks(c_in: usize, c_out: usize, blocks: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self {
             up: convt4s2(c_in, c_out, vb.pp("conv"))?,
             bn: bn(c_out, vb.pp("bn"))?,
-            res: [ResBlock::new(c_out, vb.pp("res0"))?, ResBlock::new(c_out, vb.pp("res1"))?],
+            res: res_blocks(c_out, blocks, &vb)?,
         })
+    }
+
+    /// `res(relu(bn(up(x))) + skip)`.
+    pub fn forward_skip(&self, x: &Tensor, skip: Option<&Tensor>, train: bool) -> Result<Tensor> {
+        let mut y = self.bn.forward_act(&self.up.forward(x)?, train, Activation::Relu)?;
+        if let Some(skip) = skip {
+            y = (y + skip)?;
+        }
+        for r in &self.res {
+            y = r.forward_t(&y, train)?;
+        }
+        Ok(y)
+    }
+
+    /// Inference of [`UpStage::forward_skip`], the skip added inside the convolution's pass.
+    pub fn infer_skip(&self, x: &Tensor, skip: Option<&Tensor>) -> Result<Tensor> {
+        let mut y = self.up.infer_add(x, &self.bn.epilogue(Activation::Relu)?, skip)?;
+        for r in &self.res {
+            y = r.infer(&y)?;
+        }
+        Ok(y)
     }
 }
 
 impl ModuleT for UpStage {
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let mut y = self.bn.forward_act(&self.up.forward(x)?, train, Activation::Relu)?;
-        for r in &self.res {
-            y = r.forward_t(&y, train)?;
-        }
-        Ok(y)
+        self.forward_skip(x, None, train)
     }
 }
 
 impl UpStage {
     /// Inference, as `ResBlock::infer`.
     pub fn infer(&self, x: &Tensor) -> Result<Tensor> {
-        let mut y = self.up.infer(x, &self.bn.epilogue(Activation::Relu)?)?;
-        for r in &self.res {
-            y = r.infer(&y)?;
-        }
-        Ok(y)
+        self.infer_skip(x, None)
     }
 }
 

@@ -1,5 +1,6 @@
 //! The generator and the two discriminators of PathGAN tag 2.0 (the paper's architecture), at a
-//! configurable width `h` (64 in the paper; every channel count scales by h/64).
+//! configurable width `h` (64 in the paper; every channel count scales by h/64), and the `fast`
+//! preset's shallow generator, built for one-core latency (issue 27).
 
 use crate::layers::{Activation, BatchNorm, Conv, DownStage, SelfAttention, UpStage, bn, conv, conv3, conv4s2};
 use candle_core::{Module, ModuleT, Result, Tensor};
@@ -10,9 +11,53 @@ fn scaled(c: usize, width: usize) -> usize {
     (c * width / 64).max(1)
 }
 
-/// G(map, point, noise) → region image, all 64×64 (3, 3, 1 channels in; 3 out, tanh).
+/// G(map, point, noise) → region image, all 64×64 (3, 3, 1 channels in; 3 out, tanh): PathGAN's
+/// network or the fast one. Both take and give the same images, so the trainer, the
+/// discriminators and the predictor do not know which they hold.
 #[derive(Debug, Clone)]
-pub struct Generator {
+pub enum Generator {
+    PathGan(PathGanGenerator),
+    Fast(FastGenerator),
+}
+
+impl Generator {
+    /// PathGAN's generator at width `width`.
+    pub fn new(width: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self::PathGan(PathGanGenerator::new(width, vb)?))
+    }
+
+    /// The fast generator at base width `width`.
+    pub fn fast(width: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self::Fast(FastGenerator::new(width, vb)?))
+    }
+
+    pub fn forward_t(&self, map: &Tensor, point: &Tensor, noise: &Tensor, train: bool) -> Result<Tensor> {
+        match self {
+            Self::PathGan(g) => g.forward_t(map, point, noise, train),
+            Self::Fast(g) => g.forward_t(map, point, noise, train),
+        }
+    }
+
+    /// The inference path: what `forward_t(.., false)` computes, with every batch norm and
+    /// rectifier run inside the convolution before it, and no graph.
+    pub fn infer(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
+        self.infer_logits(map, point, noise)?.tanh()
+    }
+
+    /// [`Generator::infer`] before its final tanh, for a caller that needs only some channels
+    /// (the region read-out uses red and blue; tanh is a tenth of the `fast` preset's query).
+    pub fn infer_logits(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
+        match self {
+            Self::PathGan(g) => g.infer_logits(map, point, noise),
+            Self::Fast(g) => g.infer_logits(map, point, noise),
+        }
+    }
+}
+
+/// PathGAN 2.0's generator: 64×64 in and out, eight stages of two residual blocks down to 8×8
+/// and back, one skip at 64×64.
+#[derive(Debug, Clone)]
+pub struct PathGanGenerator {
     map_in: Conv,
     point_in: Conv,
     noise_in: Conv,
@@ -24,7 +69,7 @@ pub struct Generator {
     out: Conv,
 }
 
-impl Generator {
+impl PathGanGenerator {
     pub fn new(width: usize, vb: VarBuilder) -> Result<Self> {
         let s = |c| scaled(c, width);
         let h = s(64);
@@ -71,12 +116,12 @@ impl Generator {
     }
 }
 
-impl Generator {
-    /// The inference path: the function `forward_t(.., false)` computes, with every batch norm
-    /// and rectifier run inside the convolution before it (one pass instead of three). It
-    /// builds no graph, so nothing it returns has a gradient — the counterpart of PyTorch's
-    /// `eval()` under `no_grad()`.
-    pub fn infer(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
+impl PathGanGenerator {
+    /// The inference path before its final tanh: the function `forward_t(.., false)` computes,
+    /// with every batch norm and rectifier run inside the convolution before it (one pass
+    /// instead of three). It builds no graph, so nothing it returns has a gradient — the
+    /// counterpart of PyTorch's `eval()` under `no_grad()`.
+    pub fn infer_logits(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
         let m = self.map_in.infer_rectified(map, 0.0)?;
         let p = self.point_in.infer_rectified(point, 0.0)?;
         let n = self.noise_in.infer_rectified(noise, 0.0)?;
@@ -92,7 +137,81 @@ impl Generator {
         let y = Tensor::cat(&[&y, &d0], 1)?;
         let y = self.up0_conv.infer(&y, &self.up0_bn.epilogue(Activation::Relu)?)?;
         let y = self.up0_res.infer(&y)?;
-        self.out.infer_rectified(&y, 1.0)?.tanh()
+        self.out.infer_rectified(&y, 1.0)
+    }
+}
+
+/// The `fast` preset's generator, for a planning query's latency on one core. PathGAN's, even
+/// at `tiny` width, spends most of its time at 64×64 and in 43 small convolutions; this one has
+/// 23. It reads the three inputs with one halving convolution (only the last two layers run at
+/// 64×64), has one residual block per stage instead of two, goes one level deeper (4×4, so every
+/// output pixel sees the whole map) and sums a U-Net skip into each up stage instead of
+/// concatenating. Channels: w at 32×32, 2w at 16×16, 4w at 8×8, 8w at 4×4, w/2 at 64×64.
+#[derive(Debug, Clone)]
+pub struct FastGenerator {
+    stem: Conv,
+    stem_bn: BatchNorm,
+    down: [DownStage; 4],
+    up: [UpStage; 3],
+    head: UpStage,
+    out: Conv,
+}
+
+impl FastGenerator {
+    pub fn new(width: usize, vb: VarBuilder) -> Result<Self> {
+        let w = width.max(2);
+        Ok(Self {
+            stem: conv4s2(3 + 3 + 1, w, vb.pp("stem").pp("conv"))?,
+            stem_bn: bn(w, vb.pp("stem").pp("bn"))?,
+            down: [
+                DownStage::with_blocks(w, w, false, 1, vb.pp("down0"))?,
+                DownStage::with_blocks(w, 2 * w, true, 1, vb.pp("down1"))?,
+                DownStage::with_blocks(2 * w, 4 * w, true, 1, vb.pp("down2"))?,
+                DownStage::with_blocks(4 * w, 8 * w, true, 1, vb.pp("down3"))?,
+            ],
+            up: [
+                UpStage::with_blocks(8 * w, 4 * w, 1, vb.pp("up3"))?,
+                UpStage::with_blocks(4 * w, 2 * w, 1, vb.pp("up2"))?,
+                UpStage::with_blocks(2 * w, w, 1, vb.pp("up1"))?,
+            ],
+            head: UpStage::with_blocks(w, w / 2, 0, vb.pp("head"))?,
+            out: conv3(w / 2, 3, vb.pp("out"))?,
+        })
+    }
+
+    pub fn forward_t(&self, map: &Tensor, point: &Tensor, noise: &Tensor, train: bool) -> Result<Tensor> {
+        let x = Tensor::cat(&[map, point, noise], 1)?;
+        let x = self.stem_bn.forward_act(&self.stem.forward(&x)?, train, Activation::Relu)?;
+        let mut skips = Vec::with_capacity(3);
+        let mut y = x;
+        for stage in &self.down {
+            y = stage.forward_t(&y, train)?;
+            skips.push(y.clone());
+        }
+        skips.pop();
+        for stage in &self.up {
+            y = stage.forward_skip(&y, skips.pop().as_ref(), train)?;
+        }
+        let y = self.head.forward_skip(&y, None, train)?;
+        self.out.forward(&y)?.tanh()
+    }
+
+    /// Inference before the final tanh, as [`PathGanGenerator::infer_logits`].
+    pub fn infer_logits(&self, map: &Tensor, point: &Tensor, noise: &Tensor) -> Result<Tensor> {
+        let x = Tensor::cat(&[map, point, noise], 1)?;
+        let x = self.stem.infer(&x, &self.stem_bn.epilogue(Activation::Relu)?)?;
+        let mut skips = Vec::with_capacity(3);
+        let mut y = x;
+        for stage in &self.down {
+            y = stage.infer(&y)?;
+            skips.push(y.clone());
+        }
+        skips.pop();
+        for stage in &self.up {
+            y = stage.infer_skip(&y, skips.pop().as_ref())?;
+        }
+        let y = self.head.infer_skip(&y, None)?;
+        self.out.infer_rectified(&y, 1.0)
     }
 }
 

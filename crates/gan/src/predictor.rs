@@ -157,8 +157,16 @@ impl RegionPredictor {
         }
         let points: Vec<f32> = condition.into_iter().flatten().collect();
         let t = |v: Vec<f32>, c: usize| Tensor::from_vec(v, (n, c, s, s), &self.device);
-        let out = self.gan.generator.model.infer(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?)?;
-        let out = out.flatten_all()?.to_vec1::<f32>()?;
+        let logits = self.gan.generator.model.infer_logits(&t(maps, 3)?, &t(points, 3)?, &t(noise, 1)?)?;
+        let mut out = logits.flatten_all()?.to_vec1::<f32>()?;
+        // The read-out uses red and blue only: their tanh (f32::tanh, Candle's own) is the
+        // network's output; green stays a logit, unread.
+        for image in out.chunks_exact_mut(3 * s * s) {
+            let (red, rest) = image.split_at_mut(s * s);
+            for v in red.iter_mut().chain(&mut rest[s * s..]) {
+                *v = v.tanh();
+            }
+        }
         Ok(queries
             .iter()
             .enumerate()

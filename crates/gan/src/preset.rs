@@ -1,4 +1,4 @@
-//! Model presets: named widths of the one architecture.
+//! Model presets: named widths of PathGAN's architecture, and the fast generator.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -15,16 +15,19 @@ pub enum Preset {
     Small,
     /// h = 8: for tests and CI.
     Tiny,
+    /// The shallow generator of `model::FastGenerator` at base width 8, for ≤ 2 ms a query on
+    /// one core, with `tiny`'s discriminators.
+    Fast,
 }
 
 impl Preset {
-    pub const ALL: [Preset; 3] = [Self::Paper, Self::Small, Self::Tiny];
+    pub const ALL: [Preset; 4] = [Self::Paper, Self::Small, Self::Tiny, Self::Fast];
 
     pub fn width(self) -> usize {
         match self {
             Self::Paper => 64,
             Self::Small => 16,
-            Self::Tiny => 8,
+            Self::Tiny | Self::Fast => 8,
         }
     }
 
@@ -33,6 +36,7 @@ impl Preset {
             Self::Paper => "paper",
             Self::Small => "small",
             Self::Tiny => "tiny",
+            Self::Fast => "fast",
         }
     }
 }
@@ -49,7 +53,7 @@ impl FromStr for Preset {
         Self::ALL
             .into_iter()
             .find(|p| p.name() == s)
-            .ok_or_else(|| format!("unknown preset {s:?}; expected paper, small or tiny"))
+            .ok_or_else(|| format!("unknown preset {s:?}; expected paper, small, tiny or fast"))
     }
 }
 

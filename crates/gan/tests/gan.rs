@@ -29,11 +29,17 @@ fn parameter_counts_match_pathgan_2_0_and_its_narrow_widths() {
     let (g, m, p) = tiny.parameter_counts();
     println!("tiny: G {g}, D_map {m}, D_point {p}");
     assert!(g > 0 && m > 0 && p > 0 && g < 1_331_267);
+    // The fast generator is smaller than tiny's; its discriminators are tiny's.
+    let fast = Gan::new(Preset::Fast, 0, &Device::Cpu).unwrap();
+    let (fg, fm, fp) = fast.parameter_counts();
+    println!("fast: G {fg}");
+    assert!(fg > 0 && fg < g, "fast G {fg} against tiny's {g}");
+    assert_eq!((fm, fp), (m, p));
 }
 
 #[test]
-fn output_shapes_for_tiny_and_small() {
-    for preset in [Preset::Tiny, Preset::Small] {
+fn output_shapes_for_tiny_small_and_fast() {
+    for preset in [Preset::Tiny, Preset::Small, Preset::Fast] {
         let gan = Gan::new(preset, 1, &Device::Cpu).unwrap();
         let (map, point, noise, roi) = batch(2, 3);
         let fake = gan.generator.model.forward_t(&map, &point, &noise, false).unwrap();
@@ -74,7 +80,7 @@ fn the_inference_path_computes_the_eval_forward() {
         (eval.to_dtype(DType::F64).unwrap(), infer.to_dtype(DType::F64).unwrap())
     };
     let max_abs = |t: Tensor| t.abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar::<f64>().unwrap();
-    for preset in [Preset::Tiny, Preset::Small] {
+    for preset in [Preset::Tiny, Preset::Small, Preset::Fast] {
         let (eval64, infer64) = run(preset, DType::F64);
         let (eval32, infer32) = run(preset, DType::F32);
         // In f64 the two paths are the same function: only rounding separates them.
@@ -310,6 +316,27 @@ fn checkpoints_round_trip_and_reject_mismatches() {
     let grid = lodestar_world::MapFamily::Disks.generate(201, 201, &mut lodestar_world::rng::stream(1, &[]));
     let r =
         p.predict(&grid, lodestar_world::Point::new(10.5, 10.5), lodestar_world::Point::new(180.5, 180.5), 0).unwrap();
+    assert_eq!(r.mask.size(), 64);
+    assert!(r.cells.iter().all(|&c| !grid.cells()[c as usize]));
+}
+
+#[test]
+fn a_fast_checkpoint_loads_as_fast_only_and_predicts() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = Gan::new(Preset::Fast, 3, &Device::Cpu).unwrap();
+    a.save(dir.path(), 10, "f").unwrap();
+    let b = Gan::new(Preset::Fast, 4, &Device::Cpu).unwrap();
+    b.load(dir.path()).unwrap();
+    assert_eq!(snapshot(&a.generator.vars), snapshot(&b.generator.vars));
+    // Same width as tiny, another network: the preset in the metadata tells them apart.
+    let tiny = Gan::new(Preset::Tiny, 0, &Device::Cpu).unwrap();
+    let e = tiny.load(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("preset") && e.contains("fast"), "{e}");
+    let p = RegionPredictor::load(dir.path()).unwrap();
+    assert_eq!(p.preset(), Preset::Fast);
+    let grid = lodestar_world::MapFamily::Rooms.generate(201, 201, &mut lodestar_world::rng::stream(2, &[]));
+    let r = p.predict(&grid, lodestar_world::Point::new(10.5, 10.5), lodestar_world::Point::new(180.5, 180.5), 0);
+    let r = r.unwrap();
     assert_eq!(r.mask.size(), 64);
     assert!(r.cells.iter().all(|&c| !grid.cells()[c as usize]));
 }

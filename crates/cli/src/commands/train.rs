@@ -33,7 +33,7 @@ pub struct TrainArgs {
     /// Continue from the run's `latest` checkpoint (starts fresh when it has none).
     #[arg(long)]
     pub resume: bool,
-    /// Override model.preset (paper, small, tiny).
+    /// Override model.preset (paper, small, tiny, fast).
     #[arg(long)]
     pub preset: Option<Preset>,
     /// Override training.steps (the step to stop at).
