@@ -42,6 +42,8 @@ for t in sys.argv[2:]:
     for eps in ("0.01", "0.05"):
         p = s["rrt_star"]["predicted"]["near_optimal"][eps]
         sp = p["speedups"][p["strongest_by_seconds"]]
-        row.append(f"×{sp['seconds']:.2f} / ×{sp['nodes']:.2f}" + (f" ({100 * p['reached_share']:.1f}%)" if eps == "0.01" else ""))
+        # Against the exact planner there is no node count to compare (it grows no tree).
+        nodes = "–" if sp["nodes"] is None else f"×{sp['nodes']:.2f}"
+        row.append(f"×{sp['seconds']:.2f} / {nodes}" + (f" ({100 * p['reached_share']:.1f}%)" if eps == "0.01" else ""))
     print("| " + " | ".join(row) + " |")
 PY
