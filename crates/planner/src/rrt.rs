@@ -164,7 +164,11 @@ const NO_PARENT: u32 = u32::MAX;
 impl Tree {
     /// A tree rooted at `root`; `rewirable` keeps child lists (RRT* needs them, RRT does not).
     fn new(checker: &CollisionChecker, root: Point, rewirable: bool) -> Self {
-        let index = BucketIndex::new(checker.width() as f64, checker.height() as f64, 8.0);
+        let index = if rewirable {
+            BucketIndex::new(checker.width() as f64, checker.height() as f64, 8.0)
+        } else {
+            BucketIndex::for_nearest(checker.width() as f64, checker.height() as f64)
+        };
         let mut tree = Self { index, parent: Vec::new(), cost: Vec::new(), children: Vec::new(), rewirable };
         tree.reset(root);
         tree
@@ -237,6 +241,15 @@ pub(crate) fn reparent(
         cost[n as usize] += delta;
         stack.extend_from_slice(&children[n as usize]);
     }
+}
+
+/// Whether `a.distance(b) <= r`, taking the square root only where the squares are within
+/// rounding of each other: `sqrt` is correctly rounded and monotonic and `sqrt(fl(r·r)) = r`, so
+/// the answer is the same.
+#[inline]
+fn within(a: Point, b: Point, r: f64) -> bool {
+    let (d2, r2) = (a.distance_squared(b), r * r);
+    d2 <= r2 || (d2 <= r2 * (1.0 + 1e-14) && d2.sqrt() <= r)
 }
 
 fn steer(from: Point, to: Point, step: f64) -> Point {
@@ -351,9 +364,9 @@ pub fn rrt_in(
         if new == from || !checker.segment_free(from, new) {
             continue;
         }
-        let cost = tree.cost[near as usize] + from.distance(new);
-        let id = tree.add(new, near, cost);
-        if new.distance(goal) <= opts.goal_radius && checker.segment_free(new, goal) {
+        // RRT never reads a node's cost (the result measures its path): no square root for it.
+        let id = tree.add(new, near, 0.0);
+        if within(new, goal, opts.goal_radius) && checker.segment_free(new, goal) {
             return result(tree, Some(tree.path_to(id, goal)), it, clock);
         }
     }
