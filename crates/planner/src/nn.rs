@@ -471,6 +471,30 @@ mod tests {
         assert_eq!(index.nearest(q), Some(ib));
     }
 
+    /// Two points at exactly the same distance in neighbouring cells: the lower id wins, though
+    /// the other cell is scanned after it.
+    #[test]
+    fn the_cells_break_exact_ties_by_the_lowest_id() {
+        let mut index = BucketIndex::for_nearest(8.0, 8.0);
+        for k in 0..LINEAR_SCAN_MAX {
+            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
+        }
+        let q = Point::new(1.0, 0.5);
+        let (left, right) = (Point::new(0.75, 0.5), Point::new(1.25, 0.5));
+        assert_eq!(left.distance_squared(q), right.distance_squared(q));
+        let first = index.insert(left);
+        index.insert(right);
+        assert_eq!(index.nearest(q), Some(first));
+        // And the same with the lower id in the cell scanned second.
+        let mut index = BucketIndex::for_nearest(8.0, 8.0);
+        for k in 0..LINEAR_SCAN_MAX {
+            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
+        }
+        let first = index.insert(right);
+        index.insert(left);
+        assert_eq!(index.nearest(q), Some(first));
+    }
+
     proptest! {
         #[test]
         fn nearest_and_within_match_brute_force(
