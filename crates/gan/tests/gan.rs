@@ -313,7 +313,12 @@ fn checkpoints_round_trip_and_reject_mismatches() {
     // The predictor loads a generator file and predicts a region for a real map.
     checkpoint::save(&a.generator.vars, &dir.path().join("generator.safetensors"), &meta).unwrap();
     let p = RegionPredictor::load(dir.path()).unwrap();
-    let grid = lodestar_world::MapFamily::Disks.generate(201, 201, &mut lodestar_world::rng::stream(1, &[]));
+    assert_predicts_a_free_region(&p, lodestar_world::MapFamily::Disks, 1);
+}
+
+/// `p` predicts a 64×64 region on a 201² map of `family`, and the cells it samples are free.
+fn assert_predicts_a_free_region(p: &RegionPredictor, family: lodestar_world::MapFamily, seed: u64) {
+    let grid = family.generate(201, 201, &mut lodestar_world::rng::stream(seed, &[]));
     let r =
         p.predict(&grid, lodestar_world::Point::new(10.5, 10.5), lodestar_world::Point::new(180.5, 180.5), 0).unwrap();
     assert_eq!(r.mask.size(), 64);
@@ -334,11 +339,7 @@ fn a_fast_checkpoint_loads_as_fast_only_and_predicts() {
     assert!(e.contains("preset") && e.contains("fast"), "{e}");
     let p = RegionPredictor::load(dir.path()).unwrap();
     assert_eq!(p.preset(), Preset::Fast);
-    let grid = lodestar_world::MapFamily::Rooms.generate(201, 201, &mut lodestar_world::rng::stream(2, &[]));
-    let r = p.predict(&grid, lodestar_world::Point::new(10.5, 10.5), lodestar_world::Point::new(180.5, 180.5), 0);
-    let r = r.unwrap();
-    assert_eq!(r.mask.size(), 64);
-    assert!(r.cells.iter().all(|&c| !grid.cells()[c as usize]));
+    assert_predicts_a_free_region(&p, lodestar_world::MapFamily::Rooms, 2);
 }
 
 #[test]

@@ -67,18 +67,7 @@ impl BucketIndex {
     /// trees, whose samples mostly land far from them (the ground truth 1.16× faster), but not
     /// on uniform points (the `nearest` benchmark), so the general index keeps the kd-tree.
     pub fn for_nearest(width: f64, height: f64) -> Self {
-        Self {
-            inv_bucket: 1.0,
-            nx: 0,
-            ny: 0,
-            head: Vec::new(),
-            next: Vec::new(),
-            points: Vec::new(),
-            xs: Vec::new(),
-            ys: Vec::new(),
-            cells: Some(Cells::new(width, height)),
-            kd: None,
-        }
+        Self { nx: 0, ny: 0, head: Vec::new(), cells: Some(Cells::new(width, height)), ..Self::new(0.0, 0.0, 1.0) }
     }
 
     /// Empties the index, keeping its memory.
@@ -442,6 +431,16 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// An index on an 8-wide map (cells about 1 wide) holding `LINEAR_SCAN_MAX` points in its far
+    /// corner cell, so that the next insert puts nearest queries on the cells.
+    fn past_the_scan() -> BucketIndex {
+        let mut index = BucketIndex::for_nearest(8.0, 8.0);
+        for k in 0..LINEAR_SCAN_MAX {
+            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
+        }
+        index
+    }
+
     /// A point whose f64 distance wins by less than f32 rounding, in a cell scanned after the
     /// cell of the runner-up: without the slack the winner's box would round past the bound
     /// and be skipped. The configuration is searched for, so that the test cannot pass vacuously.
@@ -462,10 +461,7 @@ mod tests {
                 db < da && d32(a, q) < d32(b, q) && d32(b, q) > da as f32
             })
             .expect("a near tie that f32 ranks the other way");
-        let mut index = BucketIndex::for_nearest(8.0, 8.0);
-        for k in 0..LINEAR_SCAN_MAX {
-            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
-        }
+        let mut index = past_the_scan();
         let (ia, ib) = (index.insert(a), index.insert(b));
         assert_ne!(ia, ib);
         assert_eq!(index.nearest(q), Some(ib));
@@ -475,10 +471,7 @@ mod tests {
     /// the other cell is scanned after it.
     #[test]
     fn the_cells_break_exact_ties_by_the_lowest_id() {
-        let mut index = BucketIndex::for_nearest(8.0, 8.0);
-        for k in 0..LINEAR_SCAN_MAX {
-            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
-        }
+        let mut index = past_the_scan();
         let q = Point::new(1.0, 0.5);
         let (left, right) = (Point::new(0.75, 0.5), Point::new(1.25, 0.5));
         assert_eq!(left.distance_squared(q), right.distance_squared(q));
@@ -486,10 +479,7 @@ mod tests {
         index.insert(right);
         assert_eq!(index.nearest(q), Some(first));
         // And the same with the lower id in the cell scanned second.
-        let mut index = BucketIndex::for_nearest(8.0, 8.0);
-        for k in 0..LINEAR_SCAN_MAX {
-            index.insert(Point::new(7.5 + k as f64 * 1e-3, 7.5));
-        }
+        let mut index = past_the_scan();
         let first = index.insert(right);
         index.insert(left);
         assert_eq!(index.nearest(q), Some(first));
